@@ -1,0 +1,150 @@
+"""``python -m harness <command>``: demos, eval, bench, report."""
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+from harness.errors import InputError, Parser, fail
+
+
+def _parser() -> Parser:
+    p = Parser(prog="python -m harness", description="Rerun the VoxAct-B paper's bimanual experiments.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
+
+    d = sub.add_parser("demos", help="record scripted-expert demonstrations into one HDF5 file")
+    d.add_argument("--task", required=True)
+    d.add_argument("--split", default="train", choices=["train", "val", "test"])
+    d.add_argument("--num", type=int, required=True)
+    d.add_argument("--seed", type=int, default=None, help="base of the split's seed stream (train 0, val 43, test 88)")
+    d.add_argument("--out", default="runs/demos")
+    _variation_args(d)
+
+    e = sub.add_parser("eval", help="evaluate a method on a task's episodes")
+    e.add_argument("--task", required=True)
+    e.add_argument("--method", required=True)
+    e.add_argument("--episodes", type=int, default=25)
+    e.add_argument("--split", default="test", choices=["train", "val", "test"])
+    e.add_argument("--seed", type=int, default=None, help="base of the split's seed stream")
+    e.add_argument("--checkpoint", default=None)
+    e.add_argument("--expert-skip", choices=["stabilizing", "acting"], default=None,
+                   help="run the expert without one arm's waypoints")
+    e.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    _variation_args(e)
+
+    b = sub.add_parser("bench", help="throughput benchmarks beside same-run references")
+    b.add_argument("what", choices=["sim", "perception"])
+    b.add_argument("--json", action="store_true")
+    b.add_argument("--quick", action="store_true", help="fewer repetitions")
+
+    r = sub.add_parser("report", help="rebuild the paper's tables and figures (see reports/)", add_help=False)
+    r.add_argument("rest", nargs="*")
+    return p
+
+
+def _variation_args(p) -> None:
+    p.add_argument("--fas", action="store_true", help="fixed roles: right acting, left stabilizing")
+    p.add_argument("--nsv", action="store_true", help="no size variation")
+    p.add_argument("--appearance", default=None)
+    p.add_argument("--cameras", default="front,left_wrist,right_wrist", help="comma-separated camera set")
+    p.add_argument("--image-size", type=int, default=128)
+
+
+def _check_common(args) -> tuple[str, ...]:
+    from tasks.registry import TASK_NAMES
+    from tasks.scene import CAMERA_NAMES
+    if args.task not in TASK_NAMES:
+        raise InputError(f"--task: unknown task {args.task!r}; known: {', '.join(TASK_NAMES)}")
+    cams = tuple(c for c in args.cameras.split(",") if c)
+    bad = [c for c in cams if c not in CAMERA_NAMES]
+    if bad or not cams:
+        raise InputError(f"--cameras: unknown camera {bad[0] if bad else '(none)'!r}; known: {', '.join(CAMERA_NAMES)}")
+    if args.image_size <= 0:
+        raise InputError(f"--image-size must be positive, got {args.image_size}")
+    if args.appearance is not None:
+        from tasks.registry import get_task
+        apps = get_task(args.task).appearances
+        if args.appearance not in (*apps, "random"):
+            raise InputError(f"--appearance: unknown appearance {args.appearance!r} for {args.task}; "
+                             f"known: {', '.join(apps)}, random")
+    return cams
+
+
+def _writable_dir(path: str, flag: str) -> None:
+    """Creates ``path`` if needed and proves a file can be written there."""
+    import tempfile
+    try:
+        os.makedirs(path, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".probe_"):
+            pass
+    except OSError as e:
+        raise InputError(f"{flag}: {path!r} is not a writable directory ({e.strerror})") from None
+
+
+def cmd_demos(args) -> int:
+    from tasks.demos import DemoSpec, record_demos
+    cams = _check_common(args)
+    if args.num <= 0:
+        raise InputError(f"--num must be positive, got {args.num}")
+    _writable_dir(args.out, "--out")
+    spec = DemoSpec(task=args.task, split=args.split, num=args.num, seed=args.seed, fas=args.fas, nsv=args.nsv,
+                    appearance=args.appearance, cameras=cams, image_size=args.image_size)
+    path = record_demos(spec, args.out)
+    import h5py
+    with h5py.File(path, "r") as f:
+        print(f"wrote {path}: {f.attrs['episodes']} episodes, {f.attrs['retries']} expert retries")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from harness.evaluate import evaluate
+    from methods.runner import get_runner
+    cams = _check_common(args)
+    if args.episodes <= 0:
+        raise InputError(f"--episodes must be positive, got {args.episodes}")
+    try:
+        cls = get_runner(args.method)
+    except KeyError as e:
+        raise InputError(f"--method: {e.args[0]}") from None
+    config = {"skip": args.expert_skip} if args.expert_skip else {}
+    runner = cls(config)
+    runner.load(args.checkpoint)
+    res = evaluate(runner, args.task, args.episodes, args.split, args.seed, fas=args.fas, nsv=args.nsv,
+                   appearance=args.appearance, cameras=cams, image_size=args.image_size, progress=not args.json)
+    if args.expert_skip:
+        res["method"] = f"{res['method']} (skip {args.expert_skip})"
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(f"{'episode':>7} {'seed':>10} {'acting':>6} {'success':>7} {'steps':>5}")
+        for i, p in enumerate(res["per_episode"]):
+            print(f"{i:>7} {p['seed']:>10} {p['acting_arm']:>6} {str(p['success']):>7} {p['steps']:>5}")
+        print(f"{res['method']} on {res['task']} ({res['split']}): {res['success_rate'] * 100:.1f}% "
+              f"over {res['episodes']} episodes")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from harness import bench
+    res = bench.run(args.what, quick=args.quick)
+    print(json.dumps(res) if args.json else bench.format_table(res))
+    return 0
+
+
+def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] == "report":
+        from reports.cli import main as report_main
+        return report_main(argv[1:])
+    p = _parser()
+    try:
+        args = p.parse_args(argv)
+        if args.command is None:
+            p.print_help()
+            return 0
+        return {"demos": cmd_demos, "eval": cmd_eval, "bench": cmd_bench}[args.command](args)
+    except InputError as e:
+        return fail(str(e))
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,33 @@
+"""Evaluation of a runner on a task's episodes (the same protocol for every method)."""
+from __future__ import annotations
+
+import sys
+
+from tasks.base import episode_arm, episode_seed
+
+
+def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | None = None, *,
+             fas: bool = False, nsv: bool = False, appearance: str | None = None, cameras=None,
+             image_size: int = 128, progress: bool = True) -> dict:
+    """Runs ``episodes`` episodes: the first half favour the left arm, the second half the right
+    (FAS: all right). Episode i's seed is ``split_seed * 100000 + i``."""
+    from tqdm import tqdm
+
+    from tasks.env import BimanualEnv
+    from tasks.scene import CAMERA_NAMES
+
+    env = BimanualEnv(task, fas=fas, nsv=nsv, appearance=appearance, cameras=cameras or CAMERA_NAMES,
+                      image_size=image_size)
+    per = []
+    bar = tqdm(range(episodes), desc=f"eval {runner.name} {task}", unit="ep", disable=not progress, file=sys.stderr)
+    try:
+        for i in bar:
+            arm = episode_arm(i, episodes, fas)
+            r = runner.run_episode(env, episode_seed(split, i, seed), acting_arm=arm)
+            per.append(r)
+            bar.set_postfix(success=f"{sum(p['success'] for p in per)}/{len(per)}")
+    finally:
+        env.close()
+    return {"task": task, "method": runner.name, "split": split, "episodes": episodes,
+            "success_rate": (sum(p["success"] for p in per) / episodes) if episodes else 0.0,
+            "per_episode": [{k: p[k] for k in ("seed", "acting_arm", "success", "steps")} for p in per]}

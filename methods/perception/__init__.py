@@ -1,0 +1,60 @@
+"""Perception for VoxAct-B: RGB-D -> world point cloud -> (cropped) PerAct voxel grid, and the
+discretised action space (next-best voxel, 5-degree Euler bins).
+
+Geometry only; the VLM object detection (OWL-ViT + Segment Anything) lives elsewhere and hands
+the object position to :func:`bounds_for` as the crop centre.
+"""
+from .pointcloud import (
+    DEFAULT_MAX_DEPTH,
+    DEFAULT_MIN_DEPTH,
+    PointCloud,
+    backproject,
+    deproject,
+    fuse_cameras,
+    project,
+    valid_depth_mask,
+)
+from .voxel import (
+    AUTO_ALPHA_PADDING,
+    INDEX,
+    NUM_ROTATION_BINS,
+    NUM_VOXEL_FEATURES,
+    OCCUPANCY,
+    PAPER_ALPHA,
+    PERACT_VOXEL_SIZE,
+    RGB,
+    ROTATION_RESOLUTION,
+    SCENE_CENTRE,
+    SCENE_SIZE_X,
+    VOXEL_SIZE,
+    XYZ,
+    SceneBounds,
+    as_bounds,
+    auto_alpha,
+    bounds_for,
+    canonical_rotation_bins,
+    crop_contains,
+    discrete_euler_to_quaternion,
+    gripper_pose_to_voxel_action,
+    object_extent,
+    point_to_voxel_index,
+    quaternion_to_discrete_euler,
+    required_alpha,
+    scene_bounds,
+    voxel_action_to_gripper_pose,
+    voxel_index_to_point,
+    voxelize,
+    voxelize_cloud,
+)
+
+__all__ = [
+    "DEFAULT_MAX_DEPTH", "DEFAULT_MIN_DEPTH", "PointCloud", "backproject", "deproject",
+    "fuse_cameras", "project", "valid_depth_mask",
+    "AUTO_ALPHA_PADDING", "INDEX", "NUM_ROTATION_BINS", "NUM_VOXEL_FEATURES", "OCCUPANCY",
+    "PAPER_ALPHA", "PERACT_VOXEL_SIZE", "RGB", "ROTATION_RESOLUTION", "SCENE_CENTRE",
+    "SCENE_SIZE_X", "VOXEL_SIZE", "XYZ", "SceneBounds", "as_bounds", "auto_alpha", "bounds_for",
+    "canonical_rotation_bins", "crop_contains", "discrete_euler_to_quaternion",
+    "gripper_pose_to_voxel_action", "object_extent", "point_to_voxel_index",
+    "quaternion_to_discrete_euler", "required_alpha", "scene_bounds",
+    "voxel_action_to_gripper_pose", "voxel_index_to_point", "voxelize", "voxelize_cloud",
+]

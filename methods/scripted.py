@@ -1,0 +1,36 @@
+"""Reference runners: the scripted ``expert`` (an upper bound, and the demonstrator) and ``noop``
+(a lower bound: both arms hold still)."""
+from __future__ import annotations
+
+import time
+
+from methods.runner import Runner, register
+
+
+@register
+class ExpertRunner(Runner):
+    """Runs the task's scripted expert. ``config["skip"] = "stabilizing"`` drops that arm's
+    waypoints (the check that the success predicates need both arms)."""
+    name = "expert"
+
+    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> dict:
+        from tasks.env import run_expert
+        t0 = time.perf_counter()
+        env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
+        ok = run_expert(env, skip=self.config.get("skip"))
+        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": bool(ok), "steps": int(env.scene.timestep),
+                "wall_s": time.perf_counter() - t0}
+
+
+@register
+class NoopRunner(Runner):
+    """Holds both arms still for ``config["steps"]`` control steps (default 40)."""
+    name = "noop"
+
+    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> dict:
+        t0 = time.perf_counter()
+        env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
+        for _ in range(int(self.config.get("steps", 40))):
+            env.scene.step_control()
+        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": bool(env.task.success()),
+                "steps": int(env.scene.timestep), "wall_s": time.perf_counter() - t0}

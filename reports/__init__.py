@@ -1,0 +1,35 @@
+"""Reports: the paper's tables and figures, rebuilt from a run's results or from the paper.
+
+Usage (the harness CLI forwards ``report ...`` to :func:`reports.cli.main`)::
+
+    python -m harness report --paper                 # the paper's numbers -> reports_out/paper/
+    python -m harness report RUN_DIR --compare-paper --std   # a run -> RUN_DIR/report/
+    python -m reports --paper --out /tmp/paper       # the same without the harness
+
+What it writes (``reports.build``): one LaTeX fragment per table, named after the paper's
+label (``sim-results.tex``, ``abl-results.tex``, ``multi-task-results.tex``,
+``hparam_combined.tex``, ``ablation_act_diffusion.tex``, and the appendix-text results
+``auto-alpha.tex``, ``new-appearances.tex``, ``single-camera.tex``); ``tables.tex``, a standalone
+article with one table per page; ``tables.pdf`` and ``tables-p<N>.png`` when pdflatex / pdftoppm
+are installed; figures under ``figures/`` (success vs demos, success vs alpha, checkpoint
+search) when their data is present.
+
+Data flow: both sources become one long-form frame (``reports.data``: ``load_paper`` for
+``published_results.yaml``, ``load_results`` for ``RUN_DIR/results/results.parquet``, whose
+columns the module docstring of ``reports.data`` specifies), ``aggregate`` reduces it to
+one row per cell (mean, std, bootstrap CI, seed count), and ``reports.tables`` lays the cells out
+as in the paper: booktabs rules, the best value per column in bold and the VoxAct-B row shaded
+where the paper does so, "-" for a cell not run, a dagger on cells computed with a stand-in
+detector, a double dagger on cells with fewer seeds than asked.
+
+LaTeX needs (Debian)::
+
+    apt-get install -y --no-install-recommends texlive-latex-base texlive-latex-recommended poppler-utils
+"""
+from .build import build_report
+from .data import REPORT_SCHEMA_VERSION, ReportInputError, aggregate, load_paper, load_results
+
+__all__ = [
+    "REPORT_SCHEMA_VERSION", "ReportInputError", "aggregate", "build_report", "load_paper",
+    "load_results",
+]

@@ -1,0 +1,214 @@
+"""Write a report folder: one LaTeX fragment per table, a standalone ``tables.tex``, figures,
+and (when ``pdflatex`` is installed) ``tables.pdf`` plus one PNG per page (``pdftoppm``).
+
+Layout of ``out_dir``::
+
+    <table id>.tex          fragment: a table environment (\\input it into any document)
+    tables.tex              standalone article, one table per page
+    tables.pdf, tables.log  compiled by pdflatex when it is on PATH
+    tables-p<N>.png         page N at 80 dpi, when pdftoppm is on PATH
+    figures/<name>.png|pdf  figures whose data is present
+
+Every file is written under a temporary name and renamed into place.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from .data import ReportInputError, aggregate, load_paper
+from .figures import plot_checkpoint_curves, plot_success_vs_alpha, plot_success_vs_demos
+from .tables import (
+    HPARAM_TABLE_ID,
+    TABLE_SPECS,
+    RenderedTable,
+    RenderOptions,
+    render_hparams,
+    render_table,
+    unplaced_cells,
+)
+
+# The order the tables come in the paper (the appendix-text ones where the text gives them).
+TABLE_ORDER: tuple[str, ...] = (
+    "sim-results", "abl-results", "multi-task-results", "auto-alpha", "new-appearances",
+    "single-camera", HPARAM_TABLE_ID, "ablation_act_diffusion",
+)
+FIGURE_NAMES: tuple[str, ...] = ("success_vs_demos", "success_vs_alpha", "checkpoint_curves")
+PREAMBLE = r"""\documentclass{article}
+\usepackage[margin=2cm]{geometry}
+\usepackage[table]{xcolor}
+\usepackage{booktabs,array,colortbl,graphicx,amssymb}
+\definecolor{lightgreen}{rgb}{0.8, 1.0, 0.8}
+"""
+PNG_DPI = 80
+
+
+class ReportBuildError(RuntimeError):
+    """pdflatex or pdftoppm failed on generated files (a bug, not bad input)."""
+
+
+def write_atomic(path: Path, text: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+    return path
+
+
+def standalone_document(table_ids: list[str]) -> str:
+    body = [rf"\input{{{tid}}}" + "\n" + r"\clearpage" for tid in table_ids]
+    return PREAMBLE + "\\begin{document}\n" + "\n".join(body) + "\n\\end{document}\n"
+
+
+def _latex_error(log: str, stdout: str) -> str:
+    for text in (log, stdout):
+        for line in text.splitlines():
+            if line.startswith("!"):
+                return line[1:].strip()
+    return "no error line in the log"
+
+
+def compile_pdf(out: Path, *, timeout_s: float = 120.0) -> tuple[list[Path], int] | None:
+    """Compile ``out/tables.tex``; returns (files written, page count), None without pdflatex."""
+    pdflatex = shutil.which("pdflatex")
+    if pdflatex is None:
+        return None
+    written: list[Path] = []
+    with tempfile.TemporaryDirectory(dir=out, prefix=".latex-") as tmp_name:
+        tmp = Path(tmp_name)
+        cmd = [pdflatex, "-interaction=nonstopmode", "-halt-on-error", "-no-shell-escape",
+               f"-output-directory={tmp}", "tables.tex"]
+        try:
+            proc = subprocess.run(cmd, cwd=out, capture_output=True, text=True, errors="replace",
+                                  timeout=timeout_s, stdin=subprocess.DEVNULL, check=False)
+        except subprocess.TimeoutExpired as exc:
+            raise ReportBuildError(
+                f"pdflatex timed out after {timeout_s:.0f} s on {out / 'tables.tex'}") from exc
+        log_path = tmp / "tables.log"
+        log = log_path.read_text(errors="replace") if log_path.is_file() else ""
+        pdf = tmp / "tables.pdf"
+        if proc.returncode != 0 or not pdf.is_file():
+            if log_path.is_file():
+                os.replace(log_path, out / "tables.log")
+            raise ReportBuildError(
+                f"pdflatex failed on {out / 'tables.tex'}: {_latex_error(log, proc.stdout)}")
+        match = re.search(r"Output written on .*?\((\d+) pages?", log.replace("\n", ""))
+        pages = int(match.group(1)) if match else 0
+        for name in ("tables.pdf", "tables.log"):
+            os.replace(tmp / name, out / name)
+            written.append(out / name)
+        written += _render_pages(out / "tables.pdf", out, tmp)
+    return written, pages
+
+
+def _render_pages(pdf: Path, out: Path, tmp: Path) -> list[Path]:
+    pdftoppm = shutil.which("pdftoppm")
+    if pdftoppm is None:
+        return []
+    proc = subprocess.run([pdftoppm, "-png", "-r", str(PNG_DPI), str(pdf), str(tmp / "page")],
+                          capture_output=True, text=True, errors="replace", timeout=120,
+                          stdin=subprocess.DEVNULL, check=False)
+    if proc.returncode != 0:
+        raise ReportBuildError(f"pdftoppm failed on {pdf}: {proc.stderr.strip().splitlines()[:1]}")
+    pages = sorted(tmp.glob("page-*.png"), key=lambda p: int(p.stem.rsplit("-", 1)[1]))
+    for old in out.glob("tables-p*.png"):
+        old.unlink()
+    written = []
+    for i, png in enumerate(pages, start=1):
+        final = out / f"tables-p{i}.png"
+        os.replace(png, final)
+        written.append(final)
+    return written
+
+
+def build_report(
+    df: pd.DataFrame,
+    out_dir: Path | str,
+    *,
+    paper_df: pd.DataFrame | None = None,
+    std: bool = False,
+    ci: bool = False,
+    compare_paper: bool = False,
+    hparams: Mapping[str, Mapping[str, Any]] | None = None,
+    checkpoints: pd.DataFrame | None = None,
+    compile_latex: bool = True,
+    latex_timeout_s: float = 120.0,
+) -> dict[str, Any]:
+    """Render every table that has data in ``df`` (the long-form frame of :mod:`reports.data`).
+
+    ``paper_df`` (default: :func:`reports.data.load_paper`) feeds ``compare_paper``; ``hparams``
+    (method -> config) adds the ``hparam_combined`` table; ``checkpoints`` the checkpoint-search
+    figure. Returns ``{"out_dir", "files", "tables", "pages", "pdf", "unplaced"}``: ``pages`` is
+    the PDF's page count (None when pdflatex is absent or ``compile_latex`` is False) and
+    ``unplaced`` the cells of ``df`` no table has a place for.
+    """
+    if std and ci:
+        raise ValueError("std and ci are exclusive")
+    options = RenderOptions(spread="std" if std else "ci" if ci else "none", compare_paper=compare_paper)
+    agg = aggregate(df)
+    published = bool(len(df)) and bool(df["seed"].isna().all())
+    paper_agg = None
+    if compare_paper:
+        paper_agg = aggregate(paper_df if paper_df is not None else load_paper())
+
+    rendered: dict[str, RenderedTable] = {}
+    present = set(agg["table"]) if len(agg) else set()
+    for table_id, spec in TABLE_SPECS.items():
+        if table_id in present:
+            rendered[table_id] = render_table(spec, agg, paper_agg=paper_agg, options=options,
+                                              published=published)
+    if hparams:
+        rendered[HPARAM_TABLE_ID] = render_hparams(hparams)
+    if not rendered:
+        tables = ", ".join(sorted(present)) or "none"
+        raise ReportInputError(f"no data for any paper table (tables in the input: {tables})")
+    table_ids = [t for t in TABLE_ORDER if t in rendered]
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files: list[Path] = []
+    for table_id in TABLE_ORDER:
+        path = out / f"{table_id}.tex"
+        if table_id in rendered:
+            files.append(write_atomic(path, rendered[table_id].tex))
+        elif path.is_file():  # a stale fragment of an earlier build
+            path.unlink()
+    files.append(write_atomic(out / "tables.tex", standalone_document(table_ids)))
+
+    fig_dir = out / "figures"
+    made: dict[str, list[Path]] = {
+        "success_vs_demos": plot_success_vs_demos(agg, fig_dir / "success_vs_demos"),
+        "success_vs_alpha": plot_success_vs_alpha(agg, fig_dir / "success_vs_alpha"),
+        "checkpoint_curves": (plot_checkpoint_curves(checkpoints, fig_dir / "checkpoint_curves")
+                              if checkpoints is not None else []),
+    }
+    for name, paths in made.items():
+        files += paths
+        if not paths:
+            for ext in ("png", "pdf"):
+                (fig_dir / f"{name}.{ext}").unlink(missing_ok=True)
+
+    pages: int | None = None
+    pdf: Path | None = None
+    if compile_latex:
+        result = compile_pdf(out, timeout_s=latex_timeout_s)
+        if result is not None:
+            compiled, pages = result
+            files += compiled
+            pdf = out / "tables.pdf"
+    return {
+        "out_dir": out,
+        "files": files,
+        "tables": table_ids,
+        "pages": pages,
+        "pdf": pdf,
+        "unplaced": unplaced_cells(agg),
+    }

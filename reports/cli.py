@@ -1,0 +1,127 @@
+"""``python -m harness report``: rebuild the paper's tables from a run's results or the paper.
+
+The harness CLI calls :func:`main` with the arguments after ``report``::
+
+    report RUN_DIR [--out DIR] [--compare-paper] [--std | --ci] [--no-pdf]
+    report --paper [--out DIR] [--compare-paper] [--std | --ci] [--no-pdf]
+
+Exit status 0 on success, 2 on bad input (one ``error: ...`` line on stderr, nothing written),
+1 when pdflatex fails on the generated files.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+from .build import ReportBuildError, build_report
+from .data import ReportInputError, load_checkpoints, load_paper, load_results, paper_hyperparameters
+
+PAPER_OUT_DIR = Path("reports_out") / "paper"
+
+
+class _UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line instead of usage + message
+        raise _UsageError(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m harness report",
+                description="Rebuild the VoxAct-B paper's tables (LaTeX, PDF, PNG) and figures.")
+    p.add_argument("run_dir", nargs="?", type=Path, metavar="RUN_DIR",
+                   help="run folder holding results/results.parquet")
+    p.add_argument("--paper", action="store_true",
+                   help="render the paper's published numbers (no RUN_DIR)")
+    p.add_argument("--out", type=Path, default=None,
+                   help=f"output folder (default: RUN_DIR/report, or {PAPER_OUT_DIR} with --paper)")
+    p.add_argument("--compare-paper", action="store_true",
+                   help="show the paper's value and the difference beside each number")
+    spread = p.add_mutually_exclusive_group()
+    spread.add_argument("--std", action="store_true", help="show +- the standard deviation over seeds")
+    spread.add_argument("--ci", action="store_true",
+                        help="show +- half the bootstrap 95%% confidence interval over seeds")
+    p.add_argument("--paper-yaml", type=Path, default=None,
+                   help="published_results.yaml (default: ../shared/paper/ beside the repository)")
+    p.add_argument("--no-pdf", action="store_true", help="write the .tex files only")
+    return p
+
+
+def run_report(run_dir: Path | None, *, paper: bool = False, out: Path | None = None,
+               compare_paper: bool = False, std: bool = False, ci: bool = False,
+               paper_yaml: Path | None = None, compile_latex: bool = True,
+               hparams: Mapping[str, Mapping[str, Any]] | None = None) -> dict[str, Any]:
+    """Load the input, then build the report; raises ReportInputError before writing anything.
+
+    ``hparams`` (method -> paper config) adds the hyperparameter table; with ``paper`` it
+    defaults to the YAML's ``hyperparameters`` section.
+    """
+    checkpoints = None
+    if paper:
+        if run_dir is not None:
+            raise ReportInputError("--paper renders the paper's numbers and takes no RUN_DIR "
+                                   "(use RUN_DIR --compare-paper to set a run beside the paper)")
+        df = load_paper(paper_yaml)
+        if hparams is None:
+            hparams = paper_hyperparameters(paper_yaml)
+        out_dir = out or PAPER_OUT_DIR
+    else:
+        if run_dir is None:
+            raise ReportInputError("RUN_DIR is required (or --paper for the paper's numbers)")
+        df = load_results(run_dir)
+        checkpoints = load_checkpoints(run_dir)
+        out_dir = out or Path(run_dir) / "report"
+    paper_df = load_paper(paper_yaml) if compare_paper else None
+    return build_report(df, out_dir, paper_df=paper_df, std=std, ci=ci, compare_paper=compare_paper,
+                        hparams=hparams, checkpoints=checkpoints, compile_latex=compile_latex)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except _UsageError as exc:
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except SystemExit as exc:  # --help
+        return int(exc.code) if isinstance(exc.code, int) else 0
+    try:
+        result = run_report(args.run_dir, paper=args.paper, out=args.out,
+                            compare_paper=args.compare_paper, std=args.std, ci=args.ci,
+                            paper_yaml=args.paper_yaml, compile_latex=not args.no_pdf)
+    except ReportInputError as exc:
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+    except ReportBuildError as exc:
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
+        return 1
+
+    out: Path = result["out_dir"]
+    print(f"report: {out} ({len(result['tables'])} tables: {', '.join(result['tables'])})")
+    print(f"  tables.tex: {out / 'tables.tex'}")
+    if result["pdf"] is not None:
+        pngs = [f for f in result["files"] if f.name.startswith("tables-p") and f.suffix == ".png"]
+        print(f"  tables.pdf: {result['pdf']} ({result['pages']} pages"
+              + (f", PNG per page: {out}/tables-p<N>.png" if pngs else "") + ")")
+    elif args.no_pdf:
+        print("  tables.pdf: not built (--no-pdf)")
+    else:
+        print("  tables.pdf: not built (pdflatex not found)")
+    figures = [f for f in result["files"] if f.parent.name == "figures" and f.suffix == ".png"]
+    for fig in figures:
+        print(f"  figure: {fig}")
+    if result["unplaced"]:
+        shown = "; ".join("/".join(str(v) for v in key) for key in result["unplaced"][:5])
+        more = f" (+{len(result['unplaced']) - 5} more)" if len(result["unplaced"]) > 5 else ""
+        print(f"note: {len(result['unplaced'])} result cells fit no table cell: {shown}{more}")
+    return 0
+

@@ -1,0 +1,315 @@
+"""The long-form data model of the reports, and its two sources: the paper and a run's results.
+
+Every table generator reads one long-form pandas DataFrame, one row per
+(table, method, task, demos, variant, seed), whatever the numbers came from:
+
+``table``
+    Which paper table the row belongs to, one of :data:`TABLE_IDS`
+    (``sim-results``, ``abl-results``, ``multi-task-results``, ``ablation_act_diffusion``,
+    ``auto-alpha``, ``new-appearances``, ``single-camera``). A run that feeds two tables
+    (say the default VoxAct-B run on open_drawer, which is also the "predefined alpha"
+    row of ``auto-alpha``) appears once per table.
+``method``
+    Method key: ``voxact_b``, ``act``, ``diffusion_policy``, ``voxposer``,
+    ``bimanual_peracts``, and the ablations ``voxact_b_wo_vlm``, ``voxact_b_wo_sam``,
+    ``voxact_b_wo_acting_stabilizing``, ``voxact_b_wo_arm_id``.
+``task``
+    ``open_jar``, ``open_drawer``, ``put_item_in_drawer``, ``hand_over_item``.
+``demos``
+    Number of training demonstrations (int).
+``variant``
+    ``""`` for the default setting, else one of ``fas``, ``fas_nsv`` (ACT / Diffusion Policy
+    ablation), ``alpha=0.3`` (a fixed alpha other than the predefined one), ``auto_alpha``
+    (VLM-estimated alpha), ``new_appearance``, ``single_camera``.
+``seed``
+    Training seed (int), or None for a value that is already a mean over seeds (the paper's).
+``success``
+    Test success rate in percent (0..100) of that seed. Several rows with the same key and
+    seed are averaged first.
+``n_seeds``
+    Only for pre-aggregated rows (seed None): how many seeds the value averages.
+
+The results store of the harness is a parquet file, ``RUN_DIR/results/results.parquet``, read
+by :func:`load_results`. Its columns (more are allowed and ignored):
+
+``schema_version``  int, must equal :data:`REPORT_SCHEMA_VERSION` on every row.
+``table, method, task, demos, variant, seed, success``  as above (seed an int).
+``detector``        the perception detector the cell used, e.g. ``owlvit_sam`` or a stand-in:
+                    ``sim_mask`` (any ``sim_*``) or ``ground_truth``; ``""`` for methods without
+                    one. Stand-in cells are marked in the tables.
+``n_seeds_asked``   how many seeds the sweep asked for that cell; a cell with fewer finished
+                    seeds is marked.
+``split``           optional; ``"val"`` or ``"test"``. When present only ``"test"`` rows count.
+
+Optionally ``RUN_DIR/results/checkpoints.parquet`` (:func:`load_checkpoints`) holds the
+checkpoint search: columns ``cell, policy (acting|stabilizing), checkpoint_step, success``.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import yaml
+
+REPORT_SCHEMA_VERSION = 1
+
+TABLE_IDS: tuple[str, ...] = (
+    "sim-results",
+    "abl-results",
+    "multi-task-results",
+    "ablation_act_diffusion",
+    "auto-alpha",
+    "new-appearances",
+    "single-camera",
+)
+
+KEY_COLUMNS: tuple[str, ...] = ("table", "method", "task", "demos", "variant")
+LONG_COLUMNS: tuple[str, ...] = (*KEY_COLUMNS, "seed", "success", "n_seeds", "detector", "n_seeds_asked")
+RESULTS_COLUMNS: tuple[str, ...] = (
+    "schema_version", "table", "method", "task", "demos", "variant", "seed", "success",
+    "detector", "n_seeds_asked",
+)
+CHECKPOINT_COLUMNS: tuple[str, ...] = ("cell", "policy", "checkpoint_step", "success")
+AGG_COLUMNS: tuple[str, ...] = (
+    *KEY_COLUMNS, "mean", "std", "ci_lo", "ci_hi", "n_seeds", "n_seeds_asked", "detector", "stand_in",
+)
+
+# Demonstrations of the appendix experiments: the paper's text trains them on 10 demos (the
+# setting of the main open_drawer result they are compared with); the YAML does not repeat it.
+APPENDIX_DEMOS = 10
+
+
+class ReportInputError(Exception):
+    """Input a report cannot be built from; the message is one line meant for the user."""
+
+
+def repo_root() -> Path:
+    return Path(__file__).resolve().parents[1]
+
+
+def default_paper_path(root: Path | None = None) -> Path:
+    """``<repo root>/../shared/paper/published_results.yaml``."""
+    return (root or repo_root()).parent / "shared" / "paper" / "published_results.yaml"
+
+
+def default_paper_tex_path(root: Path | None = None) -> Path:
+    return (root or repo_root()).parent / "shared" / "paper" / "voxact_b.tex"
+
+
+def read_paper_yaml(path: Path | str | None = None) -> dict[str, Any]:
+    p = Path(path) if path is not None else default_paper_path()
+    if not p.is_file():
+        raise ReportInputError(f"paper results not found: {p}")
+    with p.open() as fh:
+        data = yaml.safe_load(fh)
+    if not isinstance(data, dict):
+        raise ReportInputError(f"paper results {p} is not a mapping")
+    return data
+
+
+def _row(table: str, method: str, task: str, demos: int, variant: str, success: float | None,
+         n_seeds: int) -> dict[str, Any] | None:
+    if success is None:  # null in the YAML: not run ("-" in the paper)
+        return None
+    return {
+        "table": table, "method": method, "task": task, "demos": int(demos), "variant": variant,
+        "seed": None, "success": float(success), "n_seeds": int(n_seeds), "detector": None,
+        "n_seeds_asked": int(n_seeds),
+    }
+
+
+def _paper_rows(doc: Mapping[str, Any]) -> Iterable[dict[str, Any] | None]:
+    sim = doc["sim_results"]
+    for method, per_task in sim["rows"].items():
+        for task in sim["tasks"]:
+            for demos, value in zip(sim["demos"], per_task[task], strict=True):
+                yield _row("sim-results", method, task, demos, "", value, sim["seeds"])
+
+    abl = doc["ablations"]
+    for method, value in abl["rows"].items():
+        yield _row("abl-results", method, abl["task"], abl["demos"], "", value, abl["seeds"])
+
+    multi = doc["multi_task"]
+    for method, per_task in multi["rows"].items():
+        for task, value in per_task.items():
+            yield _row("multi-task-results", method, task, multi["demos"], "", value, multi["seeds"])
+
+    actdp = doc["act_dp_ablation"]
+    for method, per_task in actdp["rows"].items():
+        for task, values in per_task.items():
+            for variant, value in zip(actdp["variants"], values, strict=True):
+                yield _row("ablation_act_diffusion", method, task, actdp["demos"], variant, value,
+                           actdp["seeds"])
+
+    app = doc["appendix_experiments"]
+    auto = app["auto_alpha"]
+    yield _row("auto-alpha", "voxact_b", "open_drawer", APPENDIX_DEMOS, "", auto["predefined_alpha"],
+               auto["seeds"])
+    yield _row("auto-alpha", "voxact_b", "open_drawer", APPENDIX_DEMOS, "auto_alpha",
+               auto["estimated_alpha"], auto["seeds"])
+    new = app["new_appearances"]
+    for task, per_method in new.items():
+        if task == "seeds":
+            continue
+        for method, value in per_method.items():
+            yield _row("new-appearances", method, task, APPENDIX_DEMOS, "new_appearance", value,
+                       new["seeds"])
+    cam = app["single_camera"]
+    yield _row("single-camera", "voxact_b", "open_drawer", APPENDIX_DEMOS, "single_camera",
+               cam["front_only"], cam["seeds"])
+    yield _row("single-camera", "voxact_b", "open_drawer", APPENDIX_DEMOS, "",
+               cam["front_and_wrists"], cam["seeds"])
+
+
+def load_paper(path: Path | str | None = None) -> pd.DataFrame:
+    """The paper's numbers (published_results.yaml) as the long-form frame, one row per cell.
+
+    Cells the paper did not run (null) have no row. ``seed`` is None and ``n_seeds`` holds the
+    number of training seeds the paper averaged.
+    """
+    doc = read_paper_yaml(path)
+    try:
+        rows = [r for r in _paper_rows(doc) if r is not None]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ReportInputError(f"paper results are not in the expected layout: {exc!r}") from exc
+    df = pd.DataFrame(rows, columns=list(LONG_COLUMNS))
+    df["seed"] = df["seed"].astype(object)
+    return df
+
+
+def paper_hyperparameters(path: Path | str | None = None) -> dict[str, dict[str, Any]]:
+    """The ``hyperparameters`` section of the YAML: method -> {parameter: value}."""
+    doc = read_paper_yaml(path)
+    return {str(m): dict(cfg) for m, cfg in doc.get("hyperparameters", {}).items()}
+
+
+def load_results(run_dir: Path | str) -> pd.DataFrame:
+    """Read ``run_dir/results/results.parquet`` into the long-form frame (test split only).
+
+    Raises :class:`ReportInputError` (one-line message) when the folder or the file is missing,
+    unreadable, lacks a required column, has another ``schema_version``, holds no test rows,
+    or has a success outside 0..100 or a non-integer demos / seed / n_seeds_asked.
+    """
+    run = Path(run_dir)
+    if not run.is_dir():
+        raise ReportInputError(f"run folder not found: {run}")
+    path = run / "results" / "results.parquet"
+    if not path.is_file():
+        raise ReportInputError(f"no results in {run}: {path.relative_to(run)} not found")
+    try:
+        df = pd.read_parquet(path)
+    except Exception as exc:  # pyarrow raises several types; all mean "not a readable parquet"
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ReportInputError(f"cannot read {path}: {first}") from exc
+    missing = [c for c in RESULTS_COLUMNS if c not in df.columns]
+    if missing:
+        raise ReportInputError(f"{path} lacks required columns: {', '.join(missing)}")
+    versions = sorted({_version_text(v) for v in df["schema_version"].unique()})
+    if len(df) and versions != [str(REPORT_SCHEMA_VERSION)]:
+        raise ReportInputError(
+            f"{path} has schema_version {', '.join(versions)}; "
+            f"this report reads version {REPORT_SCHEMA_VERSION} only"
+        )
+    if "split" in df.columns:
+        df = df[df["split"] == "test"]
+    if df.empty:
+        raise ReportInputError(f"no test-split results in {path}")
+    success = pd.to_numeric(df["success"], errors="coerce")
+    if success.isna().any() or (success < 0).any() or (success > 100).any():
+        raise ReportInputError(f"{path}: success must be a percentage in 0..100 on every row")
+    out = df[list(RESULTS_COLUMNS[1:])].copy()
+    out["success"] = success.astype(float)
+    for column in ("demos", "seed", "n_seeds_asked"):
+        values = pd.to_numeric(out[column], errors="coerce")
+        if values.isna().any() or (values != values.round()).any():
+            raise ReportInputError(f"{path}: {column} must be an integer on every row")
+        out[column] = values.astype(int)
+    for column in ("table", "method", "task"):
+        out[column] = out[column].astype(str)
+    out["variant"] = out["variant"].fillna("").astype(str)
+    out["detector"] = out["detector"].fillna("").astype(str)
+    out["n_seeds"] = np.nan
+    return out[list(LONG_COLUMNS)].reset_index(drop=True)
+
+
+def _version_text(value: object) -> str:
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return repr(value)
+    return str(int(number)) if number.is_integer() else str(number)
+
+
+def load_checkpoints(run_dir: Path | str) -> pd.DataFrame | None:
+    """``run_dir/results/checkpoints.parquet`` if present (columns :data:`CHECKPOINT_COLUMNS`)."""
+    path = Path(run_dir) / "results" / "checkpoints.parquet"
+    if not path.is_file():
+        return None
+    try:
+        df = pd.read_parquet(path)
+    except Exception as exc:
+        raise ReportInputError(f"cannot read {path}: {str(exc).splitlines()[0]}") from exc
+    missing = [c for c in CHECKPOINT_COLUMNS if c not in df.columns]
+    if missing:
+        raise ReportInputError(f"{path} lacks required columns: {', '.join(missing)}")
+    return df
+
+
+def is_stand_in_detector(detector: object) -> bool:
+    """True for detectors that replace the paper's perception: ``sim_*`` or ``ground_truth``."""
+    if not isinstance(detector, str):
+        return False
+    return detector.startswith("sim_") or detector == "ground_truth"
+
+
+def bootstrap_ci(values: np.ndarray, *, n_boot: int = 2000, seed: int = 0,
+                 level: float = 0.95) -> tuple[float, float]:
+    """Percentile bootstrap CI of the mean over ``values`` (the per-seed success rates)."""
+    x = np.asarray(values, dtype=float)
+    if x.size == 0:
+        return math.nan, math.nan
+    if x.size == 1:
+        return float(x[0]), float(x[0])
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, x.size, size=(n_boot, x.size))].mean(axis=1)
+    tail = (1.0 - level) / 2.0 * 100.0
+    lo, hi = np.percentile(means, [tail, 100.0 - tail])
+    return float(lo), float(hi)
+
+
+def aggregate(df: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.DataFrame:
+    """One row per cell (:data:`KEY_COLUMNS`): mean, std, bootstrap 95% CI and count of seeds.
+
+    Per-seed rows are first averaged per seed. Pre-aggregated rows (seed None, the paper's)
+    pass through with their ``n_seeds`` and no spread. The bootstrap uses the same fixed
+    ``seed`` for every cell, so the result does not depend on row order.
+    """
+    records: list[dict[str, Any]] = []
+    if df.empty:
+        return pd.DataFrame(columns=list(AGG_COLUMNS))
+    for key, group in df.groupby(list(KEY_COLUMNS), sort=False, dropna=False):
+        rec: dict[str, Any] = dict(zip(KEY_COLUMNS, key, strict=True))
+        seeds = group["seed"] if "seed" in group else pd.Series([None] * len(group))
+        seeded = group[seeds.notna()]
+        detectors = sorted({d for d in group.get("detector", pd.Series(dtype=object)).dropna() if d != ""})
+        asked_col = group.get("n_seeds_asked", pd.Series(dtype=float)).dropna()
+        if len(seeded):
+            per_seed = seeded.groupby("seed")["success"].mean().to_numpy(dtype=float)
+            n = int(per_seed.size)
+            lo, hi = bootstrap_ci(per_seed, n_boot=n_boot, seed=seed)
+            rec.update(mean=float(per_seed.mean()),
+                       std=float(per_seed.std(ddof=1)) if n > 1 else math.nan,
+                       ci_lo=lo if n > 1 else math.nan, ci_hi=hi if n > 1 else math.nan, n_seeds=n)
+        else:
+            n_col = group.get("n_seeds", pd.Series(dtype=float)).dropna()
+            rec.update(mean=float(group["success"].mean()), std=math.nan, ci_lo=math.nan,
+                       ci_hi=math.nan, n_seeds=int(n_col.max()) if len(n_col) else 1)
+        rec["n_seeds_asked"] = int(asked_col.max()) if len(asked_col) else rec["n_seeds"]
+        rec["detector"] = ",".join(detectors)
+        rec["stand_in"] = any(is_stand_in_detector(d) for d in detectors)
+        records.append(rec)
+    return pd.DataFrame.from_records(records, columns=list(AGG_COLUMNS))

@@ -1,0 +1,492 @@
+"""Table layouts of the paper and their LaTeX rendering.
+
+Each numeric table is a :class:`TableSpec`: column groups (one per task, with one column per
+number of demos or per variant), rows (one per method, or per method setting), and the paper's
+styling (bold best value per column, the VoxAct-B row shaded). :func:`render_table` fills a spec
+from an aggregated frame (:func:`reports.data.aggregate`), whether it holds the paper's numbers
+or a run's, so both go through the same code. :func:`render_hparams` renders the
+hyperparameter table from a mapping method -> config.
+
+The fragments need ``booktabs``, ``colortbl``, ``xcolor`` and ``graphicx`` (and ``amssymb``
+for nothing more than the markers' math mode); see :data:`reports.build.PREAMBLE`.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import pandas as pd
+
+from .data import APPENDIX_DEMOS
+
+Spread = Literal["none", "std", "ci"]
+CellKey = tuple[str, str, str, int, str]
+
+OURS_COLOR = "lightgreen"
+OURS_COLOR_DEF = r"\providecolor{lightgreen}{rgb}{0.8, 1.0, 0.8}"  # the paper's \definecolor
+STAND_IN_MARK = r"\dagger"
+FEW_SEEDS_MARK = r"\ddagger"
+STAND_IN_NOTE = (
+    "computed with a stand-in detector (simulator masks or ground truth) instead of the "
+    "paper's OWL-ViT and Segment Anything."
+)
+FEW_SEEDS_NOTE = "fewer training seeds finished than the sweep asked for."
+
+TASK_HEADERS: dict[str, tuple[str, str]] = {
+    "open_jar": ("Open", "Jar"),
+    "open_drawer": ("Open", "Drawer"),
+    "put_item_in_drawer": ("Put Item", "in Drawer"),
+    "hand_over_item": ("Hand Over", "Item"),
+}
+TASK_NAMES: dict[str, str] = {t: " ".join(h) for t, h in TASK_HEADERS.items()}
+METHOD_LABELS: dict[str, str] = {
+    "diffusion_policy": "Diffusion Policy",
+    "act": "ACT w/Transformers",
+    "voxposer": "VoxPoser",
+    "bimanual_peracts": "Bimanual PerActs",
+    "voxact_b": "VoxAct-B (ours)",
+    "voxact_b_wo_vlm": "VoxAct-B w/o VLMs",
+    "voxact_b_wo_sam": "VoxAct-B w/o Segment Anything",
+    "voxact_b_wo_acting_stabilizing": "VoxAct-B w/o acting and stabilizing",
+    "voxact_b_wo_arm_id": "VoxAct-B w/o arm ID",
+}
+# The hyperparameter table's headers name the methods shorter ("ACT Value").
+HPARAM_METHOD_LABELS: dict[str, str] = {"act": "ACT", "diffusion_policy": "Diffusion Policy"}
+# Row order and wording of the paper's hyperparameter table; other keys follow, in given order.
+HPARAM_LABELS: dict[str, str] = {
+    "learning_rate": "learning rate",
+    "weight_decay": "weight decay (for transformer only)",
+    "encoder_layers": r"\# encoder layers",
+    "decoder_layers": r"\# decoder layers",
+    "layers": r"\# layers",
+    "feedforward_dim": "feedforward dimension",
+    "hidden_dim": "hidden dimension",
+    "embedding_dim": "embedding dimension",
+    "heads": r"\# heads",
+    "chunk_size": "chunk size",
+    "beta": "beta",
+    "dropout": "dropout",
+    "attention_dropout": "attention dropout probability",
+    "train_diffusion_steps": "train diffusion steps",
+    "test_diffusion_steps": "test diffusion steps",
+    "ema_power": "ema power",
+}
+
+_LATEX_SPECIALS = {
+    "\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+    "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
+}
+
+
+def escape_latex(text: str) -> str:
+    return "".join(_LATEX_SPECIALS.get(ch, ch) for ch in text)
+
+
+@dataclass(frozen=True)
+class Column:
+    label: str          # sub-header ("10", "FAS"); "" when the group has a single column
+    task: str
+    demos: int
+    variant: str = ""
+
+
+@dataclass(frozen=True)
+class ColumnGroup:
+    header: tuple[str, ...]   # one string per header line
+    columns: tuple[Column, ...]
+
+
+@dataclass(frozen=True)
+class RowSpec:
+    method: str
+    label: str
+    variant: str | None = None   # overrides the columns' variant (rows that are settings)
+    ours: bool = False
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    id: str                       # the paper's \label without "tab:"
+    caption: str                  # may use {demos}
+    groups: tuple[ColumnGroup, ...]
+    rows: tuple[RowSpec, ...]
+    stub_header: str = "Method"   # text above the row labels
+    bold_best: bool = True
+    shade_ours: bool = True
+    in_paper: bool = True         # False: numbers from the appendix text, not a paper table
+
+    @property
+    def columns(self) -> tuple[Column, ...]:
+        return tuple(c for g in self.groups for c in g.columns)
+
+    def cell_key(self, row: RowSpec, col: Column) -> CellKey:
+        variant = col.variant if row.variant is None else row.variant
+        return (self.id, row.method, col.task, col.demos, variant)
+
+    def cell_keys(self) -> list[CellKey]:
+        return [self.cell_key(r, c) for r in self.rows for c in self.columns]
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    spread: Spread = "none"
+    compare_paper: bool = False
+
+
+@dataclass(frozen=True)
+class RenderedTable:
+    id: str
+    tex: str
+    filled: int        # cells with a value
+    total: int         # cells in the layout
+
+
+def _row(method: str, *, ours: bool = False, variant: str | None = None, label: str | None = None) -> RowSpec:
+    return RowSpec(method=method, label=label or METHOD_LABELS[method], variant=variant, ours=ours)
+
+
+def _task_group(task: str, columns: Sequence[tuple[str, int, str]]) -> ColumnGroup:
+    return ColumnGroup(TASK_HEADERS[task], tuple(Column(lbl, task, d, v) for lbl, d, v in columns))
+
+
+_TASKS_4 = ("open_jar", "open_drawer", "put_item_in_drawer", "hand_over_item")
+_TASKS_3 = _TASKS_4[:3]
+
+TABLE_SPECS: dict[str, TableSpec] = {
+    spec.id: spec
+    for spec in (
+        TableSpec(
+            id="sim-results",
+            caption=("Performance of different methods on bimanual manipulation tasks in "
+                     "simulation, based on {demos} (task-specific) training demonstrations, "
+                     "evaluated on unseen test episodes with the best checkpoints from validation."),
+            groups=tuple(_task_group(t, [("10", 10, ""), ("100", 100, "")]) for t in _TASKS_4),
+            rows=(_row("diffusion_policy"), _row("act"), _row("voxposer"), _row("bimanual_peracts"),
+                  _row("voxact_b", ours=True)),
+        ),
+        TableSpec(
+            id="abl-results",
+            caption="Ablation experiment results in simulation ({demos} training demonstrations).",
+            groups=(_task_group("open_drawer", [("", 10, "")]),),
+            rows=(_row("voxact_b_wo_vlm"), _row("voxact_b_wo_sam"),
+                  _row("voxact_b_wo_acting_stabilizing"), _row("voxact_b_wo_arm_id"),
+                  _row("voxact_b", ours=True)),
+        ),
+        TableSpec(
+            id="multi-task-results",
+            caption=("Multi-task results of ACT and VoxAct-B trained on {demos} demonstrations "
+                     "of each task."),
+            groups=tuple(_task_group(t, [("", 10, "")]) for t in _TASKS_3),
+            rows=(_row("act"), _row("voxact_b", ours=True)),
+            stub_header="",
+            shade_ours=False,
+        ),
+        TableSpec(
+            id="ablation_act_diffusion",
+            caption=("Ablation results of ACT and Diffusion Policy trained on {demos} "
+                     "demonstrations. ``FAS'' refers to the demonstrations with fixed acting and "
+                     "stabilizing arms (i.e., right acting and left stabilizing), while "
+                     "``FAS+NSV'' refers to fixed acting and stabilizing and without size "
+                     "variation in the environment."),
+            groups=tuple(_task_group(t, [("FAS", 100, "fas"), ("FAS+NSV", 100, "fas_nsv")])
+                         for t in _TASKS_3),
+            rows=(_row("diffusion_policy"), _row("act")),
+            bold_best=False,
+            shade_ours=False,
+        ),
+        TableSpec(
+            id="auto-alpha",
+            caption=(r"Automatic selection of $\alpha$ (estimated by the VLMs from the object's "
+                     r"largest dimension) versus the predefined $\alpha$, on Open Drawer with "
+                     "{demos} demonstrations."),
+            groups=(_task_group("open_drawer", [("", APPENDIX_DEMOS, "")]),),
+            rows=(_row("voxact_b", variant="auto_alpha", label=r"VoxAct-B, estimated $\alpha$"),
+                  _row("voxact_b", variant="", ours=True, label=r"VoxAct-B, predefined $\alpha$ (ours)")),
+            stub_header="Setting",
+            in_paper=False,
+        ),
+        TableSpec(
+            id="new-appearances",
+            caption=("Jars and drawers of different appearances: trained on {demos} "
+                     "demonstrations with several jars (drawer textures), evaluated on them."),
+            groups=tuple(_task_group(t, [("", APPENDIX_DEMOS, "new_appearance")])
+                         for t in ("open_jar", "open_drawer")),
+            rows=(_row("act"), _row("voxact_b", ours=True)),
+            in_paper=False,
+        ),
+        TableSpec(
+            id="single-camera",
+            caption=("Single (front) camera versus the front and wrist cameras, on Open Drawer "
+                     "with {demos} demonstrations."),
+            groups=(_task_group("open_drawer", [("", APPENDIX_DEMOS, "")]),),
+            rows=(_row("voxact_b", variant="single_camera", label="VoxAct-B, front camera only"),
+                  _row("voxact_b", variant="", ours=True,
+                       label="VoxAct-B, front and wrist cameras (ours)")),
+            stub_header="Setting",
+            in_paper=False,
+        ),
+    )
+}
+HPARAM_TABLE_ID = "hparam_combined"
+HPARAM_CAPTION = ("Combined hyperparameters of ACT and Diffusion Policy. A dash (``-'') indicates "
+                  "the absence of a hyperparameter for a given method.")
+
+
+def _index(agg: pd.DataFrame | None) -> dict[CellKey, pd.Series]:
+    if agg is None or agg.empty:
+        return {}
+    return {
+        (str(r["table"]), str(r["method"]), str(r["task"]), int(r["demos"]), str(r["variant"])): r
+        for _, r in agg.iterrows()
+    }
+
+
+def _fmt(value: float) -> str:
+    return f"{value:.1f}"
+
+
+def _signed(value: float) -> str:
+    return f"${value:+.1f}$"
+
+
+def _spread_text(rec: pd.Series, spread: Spread) -> str:
+    if spread == "std" and math.isfinite(rec["std"]):
+        return rf" $\pm$ {_fmt(rec['std'])}"
+    if spread == "ci" and math.isfinite(rec["ci_lo"]) and math.isfinite(rec["ci_hi"]):
+        return rf" $\pm$ {_fmt((rec['ci_hi'] - rec['ci_lo']) / 2.0)}"
+    return ""
+
+
+def _marks(rec: pd.Series) -> list[str]:
+    marks = []
+    if bool(rec["stand_in"]):
+        marks.append(STAND_IN_MARK)
+    if int(rec["n_seeds"]) < int(rec["n_seeds_asked"]):
+        marks.append(FEW_SEEDS_MARK)
+    return marks
+
+
+def _cell_text(rec: pd.Series | None, paper: pd.Series | None, *, bold: bool,
+               options: RenderOptions) -> tuple[str, list[str]]:
+    marks: list[str] = []
+    if rec is None:
+        text = "-"
+    else:
+        number = _fmt(rec["mean"])
+        text = (rf"\textbf{{{number}}}" if bold else number) + _spread_text(rec, options.spread)
+        marks = _marks(rec)
+        if marks:
+            text += "$^{" + ",".join(marks) + "}$"
+    if options.compare_paper:
+        if paper is None:
+            text += r" {\scriptsize(-)}"
+        elif rec is None:
+            text += rf" {{\scriptsize({_fmt(paper['mean'])})}}"
+        else:
+            diff = round(rec["mean"], 1) - round(paper["mean"], 1)
+            text += rf" {{\scriptsize({_fmt(paper['mean'])}, {_signed(diff)})}}"
+    return text, marks
+
+
+def _count_text(values: Sequence[int]) -> str:
+    uniq = sorted(set(values))
+    if not uniq:
+        return ""
+    return str(uniq[0]) if len(uniq) == 1 else f"{uniq[0]}--{uniq[-1]}"
+
+
+def _header_lines(spec: TableSpec) -> list[str]:
+    n_lines = max(len(g.header) for g in spec.groups)
+    has_sub = any(c.label for c in spec.columns)
+    lines: list[str] = []
+    for i in range(n_lines):
+        stub = spec.stub_header if (i == n_lines - 1 and not has_sub) else ""
+        cells = [stub]
+        for g in spec.groups:
+            text = g.header[i] if i < len(g.header) else ""
+            cells.append(rf"\multicolumn{{{len(g.columns)}}}{{c}}{{{text}}}")
+        lines.append(" & ".join(cells) + r" \\")
+    if has_sub:
+        rules, start = [], 2
+        for g in spec.groups:
+            end = start + len(g.columns) - 1
+            rules.append(rf"\cmidrule(lr){{{start}-{end}}}")
+            start = end + 1
+        lines.append(" ".join(rules))
+        lines.append(" & ".join([spec.stub_header, *(c.label for c in spec.columns)]) + r" \\")
+    return lines
+
+
+def _wrap_table(table_id: str, tabular: list[str], notes: list[str], caption: str) -> str:
+    out = [
+        f"% table {table_id}: generated by the reports package (python -m harness report)",
+        OURS_COLOR_DEF,
+        r"\begin{table}[!htbp]",
+        r"  \setlength\tabcolsep{5.0pt}",
+        r"  \centering",
+        r"  \footnotesize",
+        r"  \resizebox{\ifdim\width>\linewidth\linewidth\else\width\fi}{!}{%",
+        *("  " + line for line in tabular),
+        r"  }",
+    ]
+    if notes:
+        out.append(r"  \par\smallskip{\scriptsize")
+        out.extend(f"  {n}\\par" for n in notes)
+        out.append("  }")
+    out += [
+        rf"  \caption{{{caption}}}",
+        rf"  \label{{tab:{table_id}}}",
+        r"\end{table}",
+        "",
+    ]
+    return "\n".join(out)
+
+
+def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame | None = None,
+                 options: RenderOptions = RenderOptions(), published: bool = False) -> RenderedTable:
+    """The LaTeX fragment (a ``table`` environment) of ``spec`` filled from ``agg``.
+
+    ``agg`` is :func:`reports.data.aggregate`'s frame; ``paper_agg`` the same for the paper,
+    needed for ``options.compare_paper``. ``published`` says the numbers are the paper's.
+    """
+    cells = _index(agg)
+    paper_cells = _index(paper_agg)
+    if options.compare_paper and paper_agg is None:
+        raise ValueError("compare_paper needs the paper's numbers (paper_agg)")
+    columns = spec.columns
+
+    best: dict[int, float] = {}
+    if spec.bold_best:
+        for j, col in enumerate(columns):
+            vals = [round(float(cells[k]["mean"]), 1) for r in spec.rows
+                    if (k := spec.cell_key(r, col)) in cells]
+            if vals:
+                best[j] = max(vals)
+
+    body: list[str] = []
+    used_marks: set[str] = set()
+    filled = 0
+    seeds_asked: list[int] = []
+    for row in spec.rows:
+        texts = []
+        for j, col in enumerate(columns):
+            key = spec.cell_key(row, col)
+            rec = cells.get(key)
+            bold = rec is not None and j in best and round(float(rec["mean"]), 1) == best[j]
+            text, marks = _cell_text(rec, paper_cells.get(key), bold=bold, options=options)
+            texts.append(text)
+            used_marks.update(marks)
+            if rec is not None:
+                filled += 1
+                seeds_asked.append(int(rec["n_seeds_asked"]))
+        prefix = rf"\rowcolor{{{OURS_COLOR}}} " if (row.ours and spec.shade_ours) else ""
+        body.append(prefix + " & ".join([row.label, *texts]) + r" \\")
+
+    tabular = [
+        r"\begin{tabular}{l" + "c" * len(columns) + "}",
+        r"\toprule",
+        *_header_lines(spec),
+        r"\midrule",
+        *body,
+        r"\bottomrule",
+        r"\end{tabular}",
+    ]
+    notes = []
+    if STAND_IN_MARK in used_marks:
+        notes.append(f"$^{{{STAND_IN_MARK}}}$ {STAND_IN_NOTE}")
+    if FEW_SEEDS_MARK in used_marks:
+        notes.append(f"$^{{{FEW_SEEDS_MARK}}}$ {FEW_SEEDS_NOTE}")
+
+    demos = sorted({c.demos for c in columns})
+    caption = spec.caption.replace("{demos}", " or ".join(str(d) for d in demos))
+    caption += " " + _caption_tail(spec, seeds_asked, options, published, filled < len(body) * len(columns))
+    return RenderedTable(spec.id, _wrap_table(spec.id, tabular, notes, caption), filled,
+                         len(spec.rows) * len(columns))
+
+
+def _caption_tail(spec: TableSpec, seeds: Sequence[int], options: RenderOptions, published: bool,
+                  any_dash: bool) -> str:
+    parts = ["Test success rate (\\%)"]
+    count = _count_text(seeds)
+    if count:
+        parts[0] += f", mean over {count} training seed{'s' if count != '1' else ''}"
+    if options.spread == "std":
+        parts[0] += r" $\pm$ standard deviation over seeds"
+    elif options.spread == "ci":
+        parts[0] += r" $\pm$ half-width of the bootstrap 95\% confidence interval over seeds"
+    parts[0] += "."
+    if published:
+        parts.append("Numbers as published" + ("." if spec.in_paper else
+                                               " in the paper's appendix text (no table there)."))
+    else:
+        parts.append("Numbers reproduced by this benchmark.")
+    if options.compare_paper:
+        parts.append("In parentheses: the paper's value and the difference (reproduced $-$ paper).")
+    if any_dash:
+        parts.append("A dash (``-'') marks a cell not run.")
+    return " ".join(parts)
+
+
+def format_hparam(value: Any) -> str:
+    """Hyperparameter values as the paper writes them: 3e-5, 1e-4, 3200, 0.75."""
+    if value is None:
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        value = float(value)
+        if value != 0 and (abs(value) < 1e-2 or abs(value) >= 1e5):
+            mantissa, exponent = f"{value:e}".split("e")
+            mantissa = mantissa.rstrip("0").rstrip(".")
+            return f"{mantissa}e{int(exponent)}"
+        return f"{value:g}"
+    if isinstance(value, (list, tuple)):
+        return ", ".join(format_hparam(v) for v in value)
+    return escape_latex(str(value))
+
+
+def render_hparams(hparams: Mapping[str, Mapping[str, Any]], *,
+                   caption: str = HPARAM_CAPTION) -> RenderedTable:
+    """The ``hparam_combined`` table from method -> {parameter: value}, in the mapping's order.
+
+    Rows follow the paper's order (:data:`HPARAM_LABELS`), then parameters it does not list;
+    a dash where a method has no such parameter.
+    """
+    methods = list(hparams)
+    if not methods:
+        raise ValueError("no methods to tabulate hyperparameters for")
+    keys = [k for k in HPARAM_LABELS if any(k in hparams[m] for m in methods)]
+    for m in methods:
+        keys.extend(k for k in hparams[m] if k not in keys)
+    header = ["Hyperparameter", *(f"{HPARAM_METHOD_LABELS.get(m, escape_latex(m))} Value" for m in methods)]
+    body = []
+    for k in keys:
+        label = HPARAM_LABELS.get(k, escape_latex(k.replace("_", " ")))
+        body.append(" & ".join([label, *(format_hparam(hparams[m].get(k)) for m in methods)]) + r" \\")
+    tabular = [
+        r"\begin{tabular}{l" + "c" * len(methods) + "}",
+        r"\toprule",
+        " & ".join(header) + r" \\",
+        r"\midrule",
+        *body,
+        r"\bottomrule",
+        r"\end{tabular}",
+    ]
+    return RenderedTable(HPARAM_TABLE_ID, _wrap_table(HPARAM_TABLE_ID, tabular, [], caption),
+                         len(keys) * len(methods), len(keys) * len(methods))
+
+
+def layout_keys() -> set[CellKey]:
+    """Every cell of every numeric table."""
+    return {k for spec in TABLE_SPECS.values() for k in spec.cell_keys()}
+
+
+def unplaced_cells(agg: pd.DataFrame) -> list[CellKey]:
+    """Aggregated cells no table layout has a place for (misnamed method, variant, ...)."""
+    known = layout_keys()
+    return [key for key in _index(agg) if key not in known]

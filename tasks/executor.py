@@ -1,0 +1,154 @@
+"""One executor turns either kind of action into motion for both arms.
+
+- ``PoseAction`` (keyframe methods and the scripted experts): a gripper pose target, solved with IK.
+  ``collide=False``: a straight Cartesian line (position lerp, rotation slerp) at a bounded speed,
+  IK at every control step seeded by the previous solution. ``collide=True``: RRT-Connect in joint
+  space to the IK goal, avoiding the table, the objects and the other arm. After the motion the
+  gripper takes the action's open state (PerAct's order: move, then actuate).
+- ``JointAction`` (ACT, Diffusion Policy): joint position targets and a gripper command for one
+  control step.
+Both arms move concurrently; a keyframe step ends when both arms have arrived.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from tasks.planner import rrt_connect
+from tasks.robot import ARM_JOINTS, FINGER_LINKS, GRASP_LINK, HAND_LINK, LOWER, UPPER
+from tasks.scene import CONTROL_HZ, BimanualScene
+from tasks.types import ARMS, JointAction, PoseAction
+
+LINEAR_SPEED = 0.30      # m/s along Cartesian lines
+ANGULAR_SPEED = 1.2      # rad/s
+JOINT_SPEED = 1.2        # rad/s along planned joint paths
+GRIPPER_STEPS = 6        # control steps to open or close the gripper
+SETTLE_STEPS = 2         # control steps holding the final target after a motion
+
+
+@dataclass
+class MotionReport:
+    steps: int
+    ik_error: dict      # arm -> final (position error m, rotation error rad) of the plan
+    planned: dict       # arm -> "line" | "rrt" | "direct" | "failed" | "hold"
+
+
+class Executor:
+    def __init__(self, scene: BimanualScene, seed: int = 0):
+        self.scene = scene
+        self.rng = np.random.default_rng(seed)
+        self.ignore_bodies: set[int] = set()   # bodies the planner may touch (e.g. the grasped object)
+
+    # ----------------------------------------------------------------------------- planning
+    def line(self, arm: str, action: PoseAction) -> tuple[list[np.ndarray], tuple[float, float]]:
+        s = self.scene
+        p0, q0 = s.grasp_pose(arm)
+        p1, q1 = np.asarray(action.position, float), np.asarray(action.quaternion, float)
+        q1 = q1 / np.linalg.norm(q1)
+        rots = Rotation.from_quat(np.stack([q0, q1]))
+        ang = float((rots[0].inv() * rots[1]).magnitude())
+        n = int(np.ceil(max(np.linalg.norm(p1 - p0) / (LINEAR_SPEED / CONTROL_HZ), ang / (ANGULAR_SPEED / CONTROL_HZ), 1)))
+        slerp = Slerp([0.0, 1.0], rots)
+        q = s.arm_q(arm)
+        traj, err = [], (0.0, 0.0)
+        for t in np.linspace(0.0, 1.0, n + 1)[1:]:
+            pos = p0 + (p1 - p0) * t
+            quat = slerp([t]).as_quat()[0]
+            q, ep, er = s.arms[arm].kin.ik(pos, quat, q)
+            traj.append(q)
+            err = (ep, er)
+        return traj, err
+
+    def _collision_free_fn(self, arm: str):
+        s = self.scene
+        body = s.arms[arm].body
+        others = [b for b in self._bodies() if b != body and b not in self.ignore_bodies]
+        held = s.holding(arm)
+
+        def free(q) -> bool:
+            s.sim.reset_joints(body, ARM_JOINTS, q)
+            s.sim.collision_detection()
+            for o in others:
+                if held is not None and o == held[0]:
+                    continue
+                if any(c[3] > 0 for c in s.sim.closest(body, o, 0.005)):   # the base may touch the table
+                    return False
+            return True
+        return free
+
+    def _bodies(self) -> list[int]:
+        import pybullet as pb
+        c = self.scene.sim.client
+        return [pb.getBodyUniqueId(i, physicsClientId=c) for i in range(pb.getNumBodies(physicsClientId=c))]
+
+    def plan(self, arm: str, action: PoseAction) -> tuple[list[np.ndarray], tuple[float, float], str]:
+        s = self.scene
+        if not action.collide:
+            traj, err = self.line(arm, action)
+            return traj, err, "line"
+        q_start = s.arm_q(arm)
+        q_goal, ep, er = s.arms[arm].kin.ik(action.position, action.quaternion, q_start)
+        state = s.sim.save_state()
+        try:
+            path = rrt_connect(q_start, q_goal, self._collision_free_fn(arm), self.rng)
+        finally:
+            s.sim.restore_state(state)
+            s.sim.remove_state(state)
+        how = "rrt"
+        if path is None:        # no collision-free path: fall back to the straight line
+            traj, err = self.line(arm, action)
+            return traj, err, "failed"
+        if len(path) == 2:
+            how = "direct"
+        traj = []
+        for a, b in zip(path[:-1], path[1:]):
+            n = int(np.ceil(np.max(np.abs(b - a)) / (JOINT_SPEED / CONTROL_HZ)))
+            traj += [a + (b - a) * t for t in np.linspace(0, 1, max(n, 1) + 1)[1:]]
+        return traj, (ep, er), how
+
+    # ----------------------------------------------------------------------------- execution
+    def execute_keyframe(self, actions: dict[str, PoseAction | None], on_step=None,
+                         max_steps: int = 400) -> MotionReport:
+        """Move each arm that has an action to its pose (both at once), then set its gripper.
+        ``on_step(scene, targets)`` is called after every control step (recording)."""
+        s = self.scene
+        trajs, errs, how = {}, {}, {}
+        for arm in ARMS:
+            a = actions.get(arm)
+            if a is None:
+                trajs[arm], how[arm] = [], "hold"
+                continue
+            trajs[arm], errs[arm], how[arm] = self.plan(arm, a)
+        n = min(max([len(t) for t in trajs.values()] + [0]), max_steps)
+        steps = 0
+        for i in range(n):
+            targets = {arm: trajs[arm][min(i, len(trajs[arm]) - 1)] for arm in ARMS if trajs[arm]}
+            s.step_control(targets)
+            steps += 1
+            if on_step:
+                on_step(s, targets)
+        for _ in range(SETTLE_STEPS):
+            s.step_control()
+            steps += 1
+            if on_step:
+                on_step(s, {})
+        changed = {arm: float(a.gripper_open) for arm, a in actions.items()
+                   if a is not None and (float(a.gripper_open) >= 0.5) != (s.arms[arm].gripper_cmd >= 0.5)}
+        if changed:
+            for k in range(GRIPPER_STEPS):
+                s.step_control(gripper=changed if k == 0 else None)
+                steps += 1
+                if on_step:
+                    on_step(s, {})
+        return MotionReport(steps=steps, ik_error=errs, planned=how)
+
+    def execute_joint(self, actions: dict[str, JointAction]) -> None:
+        """One control step of joint position targets (both arms act every step)."""
+        q = {arm: np.clip(np.asarray(a.joint_positions, float), LOWER, UPPER) for arm, a in actions.items()}
+        g = {arm: float(a.gripper_open) for arm, a in actions.items()}
+        self.scene.step_control(q, g)
+
+
+__all__ = ["Executor", "MotionReport", "GRASP_LINK", "HAND_LINK", "FINGER_LINKS"]

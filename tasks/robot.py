@@ -1,0 +1,96 @@
+"""One Franka Panda arm: joint indices, gripper, and kinematics (IK / FK) on a shadow client.
+
+The grasp frame is pybullet_data's ``panda_grasptarget`` link: 0.105 m in front of the hand, between
+the fingertips; its z axis points out of the gripper, its y axis is the fingers' closing direction.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+
+from tasks.assets import panda_urdf
+
+ARM_JOINTS = list(range(7))
+FINGER_JOINTS = [9, 10]
+HAND_LINK = 8
+GRASP_LINK = 11
+FINGER_LINKS = (9, 10)
+LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+FORCES = [87.0] * 4 + [12.0] * 3
+FINGER_OPEN = 0.04
+HOME = np.array([0.0, -0.6, 0.0, -2.3, 0.0, 1.75, 0.785])
+
+
+def quat_angle(q1, q2) -> float:
+    d = abs(float(np.dot(q1, q2)))
+    return 2.0 * float(np.arccos(min(1.0, d)))
+
+
+class Kinematics:
+    """IK and FK for one arm at a fixed base pose, on its own PyBullet DIRECT client so that
+    solving never disturbs the simulation."""
+
+    def __init__(self, base_position, base_orientation):
+        self.client = pb.connect(pb.DIRECT)
+        self.robot = pb.loadURDF(panda_urdf(), list(base_position), list(base_orientation), useFixedBase=True,
+                                 physicsClientId=self.client)
+        self.base = np.asarray(base_position, dtype=np.float64)
+        self.ll = list(LOWER) + [0.0, 0.0]
+        self.ul = list(UPPER) + [FINGER_OPEN, FINGER_OPEN]
+        self.jr = [u - l for u, l in zip(self.ul, self.ll)]
+
+    def close(self) -> None:
+        if self.client is not None and pb.isConnected(self.client):
+            pb.disconnect(self.client)
+        self.client = None
+
+    def _set(self, q) -> None:
+        for j, v in zip(ARM_JOINTS, q):
+            pb.resetJointState(self.robot, j, float(v), physicsClientId=self.client)
+
+    def fk(self, q) -> tuple[np.ndarray, np.ndarray]:
+        self._set(q)
+        s = pb.getLinkState(self.robot, GRASP_LINK, computeForwardKinematics=True, physicsClientId=self.client)
+        return np.asarray(s[4]), np.asarray(s[5])
+
+    def ik(self, position, quaternion, seed, rest=None, tries: int = 6, tol_pos: float = 2e-3,
+           tol_rot: float = 2e-2, restart: bool = True) -> tuple[np.ndarray, float, float]:
+        """Like ``ik_from``; when the seeded solve misses, retries from HOME turned towards the target."""
+        best = self.ik_from(position, quaternion, seed, rest, tries, tol_pos, tol_rot)
+        if restart and not (best[1] < tol_pos and best[2] < tol_rot):
+            d = np.asarray(position, float)[:2] - self.base[:2]
+            for dq6, dq7 in ((0.0, 0.0), (-0.8, 0.0), (0.0, 1.5), (0.0, -1.5), (-0.8, 1.5), (-0.8, -1.5)):
+                seed2 = HOME.copy()
+                seed2[0] = float(np.clip(np.arctan2(d[1], d[0]), LOWER[0], UPPER[0]))
+                seed2[5] += dq6
+                seed2[6] += dq7
+                alt = self.ik_from(position, quaternion, seed2, None, tries, tol_pos, tol_rot)
+                if alt[1] + 0.1 * alt[2] < best[1] + 0.1 * best[2]:
+                    best = alt
+                if best[1] < tol_pos and best[2] < tol_rot:
+                    break
+        return best
+
+    def ik_from(self, position, quaternion, seed, rest=None, tries: int = 6, tol_pos: float = 2e-3,
+                tol_rot: float = 2e-2) -> tuple[np.ndarray, float, float]:
+        """Solve for joint positions reaching the grasp-frame pose; returns (q, pos_err, rot_err).
+        Iterates PyBullet's damped-least-squares solver from ``seed``, with a null-space pull
+        towards ``rest`` (the seed by default) so consecutive solutions stay continuous."""
+        rest = list(seed if rest is None else rest) + [0.02, 0.02]
+        q = np.asarray(seed, dtype=np.float64)
+        best = (q, np.inf, np.inf)
+        for _ in range(tries):
+            self._set(q)
+            sol = pb.calculateInverseKinematics(
+                self.robot, GRASP_LINK, list(position), list(quaternion), lowerLimits=self.ll, upperLimits=self.ul,
+                jointRanges=self.jr, restPoses=rest, maxNumIterations=100, residualThreshold=1e-5,
+                physicsClientId=self.client)
+            q = np.clip(np.asarray(sol[:7]), LOWER, UPPER)
+            p, r = self.fk(q)
+            ep, er = float(np.linalg.norm(p - np.asarray(position))), quat_angle(r, quaternion)
+            if ep + 0.1 * er < best[1] + 0.1 * best[2]:
+                best = (q, ep, er)
+            if ep < tol_pos and er < tol_rot:
+                break
+        return best

@@ -1,0 +1,244 @@
+"""The bimanual tabletop: a table, two Franka Pandas, three cameras, and RLBench-style grasping.
+
+Layout (world frame, metres, z up; the table top is z = 0):
+- The arms stand side by side behind the workspace, facing +x: the LEFT arm's base at
+  (-0.5, +0.32, 0) and the RIGHT arm's base at (-0.5, -0.32, 0) (left/right as seen by the robots).
+- The task workspace is centred at WORKSPACE_CENTRE = (-0.02, 0, 0).
+- ``front`` camera: high behind the robots, between them, at (-0.95, 0, 1.15), looking over the
+  arms at the workspace (it sees the cabinet's front with its handles).
+  ``left_wrist`` / ``right_wrist``: on each hand, looking along the gripper between the fingers.
+- The full voxel scene cube for perception is 2 m a side centred at SCENE_CENTRE.
+
+Control: CONTROL_HZ = 20 control steps per second over 240 Hz physics (12 physics steps each).
+Each arm tracks joint position targets with PyBullet's position motors (physical).
+
+What is physical and what is attached: arms, fingers, drawers (prismatic joints with friction),
+the jar, lid and blocks are simulated rigid bodies. A grasp is RLBench's: when a gripper closes
+and BOTH fingers touch a graspable body (or drawer handle link), that body is attached to the
+hand with a fixed constraint; opening the gripper removes the constraint. The jar's lid is held
+to the jar by a screw constraint (see ``tasks.open_jar``). The cabinet's carcass is fixed to the
+table.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as pb
+
+from tasks.assets import panda_urdf, table_urdf
+from tasks.robot import (ARM_JOINTS, FINGER_JOINTS, FINGER_LINKS, FINGER_OPEN, FORCES, GRASP_LINK, HAND_LINK, HOME,
+                         Kinematics)
+from tasks.sim import make_sim
+from tasks.types import ARMS, ArmObs, CameraObs, Observation
+
+TABLE_Z = 0.0
+CONTROL_HZ = 20
+BASES = {"left": (-0.5, 0.32, 0.0), "right": (-0.5, -0.32, 0.0)}
+BASE_ORIENTATION = (0.0, 0.0, 0.0, 1.0)
+WORKSPACE_CENTRE = np.array([-0.02, 0.0, 0.0])
+SCENE_CENTRE = np.array([0.0, 0.0, 0.75])   # centre of the 2 m perception cube (z from -0.25 to 1.75)
+SCENE_SIZE = 2.0
+CAMERA_NAMES = ("front", "left_wrist", "right_wrist")
+FRONT_EYE = np.array([-0.95, 0.0, 1.15])
+FRONT_TARGET = np.array([0.25, 0.0, 0.0])
+FRONT_FOV = 50.0
+WRIST_FOV = 75.0
+NEAR, FAR = 0.02, 3.5
+
+
+def intrinsics(width: int, height: int, fov_deg: float) -> np.ndarray:
+    """K for PyBullet's symmetric perspective projection with vertical field of view ``fov_deg``.
+    Pixel centres are at integer coordinates: column j has u = j, row i has v = i."""
+    f = (height / 2.0) / np.tan(np.deg2rad(fov_deg) / 2.0)
+    return np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+
+
+def look_at(eye, target, up) -> tuple[np.ndarray, np.ndarray]:
+    """(OpenGL view matrix 4x4, camera-to-world extrinsics 4x4 in OpenCV axes)."""
+    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
+    fwd = target - eye
+    fwd /= np.linalg.norm(fwd)
+    x = np.cross(fwd, up)
+    x /= np.linalg.norm(x)
+    y_gl = np.cross(x, fwd)
+    ext = np.eye(4)
+    ext[:3, 0], ext[:3, 1], ext[:3, 2], ext[:3, 3] = x, -y_gl, fwd, eye
+    view = np.eye(4)
+    view[0, :3], view[1, :3], view[2, :3] = x, y_gl, -fwd
+    view[:3, 3] = -view[:3, :3] @ eye
+    return view, ext
+
+
+def projection(fov_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
+    return np.asarray(pb.computeProjectionMatrixFOV(fov_deg, aspect, near, far)).reshape(4, 4).T
+
+
+@dataclass
+class Grasp:
+    body: int
+    link: int
+    constraint: int
+
+
+@dataclass
+class ArmState:
+    body: int
+    kin: Kinematics
+    gripper_cmd: float = 1.0          # 1 open, 0 closed (the commanded state)
+    finger_target: float = FINGER_OPEN
+    grasp: Grasp | None = None
+    target_q: np.ndarray = field(default_factory=lambda: HOME.copy())
+
+
+class BimanualScene:
+    """Owns the simulator, the table, both arms and the cameras. Tasks add their objects."""
+
+    def __init__(self, cameras=CAMERA_NAMES, image_size: int = 128, detailed_visuals: bool = False,
+                 backend: str = "pybullet"):
+        for c in cameras:
+            if c not in CAMERA_NAMES:
+                raise ValueError(f"unknown camera {c!r}; known: {', '.join(CAMERA_NAMES)}")
+        self.camera_names = tuple(cameras)
+        self.image_size = int(image_size)
+        self.sim = make_sim(backend)
+        self.substeps = self.sim.physics_hz // CONTROL_HZ
+        self.table = self.sim.load_urdf(table_urdf(), (0.0, 0.0, 0.0), fixed=True)
+        self.sim.set_dynamics(self.table, -1, lateralFriction=0.8)
+        self.arms: dict[str, ArmState] = {}
+        for arm in ARMS:
+            body = self.sim.load_urdf(panda_urdf(detailed_visuals), BASES[arm], BASE_ORIENTATION, fixed=True)
+            self.sim.reset_joints(body, ARM_JOINTS, HOME)
+            self.sim.reset_joints(body, FINGER_JOINTS, [FINGER_OPEN, FINGER_OPEN])
+            for link in FINGER_LINKS:
+                self.sim.set_dynamics(body, link, lateralFriction=1.5)
+            self.arms[arm] = ArmState(body=body, kin=Kinematics(BASES[arm], BASE_ORIENTATION))
+        self.graspable: set[tuple[int, int]] = set()   # (body, link) pairs a gripper may attach
+        self.substep_hooks: list = []
+        self.timestep = 0
+        self._front_view, self._front_ext = look_at(FRONT_EYE, FRONT_TARGET, (0, 0, 1))
+        s = self.image_size
+        self._proj = {c: projection(FRONT_FOV if c == "front" else WRIST_FOV, 1.0, NEAR, FAR) for c in CAMERA_NAMES}
+        self._K = {c: intrinsics(s, s, FRONT_FOV if c == "front" else WRIST_FOV) for c in CAMERA_NAMES}
+
+    def close(self) -> None:
+        for a in self.arms.values():
+            a.kin.close()
+        self.sim.close()
+
+    # ----------------------------------------------------------------------------- state
+    def arm_q(self, arm: str) -> np.ndarray:
+        return self.sim.joint_states(self.arms[arm].body, ARM_JOINTS)[0]
+
+    def grasp_pose(self, arm: str) -> tuple[np.ndarray, np.ndarray]:
+        return self.sim.get_pose(self.arms[arm].body, GRASP_LINK)
+
+    def finger_positions(self, arm: str) -> np.ndarray:
+        return self.sim.joint_states(self.arms[arm].body, FINGER_JOINTS)[0]
+
+    def finger_contacts(self, arm: str, body: int, link: int | None = None) -> tuple[bool, bool]:
+        a = self.arms[arm]
+        out = []
+        for fl in FINGER_LINKS:
+            cps = [c for c in self.sim.contacts(a.body, body, link_a=fl) if c[8] < 0.0005]
+            if link is not None:
+                cps = [c for c in cps if c[4] == link]
+            out.append(len(cps) > 0)
+        return out[0], out[1]
+
+    def touching(self, arm: str, body: int, link: int | None = None) -> list:
+        """Contacts between any link of the arm's hand (hand, fingers) and ``body``."""
+        a = self.arms[arm]
+        cps = []
+        for hl in (HAND_LINK, *FINGER_LINKS, 7):
+            cps += self.sim.contacts(a.body, body, link_a=hl)
+        if link is not None:
+            cps = [c for c in cps if c[4] == link]
+        return cps
+
+    def holding(self, arm: str) -> tuple[int, int] | None:
+        g = self.arms[arm].grasp
+        return None if g is None else (g.body, g.link)
+
+    def gripper_opening(self, arm: str) -> float:
+        """Fraction of fully open (0 closed, 1 open) from the two finger joints."""
+        return float(np.sum(self.finger_positions(arm)) / (2 * FINGER_OPEN))
+
+    # ----------------------------------------------------------------------------- control
+    def set_gripper(self, arm: str, open_: float) -> None:
+        a = self.arms[arm]
+        if open_ >= 0.5 and a.gripper_cmd < 0.5:
+            self.release(arm)
+        a.gripper_cmd = 1.0 if open_ >= 0.5 else 0.0
+        a.finger_target = FINGER_OPEN * a.gripper_cmd
+
+    def release(self, arm: str) -> None:
+        a = self.arms[arm]
+        if a.grasp is not None:
+            self.sim.detach(a.grasp.constraint)
+            a.grasp = None
+
+    def _try_grasp(self, arm: str) -> None:
+        a = self.arms[arm]
+        if a.gripper_cmd >= 0.5 or a.grasp is not None:
+            return
+        for body, link in self.graspable:
+            l, r = self.finger_contacts(arm, body, link)
+            if l and r:
+                cid = self.sim.attach(a.body, GRASP_LINK, body, link, max_force=800.0)
+                a.grasp = Grasp(body, link, cid)
+                # hold the fingers where they are (on the object's surface)
+                a.finger_target = float(np.mean(self.finger_positions(arm)))
+                return
+
+    def step_control(self, joint_targets: dict[str, np.ndarray] | None = None,
+                     gripper: dict[str, float] | None = None) -> None:
+        """One control step (1 / CONTROL_HZ s): set joint targets and gripper commands, then run
+        the physics substeps, grasp detection and the task's substep hooks."""
+        for arm in ARMS:
+            a = self.arms[arm]
+            if joint_targets and arm in joint_targets and joint_targets[arm] is not None:
+                a.target_q = np.asarray(joint_targets[arm], dtype=np.float64)
+            if gripper and arm in gripper and gripper[arm] is not None:
+                self.set_gripper(arm, gripper[arm])
+            self.sim.position_control(a.body, ARM_JOINTS, a.target_q, FORCES, gains=[0.3] * 7)
+            self.sim.position_control(a.body, FINGER_JOINTS, [a.finger_target] * 2, [40.0, 40.0])
+        for _ in range(self.substeps):
+            self.sim.step(1)
+            for hook in self.substep_hooks:
+                hook()
+        for arm in ARMS:
+            self._try_grasp(arm)
+        self.timestep += 1
+
+    # ----------------------------------------------------------------------------- cameras
+    def camera_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        if name == "front":
+            return self._front_view, self._front_ext
+        arm = name.split("_")[0]
+        p, q = self.sim.get_pose(self.arms[arm].body, HAND_LINK)
+        R = np.asarray(pb.getMatrixFromQuaternion(q.tolist())).reshape(3, 3)
+        eye = p + R @ np.array([0.06, 0.0, 0.02])
+        target = p + R @ np.array([0.0, 0.0, 0.16])
+        return look_at(eye, target, -R[:, 0])
+
+    def render(self, name: str) -> CameraObs:
+        view, ext = self.camera_pose(name)
+        s = self.image_size
+        r = self.sim.render(s, s, view, self._proj[name], NEAR, FAR)
+        depth = np.where(r.depth >= FAR * 0.999, 0.0, r.depth).astype(np.float32)
+        return CameraObs(rgb=r.rgb, depth=depth, seg=r.seg, intrinsics=self._K[name].copy(), extrinsics=ext)
+
+    def arm_obs(self, arm: str) -> ArmObs:
+        a = self.arms[arm]
+        q, dq = self.sim.joint_states(a.body, ARM_JOINTS)
+        p, quat = self.grasp_pose(arm)
+        return ArmObs(joint_positions=q, joint_velocities=dq, gripper_open=float(a.gripper_cmd),
+                      gripper_pose=np.concatenate([p, quat]), finger_positions=self.finger_positions(arm))
+
+    def observe(self, object_position, object_ids, goal: str = "", acting_arm: str = "left",
+                cameras=None) -> Observation:
+        names = self.camera_names if cameras is None else cameras
+        return Observation(cameras={c: self.render(c) for c in names}, arms={a: self.arm_obs(a) for a in ARMS},
+                           timestep=self.timestep, object_position=np.asarray(object_position, dtype=np.float64),
+                           object_ids=dict(object_ids), goal=goal, acting_arm=acting_arm)

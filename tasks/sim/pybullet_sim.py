@@ -1,0 +1,163 @@
+"""PyBullet backend: a DIRECT client (no GUI), 240 Hz physics, the CPU tiny renderer."""
+from __future__ import annotations
+
+import numpy as np
+import pybullet as pb
+
+from tasks.sim.base import RenderResult, Sim
+
+
+class PyBulletSim(Sim):
+    def __init__(self, physics_hz: int = 240, solver_iterations: int = 50):
+        self.physics_hz = physics_hz
+        self.client = pb.connect(pb.DIRECT)
+        c = self.client
+        pb.resetSimulation(physicsClientId=c)
+        pb.setGravity(0, 0, -9.81, physicsClientId=c)
+        pb.setTimeStep(1.0 / physics_hz, physicsClientId=c)
+        pb.setPhysicsEngineParameter(numSolverIterations=solver_iterations, physicsClientId=c)
+
+    # ----------------------------------------------------------------------------- bodies
+    def load_urdf(self, path, position, orientation=(0, 0, 0, 1), fixed=False, scale=1.0) -> int:
+        flags = pb.URDF_USE_SELF_COLLISION_EXCLUDE_ALL_PARENTS | pb.URDF_ENABLE_CACHED_GRAPHICS_SHAPES
+        return pb.loadURDF(path, list(position), list(orientation), useFixedBase=fixed,
+                           globalScaling=scale, flags=flags, physicsClientId=self.client)
+
+    def remove(self, body: int) -> None:
+        pb.removeBody(body, physicsClientId=self.client)
+
+    def close(self) -> None:
+        if self.client is not None and pb.isConnected(self.client):
+            pb.disconnect(self.client)
+        self.client = None
+
+    def __del__(self):  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            pb.stepSimulation(physicsClientId=self.client)
+
+    def get_pose(self, body, link=-1):
+        if link == -1:
+            p, q = pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        else:
+            s = pb.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=self.client)
+            p, q = s[4], s[5]
+        return np.asarray(p, dtype=np.float64), np.asarray(q, dtype=np.float64)
+
+    def com_pose(self, body, link=-1):
+        """Pose of the link's centre-of-mass frame (the frame constraints are expressed in)."""
+        if link == -1:
+            return self.get_pose(body, -1)
+        s = pb.getLinkState(body, link, computeForwardKinematics=True, physicsClientId=self.client)
+        return np.asarray(s[0], dtype=np.float64), np.asarray(s[1], dtype=np.float64)
+
+    def set_pose(self, body, position, orientation) -> None:
+        pb.resetBasePositionAndOrientation(body, list(position), list(orientation), physicsClientId=self.client)
+        pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+
+    def num_joints(self, body) -> int:
+        return pb.getNumJoints(body, physicsClientId=self.client)
+
+    def joint_info(self, body, j):
+        return pb.getJointInfo(body, j, physicsClientId=self.client)
+
+    def joint_states(self, body, joints):
+        states = pb.getJointStates(body, list(joints), physicsClientId=self.client)
+        return (np.array([s[0] for s in states], dtype=np.float64),
+                np.array([s[1] for s in states], dtype=np.float64))
+
+    def reset_joints(self, body, joints, positions) -> None:
+        for j, q in zip(joints, positions):
+            pb.resetJointState(body, j, float(q), 0.0, physicsClientId=self.client)
+
+    def position_control(self, body, joints, targets, forces, gains=None) -> None:
+        kw = {}
+        if gains is not None:
+            kw["positionGains"] = list(gains)
+        pb.setJointMotorControlArray(body, list(joints), pb.POSITION_CONTROL, targetPositions=list(targets),
+                                     forces=list(forces), physicsClientId=self.client, **kw)
+
+    def disable_motor(self, body, joint, friction_force: float = 0.0) -> None:
+        pb.setJointMotorControl2(body, joint, pb.VELOCITY_CONTROL, targetVelocity=0, force=friction_force,
+                                 physicsClientId=self.client)
+
+    def set_colour(self, body, link, rgba) -> None:
+        pb.changeVisualShape(body, link, rgbaColor=list(rgba), physicsClientId=self.client)
+
+    def set_dynamics(self, body, link=-1, **kw) -> None:
+        pb.changeDynamics(body, link, physicsClientId=self.client, **kw)
+
+    # ----------------------------------------------------------------------------- contacts
+    def contacts(self, body_a, body_b=None, link_a=None) -> list:
+        kw = {"bodyA": body_a}
+        if body_b is not None:
+            kw["bodyB"] = body_b
+        if link_a is not None:
+            kw["linkIndexA"] = link_a
+        return pb.getContactPoints(physicsClientId=self.client, **kw)
+
+    def closest(self, body_a, body_b, distance, link_a=None, link_b=None) -> list:
+        kw = {}
+        if link_a is not None:
+            kw["linkIndexA"] = link_a
+        if link_b is not None:
+            kw["linkIndexB"] = link_b
+        return pb.getClosestPoints(body_a, body_b, distance, physicsClientId=self.client, **kw)
+
+    def collision_detection(self) -> None:
+        pb.performCollisionDetection(physicsClientId=self.client)
+
+    def save_state(self) -> int:
+        return pb.saveState(physicsClientId=self.client)
+
+    def restore_state(self, state: int) -> None:
+        pb.restoreState(stateId=state, physicsClientId=self.client)
+
+    def remove_state(self, state: int) -> None:
+        pb.removeState(state, physicsClientId=self.client)
+
+    # ----------------------------------------------------------------------------- constraints
+    def attach(self, parent, parent_link, child, child_link=-1, max_force=500.0) -> int:
+        """Fix ``child`` to ``parent`` in their current relative pose (RLBench-style grasp)."""
+        pp, pq = self.com_pose(parent, parent_link)
+        cp, cq = self.com_pose(child, child_link)
+        inv_p, inv_q = pb.invertTransform(pp.tolist(), pq.tolist())
+        rel_p, rel_q = pb.multiplyTransforms(inv_p, inv_q, cp.tolist(), cq.tolist())
+        cid = pb.createConstraint(parent, parent_link, child, child_link, pb.JOINT_FIXED, [0, 0, 0],
+                                  parentFramePosition=rel_p, childFramePosition=[0, 0, 0],
+                                  parentFrameOrientation=rel_q, childFrameOrientation=[0, 0, 0, 1],
+                                  physicsClientId=self.client)
+        pb.changeConstraint(cid, maxForce=max_force, physicsClientId=self.client)
+        return cid
+
+    def fixed_constraint(self, parent, child, rel_position, rel_orientation, max_force=500.0) -> int:
+        cid = pb.createConstraint(parent, -1, child, -1, pb.JOINT_FIXED, [0, 0, 0],
+                                  parentFramePosition=list(rel_position), childFramePosition=[0, 0, 0],
+                                  parentFrameOrientation=list(rel_orientation), physicsClientId=self.client)
+        pb.changeConstraint(cid, maxForce=max_force, physicsClientId=self.client)
+        return cid
+
+    def move_constraint(self, cid, rel_position, rel_orientation, max_force=None) -> None:
+        kw = {} if max_force is None else {"maxForce": max_force}
+        pb.changeConstraint(cid, jointChildPivot=list(rel_position), jointChildFrameOrientation=list(rel_orientation),
+                            physicsClientId=self.client, **kw)
+
+    def detach(self, constraint) -> None:
+        pb.removeConstraint(constraint, physicsClientId=self.client)
+
+    # ----------------------------------------------------------------------------- rendering
+    def render(self, width, height, view, projection, near, far) -> RenderResult:
+        _, _, rgba, zbuf, seg = pb.getCameraImage(
+            width, height, viewMatrix=view.T.reshape(-1).tolist(), projectionMatrix=projection.T.reshape(-1).tolist(),
+            renderer=pb.ER_TINY_RENDERER, flags=pb.ER_NO_SEGMENTATION_MASK * 0, physicsClientId=self.client)
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
+        zbuf = np.asarray(zbuf, dtype=np.float32).reshape(height, width)
+        depth = (far * near / (far - (far - near) * zbuf)).astype(np.float32)
+        seg = np.asarray(seg, dtype=np.int32).reshape(height, width)
+        seg = np.where(seg < 0, -1, seg & ((1 << 24) - 1)).astype(np.int32)
+        return RenderResult(rgb=np.ascontiguousarray(rgba[..., :3]), depth=depth, seg=seg)
