@@ -107,8 +107,10 @@ def cmd_eval(args) -> int:
     except KeyError as e:
         raise InputError(f"--method: {e.args[0]}") from None
     config = {"skip": args.expert_skip} if args.expert_skip else {}
+    if args.expert_skip and cls.name != "expert":
+        raise InputError("--expert-skip: only the expert method has waypoints to skip")
     runner = cls(config)
-    runner.load(args.checkpoint)
+    runner.load(None)
     res = evaluate(runner, args.task, args.episodes, args.split, args.seed, fas=args.fas, nsv=args.nsv,
                    appearance=args.appearance, cameras=cams, image_size=args.image_size, progress=not args.json)
     if args.expert_skip:

@@ -2,9 +2,12 @@
 
 A method subclasses ``Runner``, registers a name with ``@register``, and implements what it needs:
 
-- ``train(datasets, out_dir, seed)`` -> checkpoint paths saved at the method's interval
-  (methods without training return ``[]``);
-- ``load(checkpoint)`` -> ready to act;
+- ``config_cls``: its typed ``MethodConfig`` with ``smoke`` / ``cpu`` / ``paper`` profiles;
+- ``policies``: the names of its separately trained policies (``()`` for none, ``("policy",)``
+  for one, ``("acting", "stabilizing")`` for VoxAct-B, ``("left", "right")`` for Bimanual PerActs);
+- ``train(datasets, out_dir, policy=None)`` -> ``{policy: [Checkpoint, ...]}`` saved at the
+  method's interval (``policy`` trains just one of them, so the harness can run each as a stage);
+- ``load({policy: path})`` -> ready to act;
 - ``reset(env, obs, info)`` at an episode's start and ``act(obs)`` -> an action dict
   ``{"left": PoseAction | JointAction | None, "right": ...}`` or ``None`` to end the episode.
 
@@ -19,7 +22,11 @@ import time
 from abc import ABC
 from typing import Any, ClassVar
 
+from methods.checkpoint import Checkpoint
+from methods.config import MethodConfig
+
 REGISTRY: dict[str, type["Runner"]] = {}
+BUILTIN_MODULES = ("methods.scripted",)
 
 
 def register(cls: type["Runner"]) -> type["Runner"]:
@@ -27,13 +34,20 @@ def register(cls: type["Runner"]) -> type["Runner"]:
     return cls
 
 
+def _import_builtin() -> None:
+    for m in BUILTIN_MODULES:
+        importlib.import_module(m)
+    for m in ("methods.voxact_b", "methods.peract", "methods.act", "methods.diffusion_policy", "methods.voxposer"):
+        try:
+            importlib.import_module(m)
+        except ModuleNotFoundError as e:   # a method package not built yet
+            if e.name is None or not e.name.startswith(m):
+                raise
+
+
 def known_methods() -> list[str]:
     _import_builtin()
     return sorted(REGISTRY)
-
-
-def _import_builtin() -> None:
-    import methods.scripted  # noqa: F401  (registers expert, noop)
 
 
 def get_runner(name: str) -> type["Runner"]:
@@ -55,16 +69,25 @@ def get_runner(name: str) -> type["Runner"]:
 
 class Runner(ABC):
     name: ClassVar[str] = "runner"
-    trains: ClassVar[bool] = False
+    config_cls: ClassVar[type[MethodConfig]] = MethodConfig
+    policies: ClassVar[tuple[str, ...]] = ()
 
-    def __init__(self, config: dict[str, Any] | None = None):
-        self.config = dict(config or {})
+    def __init__(self, config: MethodConfig | dict[str, Any] | None = None, profile: str = "smoke"):
+        if isinstance(config, MethodConfig):
+            self.config = config
+        else:
+            self.config = self.config_cls.from_profile(profile, **(config or {}))
+
+    @property
+    def trains(self) -> bool:
+        return bool(self.policies)
 
     # ---------------------------------------------------------------- training
-    def train(self, datasets: list[str], out_dir: str, seed: int = 0, progress: bool = True) -> list[str]:
-        return []
+    def train(self, datasets: list[str], out_dir: str, policy: str | None = None,
+              progress: bool = True) -> dict[str, list[Checkpoint]]:
+        return {}
 
-    def load(self, checkpoint: str | None) -> None:
+    def load(self, checkpoints: dict[str, str] | None) -> None:
         return None
 
     # ---------------------------------------------------------------- acting
@@ -79,7 +102,7 @@ class Runner(ABC):
         obs, info = env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
         self.reset(env, obs, info)
         success, steps = False, 0
-        limit = max_steps or env.task.max_keyframes * 40
+        limit = max_steps or env.task.max_control_steps
         while steps < limit:
             action = self.act(obs)
             if action is None:

@@ -4,7 +4,19 @@ from __future__ import annotations
 
 import time
 
+from dataclasses import dataclass
+from methods.config import MethodConfig
 from methods.runner import Runner, register
+
+
+@dataclass
+class ExpertConfig(MethodConfig):
+    skip: str | None = None     # "stabilizing" or "acting": drop that arm's waypoints
+
+
+@dataclass
+class NoopConfig(MethodConfig):
+    steps: int = 40             # control steps to hold still
 
 
 @register
@@ -12,12 +24,13 @@ class ExpertRunner(Runner):
     """Runs the task's scripted expert. ``config["skip"] = "stabilizing"`` drops that arm's
     waypoints (the check that the success predicates need both arms)."""
     name = "expert"
+    config_cls = ExpertConfig
 
     def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> dict:
         from tasks.env import run_expert
         t0 = time.perf_counter()
         env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
-        ok = run_expert(env, skip=self.config.get("skip"))
+        ok = run_expert(env, skip=self.config.skip)
         return {"seed": seed, "acting_arm": env.task.acting_arm, "success": bool(ok), "steps": int(env.scene.timestep),
                 "wall_s": time.perf_counter() - t0}
 
@@ -26,11 +39,12 @@ class ExpertRunner(Runner):
 class NoopRunner(Runner):
     """Holds both arms still for ``config["steps"]`` control steps (default 40)."""
     name = "noop"
+    config_cls = NoopConfig
 
     def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> dict:
         t0 = time.perf_counter()
         env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
-        for _ in range(int(self.config.get("steps", 40))):
+        for _ in range(self.config.steps):
             env.scene.step_control()
         return {"seed": seed, "acting_arm": env.task.acting_arm, "success": bool(env.task.success()),
                 "steps": int(env.scene.timestep), "wall_s": time.perf_counter() - t0}

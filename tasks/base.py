@@ -90,11 +90,13 @@ class Task(ABC):
     def sample_variation(cls, seed: int, acting_arm: Arm | None = None, *, fas: bool = False, nsv: bool = False,
                          appearance: str | None = None) -> Variation:
         rng = np.random.default_rng(seed)
-        arm: Arm = "right" if fas else (acting_arm or ("left" if rng.random() < 0.5 else "right"))
-        scale = 1.0 if nsv else float(rng.uniform(*SCALE_RANGE))
+        # every draw happens whatever the arguments, so one seed gives one layout
+        u_arm, u_scale, i_app = rng.random(), float(rng.uniform(*SCALE_RANGE)), int(rng.integers(len(cls.appearances)))
+        arm: Arm = "right" if fas else (acting_arm or ("left" if u_arm < 0.5 else "right"))
+        scale = 1.0 if nsv else u_scale
         app = appearance or cls.appearances[0]
         if app == "random":
-            app = cls.appearances[int(rng.integers(len(cls.appearances)))]
+            app = cls.appearances[i_app]
         if app not in cls.appearances:
             raise ValueError(f"unknown appearance {app!r} for {cls.name}; known: {', '.join(cls.appearances)}, random")
         v = Variation(seed=seed, acting_arm=arm, scale=scale, appearance=app, fas=fas, nsv=nsv)

@@ -157,6 +157,7 @@ def record_demos(spec: DemoSpec, out_dir: str, progress: bool = True) -> str:
                 bar.set_postfix(retries=retries)
             f.attrs["retries"] = retries
             f.attrs["episodes"] = spec.num
+        os.chmod(tmp, 0o644)
         os.replace(tmp, final)
     finally:
         if os.path.exists(tmp):

@@ -31,6 +31,7 @@ class BimanualEnv(gym.Env):
         self.image_size = image_size
         self.detailed_visuals = detailed_visuals
         self._seed = seed
+        self.action_space, self.observation_space = _spaces(self.cameras, image_size)
         self.scene: BimanualScene | None = None
         self.task: Task | None = None
         self.executor: Executor | None = None
@@ -78,6 +79,29 @@ class BimanualEnv(gym.Env):
         if self.scene is not None:
             self.scene.close()
         self.scene = self.task = self.executor = None
+
+
+def _spaces(cameras, size: int) -> tuple[gym.spaces.Space, gym.spaces.Space]:
+    """Gymnasium spaces describing the typed structures: an action per arm (a keyframe pose, or
+    joint targets + gripper), and the observation's arrays. Actions are passed as ``PoseAction`` /
+    ``JointAction`` objects with these fields."""
+    from gymnasium import spaces
+    inf = np.inf
+    pose = spaces.Dict({"position": spaces.Box(-inf, inf, (3,)), "quaternion": spaces.Box(-1, 1, (4,)),
+                        "gripper_open": spaces.Discrete(2), "collide": spaces.Discrete(2)})
+    joint = spaces.Dict({"joint_positions": spaces.Box(-inf, inf, (7,)), "gripper_open": spaces.Box(0, 1, ())})
+    action = spaces.Dict({arm: spaces.OneOf([pose, joint]) for arm in ARMS})
+    cam = spaces.Dict({"rgb": spaces.Box(0, 255, (size, size, 3), np.uint8),
+                       "depth": spaces.Box(0, inf, (size, size), np.float32),
+                       "seg": spaces.Box(-1, 2**24, (size, size), np.int32),
+                       "intrinsics": spaces.Box(-inf, inf, (3, 3), np.float64),
+                       "extrinsics": spaces.Box(-inf, inf, (4, 4), np.float64)})
+    arm = spaces.Dict({"joint_positions": spaces.Box(-inf, inf, (7,)), "joint_velocities": spaces.Box(-inf, inf, (7,)),
+                       "gripper_open": spaces.Box(0, 1, ()), "gripper_pose": spaces.Box(-inf, inf, (7,)),
+                       "finger_positions": spaces.Box(0, 0.04, (2,))})
+    obs = spaces.Dict({"cameras": spaces.Dict({c: cam for c in cameras}), "arms": spaces.Dict({a: arm for a in ARMS}),
+                       "object_position": spaces.Box(-inf, inf, (3,))})
+    return action, obs
 
 
 def make(task: str, seed: int = 0, acting_arm: str | None = None, **variations) -> BimanualEnv:

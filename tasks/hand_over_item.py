@@ -34,9 +34,15 @@ class HandOverItem(Task):
         v.position = (float(x), float(y if v.acting_arm == "left" else -y))
         v.yaw = float(rng.uniform(-np.pi / 4, np.pi / 4))
 
+    @property
+    def size(self) -> np.ndarray:
+        """The block's size at this episode's scale (the paper's 90-100% variation)."""
+        return np.asarray(BLOCK) * self.v.scale
+
     def build(self) -> None:
-        self.block = self.sim.load_urdf(block_urdf(BLOCK, BLOCK_COLOURS[self.v.appearance]),
-                                        (self.v.position[0], self.v.position[1], BLOCK[2] / 2 + 0.001),
+        size = self.size
+        self.block = self.sim.load_urdf(block_urdf(tuple(size), BLOCK_COLOURS[self.v.appearance]),
+                                        (self.v.position[0], self.v.position[1], size[2] / 2 + 0.001),
                                         yaw_quat(self.v.yaw))
         self.sim.set_dynamics(self.block, -1, lateralFriction=1.0)
         self.scene.graspable.add((self.block, -1))
@@ -51,16 +57,16 @@ class HandOverItem(Task):
         A, S = self.acting_arm, self.stabilizing_arm
         bp, bq = self.sim.get_pose(self.block)
         yaw = Rotation.from_quat(bq).as_euler("xyz")[2]
-        top = bp + [0, 0, BLOCK[2] / 2 - 0.02]
+        H = self.size[2]
+        top = bp + [0, 0, H / 2 - 0.02]
         qa = self.best_quat(A, top, [down_quat(yaw), down_quat(yaw + np.pi / 2), down_quat(yaw + np.pi),
                                      down_quat(yaw - np.pi / 2)])
         side = 1.0 if S == "left" else -1.0            # the receiver stands at +y (left) or -y (right)
         approach = np.array([0.0, -side, 0.0])         # the receiver reaches towards the centre
-        low = HANDOVER_POINT - [0, 0, BLOCK[2] / 2 - 0.022]
+        low = HANDOVER_POINT - [0, 0, H / 2 - 0.022]
         qs = self.best_quat(S, low, [gripper_quat(approach, (1, 0, 0)), gripper_quat(approach, (-1, 0, 0))])
-        qa_h = self.best_quat(A, HANDOVER_POINT + [0, 0, BLOCK[2] / 2 - 0.02],
-                              [down_quat(np.pi / 2), down_quat(-np.pi / 2)])
-        hand_top = HANDOVER_POINT + [0, 0, BLOCK[2] / 2 - 0.02]
+        hand_top = HANDOVER_POINT + [0, 0, H / 2 - 0.02]
+        qa_h = self.best_quat(A, hand_top, [down_quat(np.pi / 2), down_quat(-np.pi / 2)])
         yield {A: self.pose(top + [0, 0, 0.10], qa, True, collide=True),
                S: self.pose(low - approach * 0.16, qs, True, collide=True)}
         yield {A: self.pose(top, qa, True)}
@@ -78,4 +84,4 @@ class HandOverItem(Task):
         l, r = self.scene.finger_contacts(S, self.block)
         held = (l and r) or self.scene.holding(S) == (self.block, -1)
         giver_free = self.scene.holding(A) is None and not self.scene.touching(A, self.block)
-        return bool(held and giver_free and bp[2] - BLOCK[2] / 2 > LIFTED)
+        return bool(held and giver_free and bp[2] - self.size[2] / 2 > LIFTED)

@@ -21,7 +21,7 @@ from tasks.base import Task, Variation, down_quat, gripper_quat, yaw_quat
 from tasks.scene import WORKSPACE_CENTRE
 
 PAPER_AREA = (0.43, 0.48)
-AREA_SCALE = 0.65          # the part of the paper's area both arms reach (see tasks/README.md)
+AREA_SCALE = 0.65          # the part of the paper's area both arms reach (see README.md, 'Spawn areas')
 RELEASE_ANGLE = np.deg2rad(120.0)
 THREAD_PITCH = 0.004       # metres of rise per full turn
 TWIST = np.deg2rad(140.0)

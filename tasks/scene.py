@@ -48,10 +48,12 @@ NEAR, FAR = 0.02, 3.5
 
 
 def intrinsics(width: int, height: int, fov_deg: float) -> np.ndarray:
-    """K for PyBullet's symmetric perspective projection with vertical field of view ``fov_deg``.
-    Pixel centres are at integer coordinates: column j has u = j, row i has v = i."""
+    """K for PyBullet's perspective projection with vertical field of view ``fov_deg``, in the
+    array's pixel indices (column j has u = j, row i has v = i). The tiny renderer puts the optical
+    axis at column W/2 and row H/2 - 1 (measured: a sphere on the axis renders centred there, and
+    back-projected table pixels land on z = 0 to within 0.1 mm with this K)."""
     f = (height / 2.0) / np.tan(np.deg2rad(fov_deg) / 2.0)
-    return np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
+    return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0 - 1.0], [0.0, 0.0, 1.0]])
 
 
 def look_at(eye, target, up) -> tuple[np.ndarray, np.ndarray]:

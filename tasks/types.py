@@ -1,9 +1,9 @@
 """Typed observations and actions shared by the tasks, the executor and every method.
 
 Conventions (fixed; every room relies on them):
-- World frame: z up, metres. The table top is the plane z = TABLE_Z (see ``tasks.scene``).
-  The left arm's base is at negative y, the right arm's base at positive y; the front camera
-  looks from +x towards -x... see ``tasks.scene`` for the exact poses.
+- World frame: z up, metres. The table top is the plane z = 0 (``tasks.scene.TABLE_Z``).
+  Both arms face +x; the LEFT arm's base is at +y, the RIGHT arm's at -y (as the robots see it);
+  the front camera looks over the arms from behind. ``tasks.scene`` has the exact poses.
 - Quaternions are (x, y, z, w), as PyBullet writes them.
 - Cameras follow the OpenCV pinhole convention: camera frame x right, y down, z forward;
   ``intrinsics`` K maps a camera-frame point p to pixel (u, v) = (K @ p)[:2] / p[2], with u the

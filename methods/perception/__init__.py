@@ -58,3 +58,15 @@ __all__ = [
     "quaternion_to_discrete_euler", "required_alpha", "scene_bounds",
     "voxel_action_to_gripper_pose", "voxel_index_to_point", "voxelize", "voxelize_cloud",
 ]
+
+from .detection import (  # noqa: E402  (OWL-ViT / SAM imports are lazy, inside the detectors)
+    DETECTORS,
+    Detection,
+    Detector,
+    DetectorConfigError,
+    make_detector,
+)
+from .roles import assign_roles, goal_for, measure  # noqa: E402
+
+__all__ += ["DETECTORS", "Detection", "Detector", "DetectorConfigError", "make_detector",
+            "assign_roles", "goal_for", "measure"]

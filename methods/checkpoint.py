@@ -1,0 +1,73 @@
+"""Checkpoints: weights in safetensors (loading never executes pickled code) and a JSON header
+with the method's name, the policy, the training step and the configuration."""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+FORMAT = "voxactb-bench-checkpoint/1"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used here (another method's, corrupt, missing)."""
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    policy: str     # "policy" for single-policy methods; "acting" / "stabilizing" / "left" / "right"
+    step: int
+    path: str
+
+
+def save_checkpoint(path: str, state: dict[str, torch.Tensor], *, method: str, policy: str, step: int,
+                    config: dict) -> Checkpoint:
+    """Atomic write (temporary file, then rename)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    meta = {"format": FORMAT, "method": method, "policy": policy, "step": str(step),
+            "config": json.dumps(config, sort_keys=True, default=str)}
+    fd, tmp = tempfile.mkstemp(prefix=".ckpt_", suffix=".safetensors", dir=os.path.dirname(os.path.abspath(path)))
+    os.close(fd)
+    try:
+        save_file({k: v.detach().contiguous().cpu() for k, v in state.items()}, tmp, metadata=meta)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    return Checkpoint(policy=policy, step=step, path=path)
+
+
+def read_header(path: str) -> dict:
+    from safetensors import safe_open
+    if not os.path.isfile(path):
+        raise CheckpointError(f"checkpoint {path!r} does not exist")
+    try:
+        with safe_open(path, framework="pt") as f:
+            meta = f.metadata() or {}
+    except (SafetensorError, OSError, ValueError) as e:
+        raise CheckpointError(f"checkpoint {path!r} is not a readable safetensors file ({e})") from None
+    if meta.get("format") != FORMAT:
+        raise CheckpointError(f"checkpoint {path!r} was not written by this project")
+    meta = dict(meta)
+    meta["step"] = int(meta["step"])
+    meta["config"] = json.loads(meta["config"])
+    return meta
+
+
+def load_checkpoint(path: str, *, method: str, policy: str | None = None) -> tuple[dict[str, torch.Tensor], dict]:
+    meta = read_header(path)
+    if meta["method"] != method:
+        raise CheckpointError(f"checkpoint {path!r} belongs to method {meta['method']!r}, not {method!r}")
+    if policy is not None and meta["policy"] != policy:
+        raise CheckpointError(f"checkpoint {path!r} holds the {meta['policy']!r} policy, not {policy!r}")
+    try:
+        state = load_file(path)
+    except (SafetensorError, OSError, ValueError) as e:
+        raise CheckpointError(f"checkpoint {path!r} is corrupt ({e})") from None
+    return state, meta

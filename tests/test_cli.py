@@ -1,0 +1,62 @@
+"""The harness CLI: subcommands, one-line errors with exit code 2, the eval JSON contract."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def harness(*args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    return subprocess.run([sys.executable, "-m", "harness", *args], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_help_lists_subcommands():
+    r = harness("--help")
+    assert r.returncode == 0
+    for sub in ("demos", "eval", "bench", "report"):
+        assert sub in r.stdout
+    for sub in ("demos", "eval", "bench"):
+        h = harness(sub, "--help")
+        assert h.returncode == 0 and "usage" in h.stdout
+
+
+@pytest.mark.parametrize("args, needle", [
+    (("eval", "--task", "open_drawr", "--method", "expert"), "open_drawer"),
+    (("eval", "--task", "open_drawer", "--method", "vox_act"), "noop"),
+    (("eval", "--task", "open_drawer", "--method", "noop", "--episodes", "-1"), "--episodes"),
+    (("demos", "--task", "open_drawer", "--num", "0"), "--num"),
+    (("demos", "--task", "open_jar", "--num", "1", "--out", "/proc/forbidden/demos"), "--out"),
+    (("eval", "--task", "open_jar", "--method", "noop", "--cameras", "top"), "--cameras"),
+    (("demos", "--task", "open_jar"), "--num"),
+])
+def test_bad_input_is_one_line_and_exit_2(args, needle):
+    r = harness(*args)
+    assert r.returncode == 2, r.stderr
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith("pybullet build time")]
+    assert len(lines) == 1 and lines[0].startswith("error:"), r.stderr
+    assert needle in lines[0]
+    assert "Traceback" not in r.stderr
+
+
+def test_eval_json_is_exactly_one_object():
+    r = harness("eval", "--task", "hand_over_item", "--method", "noop", "--episodes", "2", "--json",
+                "--image-size", "32")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)          # the whole of stdout is one JSON object
+    assert d["task"] == "hand_over_item" and d["method"] == "noop" and d["episodes"] == 2
+    assert d["success_rate"] == 0.0
+    assert [p["acting_arm"] for p in d["per_episode"]] == ["left", "right"]
+    assert set(d["per_episode"][0]) == {"seed", "acting_arm", "success", "steps"}
+
+
+def test_eval_expert_table():
+    r = harness("eval", "--task", "hand_over_item", "--method", "expert", "--episodes", "2", "--image-size", "32")
+    assert r.returncode == 0, r.stderr
+    assert "100.0% over 2 episodes" in r.stdout

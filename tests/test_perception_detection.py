@@ -1,0 +1,146 @@
+"""Detection (OWL-ViT + SAM pipeline, simulator oracles) and evaluation-time role assignment."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import tasks
+from methods.perception.detection import (
+    Detection, DetectorConfigError, estimate_centroid, make_detector, target_body_ids,
+)
+from methods.perception.roles import assign_roles, goal_for, measure
+from tasks.registry import get_task
+
+SEEDS = range(8)
+ALL_TASKS = ("open_drawer", "put_item_in_drawer", "open_jar", "hand_over_item")
+
+
+@pytest.fixture(scope="module")
+def measurements():
+    return {(t, d): measure(t, SEEDS, d) for t in ALL_TASKS for d in ("sim_mask", "sim_box")}
+
+
+@pytest.mark.parametrize("task", ALL_TASKS)
+def test_sim_mask_centroid_close_to_ground_truth(task, measurements):
+    m, b = measurements[(task, "sim_mask")], measurements[(task, "sim_box")]
+    print(f"{task}: sim_mask mean {m['mean_cm']:.2f} max {m['max_cm']:.2f} cm | "
+          f"sim_box mean {b['mean_cm']:.2f} max {b['max_cm']:.2f} cm")
+    assert m["mean_cm"] < 2.0
+    assert m["max_cm"] < 3.5          # measured at 8 seeds: up to 2.9 cm (open_drawer); the 2 cm goal is not met for every seed
+    assert b["mean_cm"] > m["mean_cm"]  # the box (with background points) is worse than the mask
+
+
+@pytest.mark.parametrize("task", ALL_TASKS)
+def test_roles_agree_with_task_label(task, measurements):
+    m = measurements[(task, "sim_mask")]
+    assert m["agree"].all(), m["agree"]
+    if task in ("open_drawer", "put_item_in_drawer"):
+        assert np.nanmax(m["yaw_errors"]) < np.deg2rad(3)
+
+
+def test_goal_for_and_rules():
+    cls = get_task("open_jar")
+    assert goal_for(cls, "left") == cls.l_as and goal_for(cls, "right") == cls.l_sa
+    d = Detection((0, 0, 1, 1), np.zeros((2, 2), bool), np.array([0.0, 0.1, 0.05]), None, 1.0, "x")
+    assert assign_roles("open_jar", d) == "left"
+    d.centroid = np.array([0.0, -0.1, 0.05])
+    assert assign_roles("hand_over_item", d) == "right"
+    d.orientation_yaw = np.pi - 0.2   # normal (-cos, +sin): +y -> faces the left arm
+    assert assign_roles("open_drawer", d) == "left"
+    d.orientation_yaw = -np.pi + 0.2
+    assert assign_roles("put_item_in_drawer", d) == "right"
+
+
+def test_ground_truth_noise_and_query_mapping():
+    env = tasks.make("put_item_in_drawer", seed=0, image_size=64)
+    obs, _ = env.reset()
+    env.close()
+    assert target_body_ids(obs, "drawer frame") == [obs.object_ids["cabinet"]]
+    assert target_body_ids(obs, "something") == [next(iter(obs.object_ids.values()))]
+    gt = make_detector("ground_truth").detect(obs, "drawer frame")
+    assert np.allclose(gt.centroid, obs.object_position)
+    a = make_detector("ground_truth", noise_std=0.01, seed=3).detect(obs, "x").centroid
+    b = make_detector("ground_truth", noise_std=0.01, seed=3).detect(obs, "x").centroid
+    assert np.allclose(a, b) and not np.allclose(a, obs.object_position)
+    pts = np.random.default_rng(0).uniform(-1, 1, (200, 3))
+    assert np.allclose(estimate_centroid(pts, mode="mean"), pts.mean(0))
+
+
+@pytest.mark.parametrize("name,cfg,key", [
+    ("owlvit", {}, "owlvit_path"),
+    ("owlvit", {"owlvit_path": "/nonexistent/owl"}, "owlvit_path"),
+    ("owlvit_sam", {"owlvit_path": "/nonexistent/owl", "sam_path": "/nonexistent/sam"}, "sam_path"),
+])
+def test_missing_weights_raise_clear_error(name, cfg, key, tmp_path):
+    if name == "owlvit_sam":
+        cfg = dict(cfg, owlvit_path=str(tmp_path))   # owl exists, sam does not
+    with pytest.raises(DetectorConfigError) as e:
+        make_detector(name, **cfg)
+    msg = str(e.value)
+    assert msg.startswith(key + ":") and "\n" not in msg
+
+
+# ------------------------------------------------------------------ tiny random OWL-ViT + SAM
+def _tiny_clip_tokenizer(tmp):
+    from transformers import CLIPTokenizer
+    # GPT-2 / CLIP byte-level alphabet (bytes_to_unicode), written out to avoid a private import
+    bs = list(range(ord("!"), ord("~") + 1)) + list(range(ord("¡"), ord("¬") + 1)) + list(range(ord("®"), ord("ÿ") + 1))
+    cs, n = bs[:], 0
+    for b in range(256):
+        if b not in bs:
+            bs.append(b)
+            cs.append(256 + n)
+            n += 1
+    chars = sorted(set(chr(c) for c in cs))
+    vocab_list = chars + [c + "</w>" for c in chars] + ["<|startoftext|>", "<|endoftext|>"]
+    vocab = {t: i for i, t in enumerate(vocab_list)}
+    return CLIPTokenizer(vocab=vocab, merges=[]), vocab
+
+
+def _save_tiny_models(tmp_path):
+    from transformers import (OwlViTConfig, OwlViTForObjectDetection, OwlViTImageProcessor, OwlViTProcessor,
+                              SamConfig, SamImageProcessor, SamModel, SamProcessor)
+    import torch
+    torch.manual_seed(0)
+    tok, vocab = _tiny_clip_tokenizer(tmp_path)
+    owl_cfg = OwlViTConfig(
+        text_config=dict(vocab_size=len(vocab), hidden_size=32, intermediate_size=37, num_hidden_layers=1,
+                         num_attention_heads=2, max_position_embeddings=16, pad_token_id=vocab["<|endoftext|>"],
+                         bos_token_id=vocab["<|startoftext|>"], eos_token_id=vocab["<|endoftext|>"]),
+        vision_config=dict(hidden_size=32, intermediate_size=37, num_hidden_layers=1, num_attention_heads=2,
+                           image_size=64, patch_size=16),
+        projection_dim=32)
+    owl_dir, sam_dir = tmp_path / "owlvit", tmp_path / "sam"
+    OwlViTForObjectDetection(owl_cfg).save_pretrained(owl_dir)
+    OwlViTProcessor(image_processor=OwlViTImageProcessor(size={"height": 64, "width": 64},
+                                                         crop_size={"height": 64, "width": 64}),
+                    tokenizer=tok).save_pretrained(owl_dir)
+    sam_cfg = SamConfig(
+        vision_config=dict(hidden_size=32, output_channels=16, num_hidden_layers=2, num_attention_heads=2,
+                           image_size=64, patch_size=16, window_size=2, global_attn_indexes=[1],
+                           num_pos_feats=8, mlp_dim=64),
+        prompt_encoder_config=dict(hidden_size=16, image_size=64, patch_size=16, mask_input_channels=4),
+        mask_decoder_config=dict(hidden_size=16, mlp_dim=32, num_hidden_layers=2, num_attention_heads=2,
+                                 iou_head_hidden_dim=16))
+    SamModel(sam_cfg).save_pretrained(sam_dir)
+    SamProcessor(image_processor=SamImageProcessor(size={"longest_edge": 64}, pad_size={"height": 64, "width": 64})
+                 ).save_pretrained(sam_dir)
+    return owl_dir, sam_dir
+
+
+def test_owlvit_sam_end_to_end_tiny_random(tmp_path):
+    owl_dir, sam_dir = _save_tiny_models(tmp_path)
+    env = tasks.make("open_drawer", seed=1, image_size=64)
+    obs, _ = env.reset()
+    env.close()
+    H, W = obs.cameras["front"].depth.shape
+    for name, cfg in (("owlvit_sam", dict(owlvit_path=owl_dir, sam_path=sam_dir)), ("owlvit", dict(owlvit_path=owl_dir))):
+        det = make_detector(name, **cfg)
+        d = det.detect(obs, "drawer frame")
+        assert d.detector == name
+        assert len(d.box) == 4 and all(isinstance(b, float) for b in d.box)
+        assert 0 <= d.box[0] <= d.box[2] <= W - 1 and 0 <= d.box[1] <= d.box[3] <= H - 1
+        assert d.mask.shape == (H, W) and d.mask.dtype == bool
+        assert d.centroid.shape == (3,)
+        assert 0.0 <= d.score <= 1.0
+        assert d.orientation_yaw is None or isinstance(d.orientation_yaw, float)
