@@ -2,8 +2,6 @@
 # Both create .venv and install the pinned dependencies on a fresh machine (torch first: the
 # CPU wheel torch==2.13.0; an unpinned torch would pull a multi-GB CUDA build).
 PY := .venv/bin/python
-TASKS := open_jar open_drawer put_item_in_drawer hand_over_item
-EPISODES ?= 10
 
 .PHONY: setup run test clean
 
@@ -17,14 +15,12 @@ EPISODES ?= 10
 
 setup: .venv/.installed
 
-# The main job (for now, until the Table 1 sweep lands): the scripted expert and the noop runner
-# on every task, then the paper's tables as LaTeX.
+# The main job: the Table 1 sweep at its smoke profile on local Ray (PyBullet, CPU), then its
+# report (LaTeX, and PDF/PNG when pdflatex is installed). Bigger: PROFILE=cpu or PROFILE=paper.
+PROFILE ?= smoke
 run: setup
-	@for t in $(TASKS); do \
-	  $(PY) -m harness eval --task $$t --method expert --episodes $(EPISODES) | tail -1; \
-	  $(PY) -m harness eval --task $$t --method noop --episodes $(EPISODES) | tail -1; \
-	done
-	$(PY) -m harness report --paper --out runs/report_paper
+	RAY_AUTH_MODE=disabled $(PY) -m harness sweep sweeps/table1.yaml --profile $(PROFILE); \
+	  status=$$?; $(PY) -m harness report runs/table1 --compare-paper; exit $$status
 
 test: setup
 	$(PY) -m pytest -q

@@ -1,4 +1,4 @@
-"""``python -m harness bench sim|perception``: throughput figures, each beside a reference
+"""``python -m harness bench sim|perception|harness|train``: throughput figures, each beside a reference
 measured in the same run (ManiSkill-style tables)."""
 from __future__ import annotations
 
@@ -89,8 +89,72 @@ def _perception_rows(r: dict) -> list[dict]:
     return rows
 
 
+# (row label, module, function, kwargs): each row runs in a fresh process, so peak memory is its own
+TRAIN_ROWS = [
+    ("VoxAct-B cpu (50^3)", "methods.voxact_b.bench", "bench_train", {"method": "voxact_b", "profile": "cpu"}),
+    ("VoxAct-B paper (50^3, 2048x512)", "methods.voxact_b.bench", "bench_train",
+     {"method": "voxact_b", "profile": "paper", "iterations": 2}),
+    ("Bimanual PerActs paper (100^3) [reference]", "methods.voxact_b.bench", "bench_train",
+     {"method": "bimanual_peracts", "profile": "paper", "iterations": 1}),
+    ("ACT cpu", "methods.act", "bench_train", {"profile": "cpu"}),
+    ("ACT paper", "methods.act", "bench_train", {"profile": "paper", "iterations": 2}),
+    ("Diffusion Policy (CNN) cpu", "methods.diffusion_policy", "bench_train", {"profile": "cpu"}),
+    ("Diffusion Policy (transformer) cpu", "methods.diffusion_policy", "bench_train",
+     {"profile": "cpu", "backbone": "transformer"}),
+]
+
+
+def _row_in_subprocess(module: str, fn: str, kwargs: dict, device: str | None) -> dict:
+    import json
+    import subprocess
+    import sys
+    kw = dict(kwargs)
+    if device and module.endswith("voxact_b.bench"):
+        kw["device"] = device
+    code = (f"import json, {module} as m; print('@@' + json.dumps(m.{fn}(**{kw!r})))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1800)
+    for line in r.stdout.splitlines():
+        if line.startswith("@@"):
+            return json.loads(line[2:])
+    return {"error": (r.stderr.strip().splitlines() or ["failed"])[-1]}
+
+
+def bench_train(quick: bool = False) -> dict:
+    """Training iterations/s and peak memory per method and model size, each row in its own
+    process; the 100^3 Bimanual PerActs row is the same-run reference for VoxAct-B's 50^3."""
+    import torch
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    rows = []
+    for dev in devices:
+        for label, mod, fn, kw in TRAIN_ROWS:
+            if quick and "paper" in label:
+                continue
+            if dev == "cuda" and not mod.endswith("voxact_b.bench"):
+                continue
+            r = _row_in_subprocess(mod, fn, kw, dev)
+            if "error" in r:
+                rows.append(dict(metric=f"{label} [{dev}] iterations/s", value=float("nan"), reference=None,
+                                 reference_is=f"failed: {r['error']}"))
+                continue
+            rows.append(dict(metric=f"{label} [{dev}] iterations/s", value=r["iterations_per_s"], reference=None,
+                             reference_is=f"batch {r.get('batch_size')}, {r.get('parameters', 0) / 1e6:.1f}M params, "
+                                          f"peak RSS {r.get('peak_rss_mb', 0):.0f} MB"
+                                          + (f", peak CUDA {r['peak_cuda_mb']:.0f} MB" if "peak_cuda_mb" in r else "")
+                                          + (f", {r['chunk_latency_ms']:.0f} ms/chunk" if "chunk_latency_ms" in r else "")
+                                          + (f", {r['predict_latency_ms']:.0f} ms/keyframe" if "predict_latency_ms" in r else ""),
+                             raw=r))
+    vox = next((r for r in rows if r["metric"].startswith("VoxAct-B paper") and r["value"] == r["value"]), None)
+    per = next((r for r in rows if r["metric"].startswith("Bimanual PerActs") and r["value"] == r["value"]), None)
+    if vox and per:
+        vox["reference"] = per["value"]
+        vox["reference_is"] += "; reference: 100^3 PerActs, same run"
+    return {"what": "train", "rows": rows,
+            "target": "the paper implies ~5.7 it/s at batch 1 on an RTX 3080 for VoxAct-B and ~5x slower for PerActs"}
+
+
 def run(what: str, quick: bool = False) -> dict:
-    return {"sim": bench_sim, "perception": bench_perception}[what](quick)
+    return {"sim": bench_sim, "perception": bench_perception, "harness": bench_harness,
+            "train": bench_train}[what](quick)
 
 
 def format_table(res: dict) -> str:
@@ -100,3 +164,70 @@ def format_table(res: dict) -> str:
         lines.append(f"{r['metric']:<55} {r['value']:>10.3g} {ref:>10}  {r['reference_is'] or ''}")
     lines.append(f"target: {res['target']}")
     return "\n".join(lines)
+
+
+def bench_harness(quick: bool = False) -> dict:
+    """The harness's own cost per stage and the speed-up of 2 Ray workers over 1, in one run.
+
+    One local Ray (2 CPUs). The same evaluation-bound sweep (the scripted expert's test episodes)
+    runs twice into fresh run folders: with each stage asking for 2 CPUs (one worker at a time)
+    and asking for 1 (two workers). Workers are warmed first. Overhead per stage = the driver's
+    time from submit to record written, minus the worker's own compute time, in the 1-worker
+    pass (no queueing there)."""
+    import os
+    import shutil
+
+    import ray
+
+    from harness.execute import Sweep, start_ray
+    from harness.plan import build_plan
+    from harness.spec import validate_doc
+    from harness.store import Store
+
+    cells, episodes = (4, 3) if quick else (8, 6)
+    root = tempfile.mkdtemp(prefix="hb", dir="/tmp")
+    try:
+        store0 = Store(os.path.join(root, "w"))
+        start_ray(store0, None, 2)
+        try:
+            passes = {}
+            for workers in (0, 1, 2):       # 0: the warm-up pass (two workers, other seeds)
+                doc = {"name": f"bench{workers}",
+                       "grid": {"tasks": ["open_drawer"], "methods": [{"name": "expert"}], "demos": [1],
+                                "seeds": list(range(100, 102)) if workers == 0 else list(range(cells)),
+                                "variations": [{"cameras": ["front"]}]},
+                       "evaluation": {"val_episodes": 0, "test_episodes": 1 if workers == 0 else episodes,
+                                      "image_size": 32},
+                       "resources": {"test": {"cpus": 2 if workers == 1 else 1}}}
+                plan = build_plan(validate_doc(doc))
+                store = Store(os.path.join(root, f"run{workers}"))
+                t = time.perf_counter()
+                Sweep(plan, store, progress=False).run()
+                wall = time.perf_counter() - t
+                recs = [r for r in store.all_records().values() if r["stage"] == "test"]
+                assert len(recs) == len(plan.cells), f"{len(recs)} of {len(plan.cells)} test stages finished"
+                passes[workers] = {"wall_s": wall, "stage_s": [r["stage_s"] for r in recs],
+                                   "compute_s": [r["wall_s"] for r in recs]}
+        finally:
+            ray.shutdown()
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    passes.pop(0)
+    one = passes[1]
+    over = one["wall_s"] - sum(one["compute_s"])
+    frac = over / one["wall_s"]
+    speed = passes[1]["wall_s"] / passes[2]["wall_s"]
+    rows = [
+        dict(metric="harness overhead per stage (ms)", value=1000 * over / cells,
+             reference=1000 * sum(one["compute_s"]) / cells, reference_is="a stage's own compute, same run"),
+        dict(metric="harness overhead (% of stage time)", value=100 * frac, reference=2.0, reference_is="target"),
+        dict(metric=f"sweep of {cells} eval-bound cells, 1 worker (s)", value=passes[1]["wall_s"], reference=None,
+             reference_is=None),
+        dict(metric=f"same sweep, 2 workers (s)", value=passes[2]["wall_s"], reference=None, reference_is=None),
+        dict(metric="speed-up of 2 workers over 1", value=speed, reference=1.8, reference_is="target"),
+        dict(metric="mean stage compute with 2 workers / with 1 (CPU contention)",
+             value=(sum(passes[2]["compute_s"]) / cells) / (sum(one["compute_s"]) / cells), reference=1.0,
+             reference_is="no contention"),
+    ]
+    return {"what": "harness", "rows": rows, "raw": passes, "cells": cells, "episodes_per_cell": episodes,
+            "cpu_count": os.cpu_count(), "load_average": os.getloadavg(), "target": "overhead < 2% of stage time; speed-up >= 1.8x on 2 cores"}

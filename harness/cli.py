@@ -1,4 +1,4 @@
-"""``python -m harness <command>``: demos, eval, bench, report."""
+"""``python -m harness <command>``: demos, eval, train, sweep, status, bench, report."""
 from __future__ import annotations
 
 import json
@@ -26,14 +26,45 @@ def _parser() -> Parser:
     e.add_argument("--episodes", type=int, default=25)
     e.add_argument("--split", default="test", choices=["train", "val", "test"])
     e.add_argument("--seed", type=int, default=None, help="base of the split's seed stream")
-    e.add_argument("--checkpoint", default=None)
+    e.add_argument("--checkpoint", action="append", default=None, metavar="[POLICY=]PATH",
+                   help="a checkpoint to load; repeat as policy=path for two-policy methods")
+    e.add_argument("--profile", default="smoke", help="the method's config profile (smoke, cpu, paper)")
     e.add_argument("--expert-skip", choices=["stabilizing", "acting"], default=None,
                    help="run the expert without one arm's waypoints")
     e.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     _variation_args(e)
 
+    t = sub.add_parser("train", help="record (or reuse) demos and train a method; prints the checkpoints")
+    t.add_argument("--task", required=True, help="a task, or several comma-separated (one multi-task policy)")
+    t.add_argument("--method", required=True)
+    t.add_argument("--demos", type=int, required=True, help="training demonstrations per task")
+    t.add_argument("--profile", default="smoke")
+    t.add_argument("--seed", type=int, default=0, help="training seed")
+    t.add_argument("--out", default=None, help="output folder (default runs/train/<method>_<task>_d<demos>_s<seed>)")
+    t.add_argument("--policy", default=None, help="train just this policy")
+    t.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="a method config field")
+    t.add_argument("--json", action="store_true")
+    _variation_args(t)
+    t.set_defaults(image_size=None)     # default: the method config's image_size, else 128
+
+    s = sub.add_parser("sweep", help="run a sweep file's grid on Ray (resumes what a previous run left)")
+    s.add_argument("file")
+    s.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="dotted-path overrides, e.g. evaluation.test_episodes=5")
+    s.add_argument("--profile", default=None, choices=["smoke", "cpu", "paper"])
+    s.add_argument("--dry-run", action="store_true", help="print the cells and stages, run nothing")
+    s.add_argument("--json", action="store_true", help="with --dry-run: one JSON object; else the summary as JSON")
+    s.add_argument("--address", default=None, help="join this Ray cluster instead of starting a local one")
+    s.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
+    s.add_argument("--out", default=None, help="run folder (default: the spec's output, else runs/<name>)")
+    s.add_argument("--no-progress", action="store_true")
+
+    st = sub.add_parser("status", help="progress of a sweep that is running or stopped")
+    st.add_argument("run_dir")
+    st.add_argument("--json", action="store_true")
+    st.add_argument("--rebuild", action="store_true", help="also rebuild results/*.parquet from the records")
+
     b = sub.add_parser("bench", help="throughput benchmarks beside same-run references")
-    b.add_argument("what", choices=["sim", "perception"])
+    b.add_argument("what", choices=["sim", "perception", "harness", "train"])
     b.add_argument("--json", action="store_true")
     b.add_argument("--quick", action="store_true", help="fewer repetitions")
 
@@ -109,8 +140,13 @@ def cmd_eval(args) -> int:
     config = {"skip": args.expert_skip} if args.expert_skip else {}
     if args.expert_skip and cls.name != "expert":
         raise InputError("--expert-skip: only the expert method has waypoints to skip")
-    runner = cls(config)
-    runner.load(None)
+    from methods.config import ConfigError
+    try:
+        runner = cls(config, profile=args.profile)
+    except ConfigError as e:
+        raise InputError(f"--profile: {e}") from None
+    from harness.commands import load_checkpoints
+    load_checkpoints(runner, args.checkpoint)
     res = evaluate(runner, args.task, args.episodes, args.split, args.seed, fas=args.fas, nsv=args.nsv,
                    appearance=args.appearance, cameras=cams, image_size=args.image_size, progress=not args.json)
     if args.expert_skip:
@@ -144,7 +180,9 @@ def main(argv=None) -> int:
         if args.command is None:
             p.print_help()
             return 0
-        return {"demos": cmd_demos, "eval": cmd_eval, "bench": cmd_bench}[args.command](args)
+        from harness.commands import cmd_status, cmd_sweep, cmd_train
+        return {"demos": cmd_demos, "eval": cmd_eval, "bench": cmd_bench, "train": cmd_train, "sweep": cmd_sweep,
+                "status": cmd_status}[args.command](args)
     except InputError as e:
         return fail(str(e))
     except KeyboardInterrupt:

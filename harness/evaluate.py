@@ -8,7 +8,7 @@ from tasks.base import episode_arm, episode_seed
 
 def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | None = None, *,
              fas: bool = False, nsv: bool = False, appearance: str | None = None, cameras=None,
-             image_size: int = 128, progress: bool = True) -> dict:
+             image_size: int = 128, max_steps: int | None = None, progress: bool = True) -> dict:
     """Runs ``episodes`` episodes: the first half favour the left arm, the second half the right
     (FAS: all right). Episode i's seed is ``split_seed * 100000 + i``."""
     from tqdm import tqdm
@@ -23,7 +23,7 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
     try:
         for i in bar:
             arm = episode_arm(i, episodes, fas)
-            r = runner.run_episode(env, episode_seed(split, i, seed), acting_arm=arm)
+            r = runner.run_episode(env, episode_seed(split, i, seed), acting_arm=arm, max_steps=max_steps)
             per.append(r)
             bar.set_postfix(success=f"{sum(p['success'] for p in per)}/{len(per)}")
     finally:

@@ -82,6 +82,11 @@ class Runner(ABC):
     def trains(self) -> bool:
         return bool(self.policies)
 
+    def tags(self) -> dict:
+        """What results must carry about this run beyond the method's name (e.g. the detector,
+        so that stand-ins are named in every table they touch)."""
+        return {}
+
     # ---------------------------------------------------------------- training
     def train(self, datasets: list[str], out_dir: str, policy: str | None = None,
               progress: bool = True) -> dict[str, list[Checkpoint]]:

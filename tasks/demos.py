@@ -15,6 +15,7 @@ Layout (``SCHEMA_VERSION`` 1)::
         arms/<arm>/finger_positions  (T, 2)
         actions/<arm>/joint_positions (T, 7)   the joint targets commanded after frame t
         actions/<arm>/gripper_open    (T,)
+        actions/<arm>/collide         (T,) bool, the collide flag of the keyframe motion under way
         object_position              (T, 3)  the object of interest, world frame
         keyframes/<arm>              (K,) int64, frame indices (tasks.keyframes)
         object_ids                   attrs: name -> body id
@@ -76,12 +77,17 @@ class _Recorder:
         self.frames.append(self.env.observe())
 
     def __call__(self, scene, targets) -> None:
-        self.actions.append({a: (scene.arms[a].target_q.copy(), float(scene.arms[a].gripper_cmd)) for a in ARMS})
+        self.actions.append({a: self._action(scene, a) for a in ARMS})
         self.frames.append(self.env.observe())
+
+    @staticmethod
+    def _action(scene, a):
+        arm = scene.arms[a]
+        return arm.target_q.copy(), float(arm.gripper_cmd), bool(arm.motion_collide)
 
     def finish(self) -> None:
         s = self.env.scene
-        self.actions.append({a: (s.arms[a].target_q.copy(), float(s.arms[a].gripper_cmd)) for a in ARMS})
+        self.actions.append({a: self._action(s, a) for a in ARMS})
 
 
 def _write_episode(grp: h5py.Group, rec: _Recorder, env: BimanualEnv, seed: int) -> None:
@@ -105,6 +111,7 @@ def _write_episode(grp: h5py.Group, rec: _Recorder, env: BimanualEnv, seed: int)
         act = grp.create_group(f"actions/{a}")
         act.create_dataset("joint_positions", data=np.stack([x[a][0] for x in rec.actions]))
         act.create_dataset("gripper_open", data=np.array([x[a][1] for x in rec.actions], dtype=np.float64))
+        act.create_dataset("collide", data=np.array([x[a][2] for x in rec.actions], dtype=bool))
         buf = ACTING_BUFFER if a == t.acting_arm else STABILIZING_BUFFER
         kf = keyframes(ag["gripper_open"][()], ag["joint_velocities"][()], buf)
         grp.create_dataset(f"keyframes/{a}", data=np.asarray(kf, dtype=np.int64))

@@ -36,6 +36,7 @@ class BimanualEnv(gym.Env):
         self.task: Task | None = None
         self.executor: Executor | None = None
         self.keyframe_steps = 0
+        self.max_keyframes: int | None = None   # keyframe steps before truncation (default: the task's)
 
     # ---------------------------------------------------------------- gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Observation, dict]:
@@ -72,7 +73,7 @@ class BimanualEnv(gym.Env):
             self.executor.execute_joint(joint)
         success = self.task.success()
         truncated = (self.scene.timestep >= self.task.max_control_steps or
-                     (bool(pose) and self.keyframe_steps >= self.task.max_keyframes))
+                     (bool(pose) and self.keyframe_steps >= (self.max_keyframes or self.task.max_keyframes)))
         return self.observe(), float(success), success, truncated, {"success": success}
 
     def close(self) -> None:

@@ -121,6 +121,7 @@ class Executor:
                 trajs[arm], how[arm] = [], "hold"
                 continue
             trajs[arm], errs[arm], how[arm] = self.plan(arm, a)
+            s.arms[arm].motion_collide = bool(a.collide)
         n = min(max([len(t) for t in trajs.values()] + [0]), max_steps)
         steps = 0
         for i in range(n):

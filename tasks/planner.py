@@ -25,9 +25,12 @@ def _edge_free(a, b, free: Callable[[np.ndarray], bool], res: float) -> bool:
 
 
 def rrt_connect(start, goal, free: Callable[[np.ndarray], bool], rng: np.random.Generator,
-                step: float = 0.15, res: float = 0.04, max_iters: int = 3000,
-                lower=LOWER, upper=UPPER) -> list[np.ndarray] | None:
-    """Returns a list of configurations from start to goal, or None when no path was found."""
+                step: float = 0.15, res: float = 0.04, max_iters: int = 1500,
+                lower=LOWER, upper=UPPER, time_budget: float = 2.0) -> list[np.ndarray] | None:
+    """Returns a list of configurations from start to goal, or None when no path was found within
+    ``max_iters`` iterations or ``time_budget`` seconds."""
+    import time
+    deadline = time.perf_counter() + time_budget
     start, goal = np.asarray(start, float), np.asarray(goal, float)
     if not free(start) or not free(goal):
         return None
@@ -62,6 +65,8 @@ def rrt_connect(start, goal, free: Callable[[np.ndarray], bool], rng: np.random.
         return out[::-1]
 
     for it in range(max_iters):
+        if time.perf_counter() > deadline:
+            return None
         a, b = trees[it % 2], trees[(it + 1) % 2]
         q_rand = rng.uniform(lower, upper)
         status, ia = extend(a, q_rand)

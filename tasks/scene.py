@@ -91,6 +91,7 @@ class ArmState:
     finger_target: float = FINGER_OPEN
     grasp: Grasp | None = None
     target_q: np.ndarray = field(default_factory=lambda: HOME.copy())
+    motion_collide: bool = False      # the collide flag of the keyframe motion under way (recorded)
 
 
 class BimanualScene:

@@ -110,6 +110,7 @@ def test_hdf5_schema(demo_file):
                 assert set(np.unique(g["gripper_open"][()])) <= {0.0, 1.0}
                 act = ep[f"actions/{arm}"]
                 assert act["joint_positions"].shape == (T, 7) and act["gripper_open"].shape == (T,)
+                assert act["collide"].shape == (T,) and act["collide"].dtype == bool and act["collide"][()].any()
                 kf = ep[f"keyframes/{arm}"][()]
                 assert kf.dtype == np.int64 and kf.ndim == 1 and len(kf) >= 1
                 assert np.all(np.diff(kf) > 0), "keyframes not strictly increasing"

@@ -1,0 +1,553 @@
+"""Running a plan on Ray: stages as Ray tasks, retries on worker death, a live progress view,
+a clean stop on Ctrl-C, resume on rerun.
+
+The driver keeps one thread per cell in flight (at most ``max_cells``) and one per stage in flight;
+these block in ``ray.get`` (no polling). A stage is submitted once even when several cells need it
+(a table of in-flight futures by stage id, behind a lock), and not at all when its record exists.
+Workers compute and return; only the driver writes records, so nothing a killed driver's workers
+do afterwards can add to or change the store.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import tempfile
+import threading
+import time
+import traceback
+import uuid
+from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import wait as fwait
+
+from harness import select as selection
+from harness.plan import Cell, Plan, cell_status, eval_id
+from harness.store import Store, atomic_write
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+class Stopped(Exception):
+    """The sweep was asked to stop (Ctrl-C, SIGTERM)."""
+
+
+class StageFailed(Exception):
+    def __init__(self, sid: str, error: str):
+        super().__init__(f"{sid}: {error}")
+        self.sid, self.error = sid, error
+
+
+_REMOTE = None
+
+
+def _remote():
+    global _REMOTE
+    if _REMOTE is None:
+        import ray
+
+        @ray.remote(max_retries=0)
+        def stage_task(kind: str, kwargs: dict) -> dict:
+            import socket
+
+            from harness.stages import FUNCTIONS
+            out = FUNCTIONS[kind](**kwargs)
+            out["pid"] = os.getpid()
+            out["host"] = socket.gethostname()
+            return out
+
+        _REMOTE = stage_task
+    return _REMOTE
+
+
+def _worker_death_errors() -> tuple:
+    import ray.exceptions as E
+    return tuple(getattr(E, n) for n in ("WorkerCrashedError", "OutOfMemoryError", "NodeDiedError", "ObjectLostError",
+                                         "LocalRayletDiedError", "OwnerDiedError", "RaySystemError")
+                 if hasattr(E, n))
+
+
+def ray_temp_dir(store: Store) -> str:
+    """Ray's temp dir inside the run folder, unless the path is too long for its unix sockets
+    (< 108 bytes with the session and socket names appended): then a short one under /tmp,
+    recorded in RUN/ray_tmp.txt."""
+    d = store.path("ray_tmp")
+    if len(d) > 40:
+        rec = store.path("ray_tmp.txt")
+        if os.path.isfile(rec):
+            prev = open(rec).read().strip()
+            if prev and os.path.isdir(prev):
+                return prev
+        os.makedirs("/tmp/vxb", exist_ok=True)
+        d = tempfile.mkdtemp(prefix="r", dir="/tmp/vxb")
+        atomic_write(store.path("ray_tmp.txt"), d + "\n")
+    return d
+
+
+def reap_orphans(ray_dir: str) -> list[int]:
+    """SIGKILLs what a killed driver's local Ray left running (its agents outlive the raylet):
+    the processes of this user with a file open under this run's Ray temp dir. Called with the
+    run folder's lock held, so no live sweep owns them."""
+    killed = []
+    if not os.path.isdir("/proc") or not os.path.isdir(ray_dir):
+        return killed
+    me, uid = os.getpid(), os.getuid()
+    prefix = os.path.realpath(ray_dir) + os.sep
+    for d in os.listdir("/proc"):
+        if not d.isdigit() or int(d) == me:
+            continue
+        try:
+            if os.stat(f"/proc/{d}").st_uid != uid:
+                continue
+            for fd in os.listdir(f"/proc/{d}/fd"):
+                try:
+                    if os.readlink(f"/proc/{d}/fd/{fd}").startswith(prefix):
+                        os.kill(int(d), signal.SIGKILL)
+                        killed.append(int(d))
+                        break
+                except OSError:
+                    continue
+        except OSError:
+            continue
+    return killed
+
+
+def start_ray(store: Store, address: str | None = None, num_cpus: int | None = None) -> bool:
+    """Starts a local Ray (True) or joins ``address`` (False)."""
+    import ray
+    paths = [ROOT] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    os.environ["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(paths))   # workers import the project
+    if address:
+        ray.init(address=address, log_to_driver=False)
+        return False
+    os.environ.setdefault("RAY_AUTH_MODE", "disabled")
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    tmp = ray_temp_dir(store)
+    reap_orphans(tmp)
+    ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, _temp_dir=tmp,
+             log_to_driver=False, logging_level="ERROR")
+    return True
+
+
+def _one_line(text: str) -> str:
+    lines = [ln.strip() for ln in str(text).strip().splitlines() if ln.strip()]
+    return lines[-1][:300] if lines else "error"
+
+
+class Sweep:
+    def __init__(self, plan: Plan, store: Store, *, progress: bool = True, max_cells: int = 32,
+                 stop_after: int | None = None):
+        self.plan, self.store, self.spec = plan, store, plan.spec
+        self.progress = progress
+        self.max_cells = max_cells
+        self.session = uuid.uuid4().hex[:10]
+        self.lock = threading.Lock()
+        self.futures: dict[str, Future] = {}
+        self.running: dict[str, dict] = {}     # sid -> {"kind", "cell", "since", "attempt", "ref"}
+        self.done: set[str] = store.done_ids()
+        self.failed: dict[str, str] = {}
+        self.ran: dict[str, float] = {}        # sid -> seconds, stages executed this session
+        self.kind_times: dict[str, list[float]] = {}
+        self.cell_state: dict[str, str] = {}
+        self.cell_errors: dict[str, str] = {}
+        self.stop = threading.Event()
+        self.t0 = time.time()
+        self.stage_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="stage")
+        self.stage_meta = plan.stages()
+        self._last_render = 0.0
+        self._last_line = ""
+        self.rebuilds = 0
+        self.stop_after = stop_after   # tests: stop after this many stages executed
+
+    # ------------------------------------------------------------------ stages
+    def _res(self, kind: str):
+        return getattr(self.spec.resources, kind)
+
+    def stage(self, sid: str, kind: str, cell: Cell, task_kind: str | None, kwargs: dict | None,
+              to_record, res_kind: str, compute=None) -> Future:
+        """The future of stage ``sid``: its record if it exists, else one execution shared by all."""
+        with self.lock:
+            f = self.futures.get(sid)
+            if f is not None:
+                return f
+            f = Future()
+            self.futures[sid] = f
+        rec = self.store.get(sid)
+        if rec is not None:
+            f.set_result(rec)
+            return f
+        self.stage_pool.submit(self._own, f, sid, kind, cell, task_kind, kwargs, to_record, res_kind, compute)
+        return f
+
+    def _own(self, f: Future, sid, kind, cell, task_kind, kwargs, to_record, res_kind, compute) -> None:
+        try:
+            if self.stop.is_set():
+                raise Stopped()
+            t = time.time()
+            with self.lock:
+                self.running[sid] = {"kind": kind, "cell": cell.id, "since": t, "attempt": 1, "ref": None}
+            if compute is not None:      # a driver-side stage (select)
+                out, attempts = compute(), 1
+            else:
+                out, attempts = self._execute(sid, kind, cell, task_kind, kwargs, res_kind)
+            body = to_record(out)
+            body.update(stage=kind, cell=cell.id, cell_key=cell.key, session=self.session, attempts=attempts,
+                        stage_s=time.time() - t, wall_s=out.get("wall_s", time.time() - t), config_hash=cell.config_hash,
+                        started_at=t, profile=cell.profile)
+            rec = self.store.put(sid, body)
+            with self.lock:
+                self.done.add(sid)
+                self.failed.pop(sid, None)
+                self.ran[sid] = time.time() - t
+                self.kind_times.setdefault(kind, []).append(time.time() - t)
+                if self.stop_after is not None and len(self.ran) >= self.stop_after:
+                    self.stop.set()
+            f.set_result(rec)
+        except BaseException as e:   # noqa: BLE001 - handed to the waiting cells
+            if isinstance(e, StageFailed):
+                if e.sid != sid:   # a driver-side stage (select) failed through one of its evaluations
+                    e = StageFailed(sid, f"{e.sid}: {e.error}")
+                    self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": e.error, "attempts": 1})
+                with self.lock:
+                    self.failed[sid] = e.error
+            elif not isinstance(e, Stopped) and not self.stop.is_set():
+                err = f"{type(e).__name__}: {e}"
+                self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": _one_line(err),
+                                      "traceback": traceback.format_exc(), "attempts": 1})
+                with self.lock:
+                    self.failed[sid] = _one_line(err)
+                e = StageFailed(sid, _one_line(err))
+            f.set_exception(e if not self.stop.is_set() or isinstance(e, StageFailed) else Stopped())
+        finally:
+            with self.lock:
+                self.running.pop(sid, None)
+
+    def _execute(self, sid, kind, cell, task_kind, kwargs, res_kind) -> tuple[dict, int]:
+        import ray
+        from ray.exceptions import RayTaskError, TaskCancelledError
+        deaths = _worker_death_errors()
+        res = self._res(res_kind)
+        opts = {"num_cpus": res.cpus, "num_gpus": res.gpus}
+        if res.memory_gb:
+            opts["memory"] = int(res.memory_gb * 2**30)
+        errors = []
+        for attempt in range(1, self.spec.retries + 2):
+            if self.stop.is_set():
+                raise Stopped()
+            ref = _remote().options(**opts).remote(task_kind, {**kwargs, "cpus": res.cpus})
+            with self.lock:
+                if sid in self.running:
+                    self.running[sid].update(attempt=attempt, ref=ref)
+            try:
+                return ray.get(ref), attempt
+            except TaskCancelledError:
+                raise Stopped() from None
+            except RayTaskError as e:     # the stage's own Python error: not retried
+                if self.stop.is_set():
+                    raise Stopped() from None
+                cause = getattr(e, "cause", None)
+                msg = f"{type(cause).__name__}: {cause}" if cause is not None else _one_line(str(e))
+                self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": _one_line(msg), "attempts": attempt,
+                                      "traceback": str(e)})
+                raise StageFailed(sid, _one_line(msg)) from None
+            except deaths as e:
+                if self.stop.is_set():
+                    raise Stopped() from None
+                errors.append(f"attempt {attempt}: {type(e).__name__}: {_one_line(str(e))}")
+                self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": errors[-1], "attempts": attempt,
+                                      "errors": errors})
+        msg = f"worker died {len(errors)} times ({self.spec.retries} retries): {errors[-1]}"
+        self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": msg, "attempts": len(errors), "errors": errors})
+        raise StageFailed(sid, msg)
+
+    def _wait(self, futs: list[Future]) -> list[dict]:
+        fwait(futs)
+        out = []
+        first: BaseException | None = None
+        for f in futs:
+            e = f.exception()
+            if e is not None:
+                if first is None or isinstance(first, Stopped):
+                    first = e
+            else:
+                out.append(f.result())
+        if first is not None:
+            raise first
+        return out
+
+    # ------------------------------------------------------------------ one cell
+    def _kw_eval(self, cell: Cell, task: str, split: str, candidate: dict | None) -> dict:
+        ev = self.spec.evaluation
+        ck = {p: self.store.path(c["path"]) for p, c in candidate.items()} if candidate else None
+        return dict(method=cell.method, profile=cell.profile, config=cell.config, checkpoints=ck, task=task,
+                    variation=cell.variation, split=split,
+                    episodes=ev.val_episodes if split == "val" else ev.test_episodes,
+                    seed=ev.val_seed if split == "val" else ev.test_seed, image_size=cell.image_size,
+                    max_steps=ev.max_steps)
+
+    @staticmethod
+    def _eval_record(split: str, candidate: dict | None, task: str, seed):
+        def to_record(out: dict) -> dict:
+            per = out["episodes"]
+            return {"split": split, "task": task, "checkpoints": candidate or {}, "episodes": per,
+                    "success_rate": sum(p["success"] for p in per) / len(per), "split_seed": seed,
+                    "seeds": {"episodes": [p["seed"] for p in per]}, "pid": out.get("pid"), "host": out.get("host")}
+        return to_record
+
+    def run_cell(self, cell: Cell) -> None:
+        self.cell_state[cell.id] = "running"
+        try:
+            chosen = None
+            if cell.policies:
+                ds = self._wait([self.stage(d["id"], "demos", cell, "demos",
+                                            {"spec": d["spec"], "out_dir": self.store.path("datasets")},
+                                            lambda out, d=d: {"dataset": self.store.rel(out["path"]), "spec": d["spec"],
+                                                              "demos_recorded": out["episodes"],
+                                                              "expert_retries": out["retries"],
+                                                              "seeds": {"demo_seed": d["spec"]["seed"]}}, "demos")
+                                 for d in cell.demo_stages])
+                paths = [self.store.path(r["dataset"]) for r in ds]
+                trains = self._wait([self.stage(t["id"], "train", cell, "train",
+                                                dict(method=cell.method, profile=cell.profile, config=cell.config,
+                                                     datasets=paths, policy=t["policy"],
+                                                     out_dir=self.store.path("checkpoints", t["id"])),
+                                                lambda out, t=t: {"policy": t["policy"], "datasets": [self.store.rel(p) for p in paths],
+                                                                  "checkpoints": [{"policy": c["policy"], "step": c["step"],
+                                                                                   "path": self.store.rel(c["path"]),
+                                                                                   "train": t["id"]} for c in out["checkpoints"]],
+                                                                  "seeds": {"train_seed": cell.config.get("seed")},
+                                                                  "pid": out.get("pid"), "host": out.get("host")},
+                                                "train")
+                                     for t in cell.train_stages])
+                ckpts = {t["policy"]: r["checkpoints"] for t, r in zip(cell.train_stages, trains)}
+                sel = self._wait([self.stage(cell.select_stage["id"], "select", cell, None, None,
+                                             lambda out: out, "select", compute=lambda: self._select(cell, ckpts))])[0]
+                chosen = sel["chosen"]
+            ev = self.spec.evaluation
+            self._wait([self.stage(t["id"], "test", cell, "eval", self._kw_eval(cell, t["task"], "test", chosen),
+                                   self._eval_record("test", chosen, t["task"], ev.test_seed), "test")
+                        for t in cell.test_stages])
+            self.cell_state[cell.id] = "done"
+        except Stopped:
+            self.cell_state[cell.id] = "stopped"
+        except StageFailed as e:
+            self.cell_state[cell.id] = "failed"
+            self.cell_errors[cell.id] = str(e)
+        except Exception as e:   # noqa: BLE001 - a harness bug must not stop the other cells
+            self.cell_state[cell.id] = "failed"
+            self.cell_errors[cell.id] = f"{type(e).__name__}: {e}"
+
+    def _select(self, cell: Cell, ckpts: dict[str, list[dict]]) -> dict:
+        ev = self.spec.evaluation
+        evals_records: dict[tuple, list[str]] = {}
+
+        def key(c): return tuple(sorted((p, x["step"]) for p, x in c.items()))
+
+        def score(batch: list[dict]) -> list[float]:
+            futs, ids = [], []
+            for cand in batch:
+                row = []
+                for task in cell.tasks:
+                    ident = {p: {"train": c["train"], "step": c["step"]} for p, c in cand.items()}
+                    sid = eval_id(cell, ident, task, "val", ev.val_episodes, ev.val_seed)
+                    futs.append(self.stage(sid, "eval", cell, "eval", self._kw_eval(cell, task, "val", cand),
+                                           self._eval_record("val", cand, task, ev.val_seed), "select"))
+                    row.append(sid)
+                ids.append(row)
+                evals_records[key(cand)] = row
+            recs = self._wait(futs)
+            rates = [r["success_rate"] for r in recs]
+            n = len(cell.tasks)
+            return [sum(rates[i * n:(i + 1) * n]) / n for i in range(len(batch))]
+
+        t = time.perf_counter()
+        s = selection.select(cell.strategy, ckpts, score, order=list(cell.policies))
+        return {"strategy": s.strategy, "chosen": s.chosen, "checkpoints": ckpts,
+                "evaluations": [{"candidate": e.candidate, "score": e.score, "phase": e.phase,
+                                 "records": evals_records.get(key(e.candidate), [])} for e in s.evaluations],
+                "evaluations_requested": s.cost, "best_score": s.best_score, "split": "val",
+                "val_episodes": ev.val_episodes, "seeds": {"val_seed": ev.val_seed},
+                "wall_s": time.perf_counter() - t}
+
+    # ------------------------------------------------------------------ progress
+    def counts(self) -> dict:
+        with self.lock:
+            running = set(self.running)
+            done = set(self.done)
+            failed = set(self.failed)
+        cells = {"done": 0, "running": 0, "failed": 0, "queued": 0, "skipped": len(self.plan.skipped)}
+        for c in self.plan.runnable:
+            st = self.cell_state.get(c.id)
+            if st in ("done", "failed"):
+                cells[st] += 1
+            else:
+                s = cell_status(c, done, failed, running)
+                cells["running" if st == "running" and s not in ("done", "failed") else s if s != "skipped" else "queued"] += 1
+        stages: dict[str, dict] = {}
+        for sid, m in self.stage_meta.items():
+            k = stages.setdefault(m["kind"], {"total": 0, "done": 0, "running": 0, "failed": 0})
+            k["total"] += 1
+            k["done"] += sid in done
+            k["running"] += sid in running
+            k["failed"] += sid in failed and sid not in done
+        evals_running = sum(1 for s in running if s.startswith("eval-"))
+        return {"cells": cells, "stages": stages, "evals_running": evals_running,
+                "evals_done_session": sum(1 for s in self.ran if s.startswith("eval-"))}
+
+    def eta(self, counts: dict) -> float | None:
+        slots = max(1.0, float(self._slots))
+        work = 0.0
+        for kind, k in counts["stages"].items():
+            times = self.kind_times.get(kind)
+            left = k["total"] - k["done"] - k["failed"]
+            if left <= 0:
+                continue
+            if not times:
+                return None
+            work += left * sum(times) / len(times)
+        return work / slots
+
+    _slots = 1.0
+
+    def render(self, final: bool = False) -> None:
+        c = self.counts()
+        eta = self.eta(c)
+        cl = c["cells"]
+        stages = " ".join(f"{k} {v['done']}/{v['total']}" + (f" ({v['running']} running)" if v["running"] else "") +
+                          (f" [{v['failed']} failed]" if v["failed"] else "")
+                          for k, v in c["stages"].items())
+        el = time.time() - self.t0
+        line = (f"[{self.spec.name}] cells {cl['done']} done, {cl['running']} running, {cl['failed']} failed, "
+                f"{cl['queued']} queued, {cl['skipped']} skipped | {stages}"
+                + (f" | evals in flight {c['evals_running']}" if c["evals_running"] else "")
+                + f" | {_dur(el)} elapsed" + (f", ETA {_dur(eta)}" if eta is not None and not final else ""))
+        status = {"name": self.spec.name, "pid": os.getpid(), "session": self.session, "updated": time.time(),
+                  "started": self.t0, "elapsed_s": el, "eta_s": eta, "final": final, **c,
+                  "running": [{"id": s, **{k: v for k, v in r.items() if k != "ref"}} for s, r in list(self.running.items())],
+                  "failed": dict(self.failed)}
+        import json
+        atomic_write(self.store.path("status.json"), json.dumps(status, default=str))
+        if not self.progress:
+            return
+        tty = sys.stderr.isatty()
+        now = time.time()
+        if tty:
+            sys.stderr.write("\r\033[K" + line[: os.get_terminal_size(2).columns - 1] + ("\n" if final else ""))
+            sys.stderr.flush()
+        elif final or (line.split(" | ")[:-1] != self._last_line.split(" | ")[:-1] and now - self._last_render > 2) \
+                or now - self._last_render > 30:
+            print(line, file=sys.stderr, flush=True)
+            self._last_render = now
+        self._last_line = line
+
+    # ------------------------------------------------------------------ the sweep
+    def request_stop(self, *_a) -> None:
+        if self.stop.is_set():
+            return
+        self.stop.set()
+        import ray
+        with self.lock:
+            refs = [r["ref"] for r in self.running.values() if r.get("ref") is not None]
+        for ref in refs:
+            try:
+                ray.cancel(ref, force=True)
+            except Exception:   # noqa: BLE001 - already finished or gone
+                pass
+
+    def run(self) -> dict:
+        import ray
+        self._slots = max(1.0, ray.cluster_resources().get("CPU", 1) / max(0.01, self.spec.resources.test.cpus))
+        cells = self.plan.runnable
+        pool = ThreadPoolExecutor(max_workers=max(1, min(self.max_cells, len(cells))), thread_name_prefix="cell")
+        futs = [pool.submit(self._cell_guard, c) for c in cells]
+        old = {}
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                old[s] = signal.signal(s, self.request_stop)
+        try:
+            while True:
+                pending = [f for f in futs if not f.done()]
+                if not pending:
+                    break
+                fwait(pending, timeout=1.0)
+                if self.stop.is_set() and self.stop_after is not None:
+                    self.request_stop()
+                self.render()
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+        pool.shutdown(wait=True)
+        self.stage_pool.shutdown(wait=True)
+        self.render(final=True)
+        return self.summary()
+
+    def _cell_guard(self, cell: Cell) -> None:
+        if self.stop.is_set():
+            self.cell_state[cell.id] = "stopped"
+            return
+        self.run_cell(cell)
+
+    def summary(self) -> dict:
+        failures = self.store.failed()
+        failed_cells = {cid: err for cid, err in self.cell_errors.items()}
+        reasons: dict[str, list[str]] = {}
+        for c in self.plan.skipped:
+            reasons.setdefault(c.reason, []).append(c.id)
+        cost: dict[str, dict] = {}
+        for c in self.plan.runnable:
+            if c.select_stage:
+                r = self.store.get(c.select_stage["id"])
+                if r:
+                    k = cost.setdefault(c.strategy, {"cells": 0, "evaluations": 0})
+                    k["cells"] += 1
+                    k["evaluations"] += r["evaluations_requested"]
+        states = [self.cell_state.get(c.id, "stopped") for c in self.plan.runnable]
+        return {"name": self.spec.name, "run_dir": self.store.root, "session": self.session,
+                "stopped": self.stop.is_set() and self.stop_after is None,
+                "cells": {"total": len(self.plan.cells), "done": states.count("done"), "failed": states.count("failed"),
+                          "stopped": states.count("stopped"), "skipped": len(self.plan.skipped)},
+                "stages_run": len(self.ran), "stages_reused": len(self.done) - len(self.ran),
+                "failed_cells": failed_cells,
+                "failed_stages": {sid: f.get("error") for sid, f in failures.items() if sid not in self.done},
+                "skipped": reasons, "selection_cost": cost, "elapsed_s": time.time() - self.t0}
+
+
+def _dur(s: float | None) -> str:
+    if s is None:
+        return "?"
+    s = int(s)
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else (f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s")
+
+
+def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus: int | None = None,
+              progress: bool = True, stop_after: int | None = None) -> dict:
+    """Locks the run folder, writes the resolved spec and plan, runs, rebuilds the results tables."""
+    import json
+
+    import ray
+
+    from harness.plan import plan_json
+    from harness.spec import spec_to_yaml
+    store = Store(run_dir)
+    store.lock()
+    started = False
+    try:
+        store.clean_partials()
+        atomic_write(store.path("spec.yaml"), spec_to_yaml(plan.spec))
+        atomic_write(store.path("plan.json"), json.dumps(plan_json(plan, store.done_ids(), set(store.failed())),
+                                                          indent=1, default=str))
+        started = start_ray(store, address, num_cpus)
+        sweep = Sweep(plan, store, progress=progress, stop_after=stop_after)
+        try:
+            summary = sweep.run()
+        finally:
+            store.rebuild(plan)
+        summary["results"] = store.path("results", "results.parquet")
+        atomic_write(store.path("summary.json"), json.dumps(summary, indent=1, default=str))
+        return summary
+    finally:
+        if started or ray.is_initialized():
+            try:
+                ray.shutdown()
+            except Exception:   # noqa: BLE001
+                pass
+        store.unlock()

@@ -1,0 +1,264 @@
+"""A validated spec -> cells -> stages.
+
+A cell is one (task or task group, method + options, demos, seed, variation). Its stages:
+
+- ``demos``: one dataset per (task, split, count, seed, variation), shared by every cell that needs
+  it (its id is the dataset's file name, so it is generated once);
+- ``train``: one stage per policy of the runner (none for runners that do not train);
+- ``select``: the checkpoint search on the validation episodes (many evaluations, each recorded);
+- ``test``: the selected checkpoints on the test episodes, one stage per task.
+
+Every stage id is a hash of everything its result depends on (content addressing): a rerun finds
+what is done by id, and two cells that need the same work share it.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+from harness.spec import Spec, Variation, method_status, option_combos
+
+
+def digest(obj: Any, n: int = 12) -> str:
+    return hashlib.sha1(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:n]
+
+
+def variant_name(variation: Variation, combo: dict) -> str:
+    parts = [variation.name] if variation.name else []
+    for k, v in combo.items():
+        if k == "alpha" and v == "auto":
+            parts.append("auto_alpha")
+        elif k == "alpha" and v in (None, "predefined"):
+            continue
+        else:
+            parts.append(f"{k}={v}")
+    return ",".join(parts)
+
+
+@dataclass
+class Cell:
+    id: str                   # readable: label/tasks/d10/s0[/variant]
+    key: str                  # content hash
+    method: str               # runner name (or import path)
+    label: str                # method key in reports
+    tasks: tuple[str, ...]
+    demos: int
+    seed: int
+    variant: str
+    table: str
+    variation: dict           # fas, nsv, appearance, cameras
+    options: dict             # method options as the sweep gave them (+ sweep combo)
+    config: dict              # the resolved method config (or options + seed when not built)
+    profile: str
+    strategy: str             # resolved selection strategy
+    policies: tuple[str, ...]
+    available: bool
+    reason: str = ""
+    n_seeds_asked: int = 1
+    demo_stages: list[dict] = field(default_factory=list)    # [{"id", "spec": DemoSpec kwargs}]
+    train_stages: list[dict] = field(default_factory=list)   # [{"id", "policy"}]
+    select_stage: dict | None = None                         # {"id"}
+    test_stages: list[dict] = field(default_factory=list)    # [{"id", "task"}]
+    eval_context: dict = field(default_factory=dict)
+    image_size: int = 128
+    tags: dict = field(default_factory=dict)   # the runner's tags() (detector, ...)
+
+    @property
+    def config_hash(self) -> str:
+        return digest({"method": self.method, "config": self.config, "variation": self.variation}, 16)
+
+    def stage_ids(self) -> list[str]:
+        ids = [s["id"] for s in self.demo_stages] + [s["id"] for s in self.train_stages]
+        if self.select_stage:
+            ids.append(self.select_stage["id"])
+        return ids + [s["id"] for s in self.test_stages]
+
+
+@dataclass
+class Plan:
+    spec: Spec
+    cells: list[Cell]
+
+    @property
+    def runnable(self) -> list[Cell]:
+        return [c for c in self.cells if c.available]
+
+    @property
+    def skipped(self) -> list[Cell]:
+        return [c for c in self.cells if not c.available]
+
+    def stages(self) -> dict[str, dict]:
+        """Unique stages of the runnable cells: id -> {"kind", "cells": [cell ids]}."""
+        out: dict[str, dict] = {}
+        for c in self.runnable:
+            for kind, lst in (("demos", c.demo_stages), ("train", c.train_stages),
+                              ("select", [c.select_stage] if c.select_stage else []), ("test", c.test_stages)):
+                for s in lst:
+                    out.setdefault(s["id"], {"kind": kind, "cells": []})["cells"].append(c.id)
+        return out
+
+
+def _excluded(spec: Spec, label: str, name: str, tasks: tuple, demos: int, seed: int, vname: str) -> bool:
+    for x in spec.exclude:
+        if x.method is not None and x.method not in (label, name):
+            continue
+        if x.task is not None and x.task not in tasks:
+            continue
+        if x.demos is not None and x.demos != demos:
+            continue
+        if x.seed is not None and x.seed != seed:
+            continue
+        if x.variation is not None and x.variation != vname:
+            continue
+        return True
+    return False
+
+
+def build_plan(spec: Spec) -> Plan:
+    g, ev = spec.grid, spec.evaluation
+    cells: list[Cell] = []
+    seen: set[str] = set()
+    for m in g.methods:
+        status, cls, reason = method_status(m.name)
+        label = m.label or m.name
+        policies: tuple[str, ...] = ()
+        for task_entry in (m.tasks or g.tasks):
+            tasks = (task_entry,) if isinstance(task_entry, str) else tuple(task_entry)
+            for combo in option_combos(m):
+                for demos in (m.demos or g.demos):
+                    for var in g.variations:
+                        for seed in g.seeds:
+                            if _excluded(spec, label, m.name, tasks, demos, seed, var.name):
+                                continue
+                            opts = {**m.options, **combo}
+                            variation = {"fas": var.fas, "nsv": var.nsv, "appearance": var.appearance,
+                                         "cameras": list(var.cameras)}
+                            if cls is not None:
+                                config, policies, tags, image_size = resolve_config(
+                                    cls, spec.profile, opts, seed, variation, ev.image_size)
+                            else:
+                                config = {**opts, "seed": opts.get("seed", seed), "profile": spec.profile}
+                                tags, image_size = {}, ev.image_size or 128
+                            variant = variant_name(var, combo)
+                            strategy = m.selection or spec.selection.strategy
+                            if strategy == "auto":
+                                strategy = "best" if len(policies) <= 1 else "coordinate"
+                            cell = Cell(
+                                id="/".join([label, "+".join(tasks), f"d{demos}", f"s{seed}"] +
+                                            ([variant] if variant else [])),
+                                key="", method=m.name, label=label, tasks=tasks, demos=demos, seed=seed,
+                                variant=variant, table=m.table or var.table or spec.table, variation=variation,
+                                options=opts, config=config, profile=spec.profile, strategy=strategy,
+                                policies=policies, available=status == "available", reason=reason,
+                                n_seeds_asked=len(g.seeds), image_size=image_size, tags=tags)
+                            _stages(cell, ev)
+                            if cell.id in seen:
+                                continue
+                            seen.add(cell.id)
+                            cells.append(cell)
+    return Plan(spec=spec, cells=cells)
+
+
+def resolve_config(cls, profile: str, options: dict, seed: int, variation: dict, image_size: int | None):
+    """The runner's resolved config for a cell -> (config dict, policies, tags, image size).
+
+    The harness fills the fields a cell decides when the config has them and the options do not
+    set them: ``seed``, ``cameras`` (the variation's), ``image_size`` (evaluation.image_size);
+    ``alpha: auto`` becomes ``auto_alpha: true`` for configs with that field. Raises ConfigError."""
+    from dataclasses import fields
+    names = {f.name for f in fields(cls.config_cls)}
+    kw = dict(options)
+    if kw.get("alpha") == "predefined":
+        kw["alpha"] = None
+    if kw.get("alpha") == "auto" and "auto_alpha" in names:
+        kw["alpha"] = None
+        kw["auto_alpha"] = True
+    kw.setdefault("seed", seed)
+    if "cameras" in names:
+        kw.setdefault("cameras", tuple(variation["cameras"]))
+    runner = cls(kw, profile=profile)
+    config = runner.config.to_dict()
+    size = config.get("image_size") or image_size or 128
+    tags = runner.tags() if hasattr(runner, "tags") else {}
+    return config, tuple(runner.policies), dict(tags), int(size)
+
+
+def _stages(c: Cell, ev) -> None:
+    c.eval_context = {"method": c.method, "config": c.config, "variation": c.variation,
+                      "image_size": c.image_size}
+    trains = bool(c.policies)
+    c.key = digest({"ctx": c.eval_context, "tasks": c.tasks, "demos": c.demos if trains else None,
+                    "strategy": c.strategy if trains else None,
+                    "eval": [ev.val_episodes, ev.val_seed, ev.test_episodes, ev.test_seed, ev.demo_seed, ev.max_steps]})
+    if trains:
+        ds_ids = []
+        for t in c.tasks:
+            spec = dict(task=t, split="train", num=c.demos, seed=ev.demo_seed, fas=c.variation["fas"],
+                        nsv=c.variation["nsv"], appearance=c.variation["appearance"],
+                        cameras=tuple(c.variation["cameras"]), image_size=c.image_size)
+            from tasks.demos import DemoSpec
+            fname = DemoSpec(**spec).filename()
+            sid = "demos-" + fname[:-3]
+            c.demo_stages.append({"id": sid, "spec": spec, "filename": fname})
+            ds_ids.append(sid)
+        for p in c.policies:
+            c.train_stages.append({"id": "train-" + digest({"method": c.method, "config": c.config,
+                                                           "datasets": ds_ids, "policy": p}),
+                                   "policy": p})
+        c.select_stage = {"id": "select-" + digest({"ctx": c.eval_context, "train": [s["id"] for s in c.train_stages],
+                                                   "tasks": c.tasks, "strategy": c.strategy,
+                                                   "val": [ev.val_episodes, ev.val_seed]})}
+        base = c.select_stage["id"]
+    else:
+        base = digest(c.eval_context)
+    for t in c.tasks:
+        c.test_stages.append({"id": "test-" + digest({"base": base, "task": t,
+                                                     "test": [ev.test_episodes, ev.test_seed]}), "task": t})
+
+
+def eval_id(cell: Cell, candidate: dict, task: str, split: str, episodes: int, seed) -> str:
+    """A validation evaluation of ``candidate`` ({policy: {"train": id, "step": n}})."""
+    return "eval-" + digest({"ctx": cell.eval_context, "candidate": candidate, "task": task, "split": split,
+                             "episodes": episodes, "seed": seed})
+
+
+def plan_json(plan: Plan, done: set[str], failed: set[str]) -> dict:
+    stages = plan.stages()
+    cells = []
+    for c in plan.cells:
+        ids = c.stage_ids() if c.available else []
+        cells.append({
+            "id": c.id, "key": c.key, "method": c.method, "label": c.label, "tasks": list(c.tasks),
+            "demos": c.demos, "seed": c.seed, "variant": c.variant, "table": c.table,
+            "variation": c.variation, "options": c.options, "strategy": c.strategy if c.policies else None,
+            "policies": list(c.policies), "available": c.available, "reason": c.reason,
+            "config_hash": c.config_hash,
+            "stages": [{"id": s, "kind": stages[s]["kind"], "done": s in done, "failed": s in failed}
+                       for s in ids],
+            "status": cell_status(c, done, failed),
+        })
+    kinds: dict[str, dict] = {}
+    for sid, s in stages.items():
+        k = kinds.setdefault(s["kind"], {"total": 0, "done": 0, "failed": 0})
+        k["total"] += 1
+        k["done"] += sid in done
+        k["failed"] += sid in failed and sid not in done
+    return {"name": plan.spec.name, "profile": plan.spec.profile, "cells": cells,
+            "counts": {"cells": len(plan.cells), "runnable": len(plan.runnable), "skipped": len(plan.skipped),
+                       "cells_done": sum(1 for c in cells if c["status"] == "done"),
+                       "stages": kinds}}
+
+
+def cell_status(c: Cell, done: set[str], failed: set[str], running: set[str] = frozenset()) -> str:
+    if not c.available:
+        return "skipped"
+    ids = c.stage_ids()
+    if all(s in done for s in ids) or all(s["id"] in done for s in c.test_stages):
+        return "done"
+    if any(s in failed and s not in done for s in ids):
+        return "failed"
+    if any(s in running for s in ids):
+        return "running"
+    return "queued"

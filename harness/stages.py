@@ -1,0 +1,66 @@
+"""What a worker runs for one stage: plain functions (no Ray), called through the Runner API.
+
+Each returns a small JSON-able dict; the driver writes the record. Paths in and out are absolute.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+
+def _threads(cpus: float) -> None:
+    n = max(1, int(cpus))
+    try:
+        import torch
+        torch.set_num_threads(n)
+    except Exception:   # torch absent or already configured
+        pass
+
+
+def make_runner(method: str, profile: str, config: dict):
+    from methods.runner import get_runner
+    cls = get_runner(method)
+    return cls({k: v for k, v in config.items() if k != "profile"}, profile=profile)
+
+
+def run_demos(spec: dict, out_dir: str, cpus: float = 1) -> dict:
+    _threads(cpus)
+    import h5py
+
+    from tasks.demos import DemoSpec, record_demos
+    t0 = time.perf_counter()
+    path = record_demos(DemoSpec(**{**spec, "cameras": tuple(spec["cameras"])}), out_dir, progress=False)
+    with h5py.File(path, "r") as f:
+        info = {"episodes": int(f.attrs["episodes"]), "retries": int(f.attrs["retries"])}
+    return {"path": path, **info, "wall_s": time.perf_counter() - t0}
+
+
+def run_train(method: str, profile: str, config: dict, datasets: list[str], out_dir: str, policy: str,
+              cpus: float = 1) -> dict:
+    _threads(cpus)
+    t0 = time.perf_counter()
+    runner = make_runner(method, profile, config)
+    os.makedirs(out_dir, exist_ok=True)
+    got = runner.train(list(datasets), out_dir, policy=policy, progress=False)
+    ckpts = [c for c in got.get(policy, [])]
+    if not ckpts:
+        raise RuntimeError(f"{method}.train(policy={policy!r}) saved no checkpoints")
+    return {"checkpoints": [{"policy": c.policy, "step": int(c.step), "path": os.path.abspath(c.path)} for c in ckpts],
+            "wall_s": time.perf_counter() - t0}
+
+
+def run_eval(method: str, profile: str, config: dict, checkpoints: dict[str, str] | None, task: str,
+             variation: dict, split: str, episodes: int, seed: int | None, image_size: int,
+             cpus: float = 1, max_steps: int | None = None) -> dict:
+    _threads(cpus)
+    from harness.evaluate import evaluate
+    t0 = time.perf_counter()
+    runner = make_runner(method, profile, config)
+    runner.load(checkpoints or None)
+    res = evaluate(runner, task, episodes, split, seed, fas=variation["fas"], nsv=variation["nsv"],
+                   appearance=variation["appearance"], cameras=tuple(variation["cameras"]), image_size=image_size,
+                   max_steps=max_steps, progress=False)
+    return {"episodes": res["per_episode"], "success_rate": res["success_rate"], "wall_s": time.perf_counter() - t0}
+
+
+FUNCTIONS = {"demos": run_demos, "train": run_train, "eval": run_eval}

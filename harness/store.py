@@ -1,0 +1,294 @@
+"""The results store of a run folder.
+
+::
+
+    RUN/spec.yaml                 the resolved spec (profile and overrides applied)
+    RUN/plan.json                 the cells and their stage ids
+    RUN/records/<stage id>.json   one record per finished stage or evaluation (atomic: temp + rename)
+    RUN/failures/<stage id>.json  the last failure of a stage (removed when it later succeeds)
+    RUN/datasets/                 demos (HDF5), shared by the cells
+    RUN/checkpoints/<train id>/   checkpoints of one train stage
+    RUN/results/results.parquet   test rows in the reports' schema (rebuilt from the records)
+    RUN/results/checkpoints.parquet   validation success per checkpoint (the selection curves)
+    RUN/results/evaluations.parquet   every evaluation of every selection (the strategies' cost)
+    RUN/status.json               the live progress of a running sweep
+    RUN/.lock                     held (flock) by the driver of a running sweep
+
+A record exists only complete; a stage is done exactly when its record exists. Records are
+written by the driver only, so a worker that outlives a killed driver cannot add or change one.
+"""
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from typing import Any
+
+SCHEMA_VERSION = 1       # of the reports' results.parquet
+RECORD_VERSION = 1
+_VERSIONS_OF = ("numpy", "torch", "pybullet", "ray", "pydantic", "h5py", "gymnasium", "voxactb-bench")
+
+
+def atomic_write(path: str, data: bytes | str) -> None:
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=d)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def git_commit(root: str | None = None) -> str:
+    """HEAD's commit, read from .git (no git process)."""
+    root = root or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    g = os.path.join(root, ".git")
+    try:
+        if os.path.isfile(g):   # a worktree: "gitdir: ..."
+            with open(g) as f:
+                g = f.read().split(":", 1)[1].strip()
+        with open(os.path.join(g, "HEAD")) as f:
+            head = f.read().strip()
+        if not head.startswith("ref:"):
+            return head
+        ref = head.split(None, 1)[1]
+        p = os.path.join(g, ref)
+        if os.path.isfile(p):
+            with open(p) as f:
+                return f.read().strip()
+        common = os.path.join(g, "commondir")
+        dirs = [g] + ([os.path.join(g, open(common).read().strip())] if os.path.isfile(common) else [])
+        for d in dirs:
+            if os.path.isfile(os.path.join(d, ref)):
+                return open(os.path.join(d, ref)).read().strip()
+            packed = os.path.join(d, "packed-refs")
+            if os.path.isfile(packed):
+                for line in open(packed):
+                    if line.strip().endswith(ref):
+                        return line.split()[0]
+    except (OSError, IndexError):
+        pass
+    return "unknown"
+
+
+_PROV: dict | None = None
+
+
+def provenance() -> dict:
+    global _PROV
+    if _PROV is None:
+        from importlib.metadata import PackageNotFoundError, version
+        v = {"python": platform.python_version()}
+        for p in _VERSIONS_OF:
+            try:
+                v[p] = version(p)
+            except PackageNotFoundError:
+                pass
+        _PROV = {"git_commit": git_commit(), "versions": v, "host": platform.node()}
+    return _PROV
+
+
+class Store:
+    def __init__(self, run_dir: str):
+        self.root = os.path.abspath(run_dir)
+        self.records_dir = os.path.join(self.root, "records")
+        self.failures_dir = os.path.join(self.root, "failures")
+        self._lock_fd: int | None = None
+
+    # ------------------------------------------------------------ paths
+    def path(self, *parts: str) -> str:
+        return os.path.join(self.root, *parts)
+
+    def rel(self, path: str) -> str:
+        return os.path.relpath(path, self.root)
+
+    # ------------------------------------------------------------ lock
+    def lock(self) -> None:
+        """One driver per run folder; the lock dies with the process (SIGKILL included)."""
+        os.makedirs(self.root, exist_ok=True)
+        fd = os.open(self.path(".lock"), os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            pid = self.lock_holder()
+            from harness.errors import InputError
+            raise InputError(f"{self.root}: a sweep is already running in this folder (pid {pid})") from None
+        os.ftruncate(fd, 0)
+        os.write(fd, str(os.getpid()).encode())
+        self._lock_fd = fd
+
+    def lock_holder(self) -> int | None:
+        """The pid of the driver holding the lock, or None when no sweep runs here."""
+        p = self.path(".lock")
+        if not os.path.exists(p):
+            return None
+        fd = os.open(p, os.O_RDONLY)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+            return None
+        except BlockingIOError:
+            try:
+                return int(open(p).read().strip() or 0) or None
+            except (OSError, ValueError):
+                return -1
+        finally:
+            os.close(fd)
+
+    def unlock(self) -> None:
+        if self._lock_fd is not None:
+            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def clean_partials(self) -> int:
+        """Removes temporaries a killed run left (only ever called with the lock held)."""
+        n = 0
+        for d, _, files in os.walk(self.root):
+            if "ray_tmp" in d:
+                continue
+            for f in files:
+                if f.startswith((".tmp-", ".partial_", ".ckpt_")):
+                    try:
+                        os.remove(os.path.join(d, f))
+                        n += 1
+                    except OSError:
+                        pass
+        return n
+
+    # ------------------------------------------------------------ records
+    def record_path(self, sid: str) -> str:
+        return os.path.join(self.records_dir, sid + ".json")
+
+    def has(self, sid: str) -> bool:
+        return os.path.exists(self.record_path(sid))
+
+    def get(self, sid: str) -> dict | None:
+        try:
+            with open(self.record_path(sid)) as f:
+                return json.load(f)
+        except FileNotFoundError:
+            return None
+
+    def put(self, sid: str, record: dict[str, Any]) -> dict:
+        rec = {"record_version": RECORD_VERSION, "id": sid, **record, **provenance(),
+               "written_at": time.time()}
+        atomic_write(self.record_path(sid), json.dumps(rec, sort_keys=True, default=str))
+        f = os.path.join(self.failures_dir, sid + ".json")
+        if os.path.exists(f):
+            os.remove(f)
+        return rec
+
+    def fail(self, sid: str, info: dict) -> None:
+        atomic_write(os.path.join(self.failures_dir, sid + ".json"),
+                     json.dumps({"id": sid, **info, "failed_at": time.time()}, default=str))
+
+    def done_ids(self) -> set[str]:
+        if not os.path.isdir(self.records_dir):
+            return set()
+        return {f[:-5] for f in os.listdir(self.records_dir) if f.endswith(".json") and not f.startswith(".")}
+
+    def failed(self) -> dict[str, dict]:
+        out = {}
+        if os.path.isdir(self.failures_dir):
+            for f in sorted(os.listdir(self.failures_dir)):
+                if f.endswith(".json") and not f.startswith("."):
+                    try:
+                        out[f[:-5]] = json.load(open(os.path.join(self.failures_dir, f)))
+                    except (OSError, ValueError):
+                        pass
+        return out
+
+    def all_records(self) -> dict[str, dict]:
+        out = {}
+        for sid in sorted(self.done_ids()):
+            r = self.get(sid)
+            if r is not None:
+                out[sid] = r
+        return out
+
+    # ------------------------------------------------------------ results tables
+    def rebuild(self, plan) -> dict[str, int]:
+        """results.parquet (+ checkpoints.parquet, evaluations.parquet) from the records and the plan."""
+        import pandas as pd
+        rows, curves, evals = [], [], []
+        for c in plan.runnable:
+            for t in c.test_stages:
+                r = self.get(t["id"])
+                if r is None:
+                    continue
+                per = r["episodes"]
+                sel = self.get(c.select_stage["id"]) if c.select_stage else None
+                rows.append({
+                    "schema_version": SCHEMA_VERSION, "table": c.table, "method": c.label, "task": t["task"],
+                    "demos": int(c.demos), "variant": c.variant, "seed": int(c.seed),
+                    "success": 100.0 * sum(p["success"] for p in per) / len(per),
+                    "detector": str(c.tags.get("detector", "") or ""), "n_seeds_asked": int(c.n_seeds_asked),
+                    "split": "test", "cell": c.id, "runner": c.method, "episodes": len(per),
+                    "tasks_trained": "+".join(c.tasks), "profile": c.profile, "config_hash": c.config_hash,
+                    "strategy": c.strategy if c.policies else "", "record": t["id"],
+                    "checkpoints": json.dumps(r.get("checkpoints") or {}, sort_keys=True),
+                    "selection_evaluations": int(sel["evaluations_requested"]) if sel else 0,
+                    "git_commit": r.get("git_commit", ""),
+                })
+            if c.select_stage:
+                sel = self.get(c.select_stage["id"])
+                if sel is None:
+                    continue
+                latest = {p: max(s["step"] for s in sel["checkpoints"][p]) for p in c.policies}
+                for e in sel["evaluations"]:
+                    steps = {p: e["candidate"][p]["step"] for p in c.policies}
+                    evals.append({"cell": c.id, "method": c.label, "strategy": c.strategy, "phase": e.get("phase", ""),
+                                  "candidate": json.dumps(steps, sort_keys=True), "success": 100.0 * e["score"],
+                                  "records": ",".join(e["records"]), **{f"{p}_step": s for p, s in steps.items()}})
+                # the selection curves: per policy, the evaluations that vary only that policy
+                # (coordinate: its phase's slice, with the shared pair; full_grid: the others at latest)
+                allsteps = [{p: e["candidate"][p]["step"] for p in c.policies} for e in sel["evaluations"]]
+                for p in c.policies:
+                    own = [st for st, e in zip(allsteps, sel["evaluations"]) if e.get("phase") == p]
+                    fixed = {q: (own[0][q] if own else latest[q]) for q in c.policies if q != p}
+                    for st, e in zip(allsteps, sel["evaluations"]):
+                        if all(st[q] == v for q, v in fixed.items()):
+                            curves.append({"cell": c.id, "policy": p, "checkpoint_step": int(st[p]),
+                                           "success": 100.0 * e["score"], "strategy": c.strategy,
+                                           "method": c.label, "demos": c.demos, "seed": c.seed})
+        os.makedirs(self.path("results"), exist_ok=True)
+        cols = ["schema_version", "table", "method", "task", "demos", "variant", "seed", "success", "detector",
+                "n_seeds_asked", "split"]
+        for name, data, c0 in (("results", rows, cols), ("checkpoints", curves, ["cell", "policy", "checkpoint_step", "success"]),
+                               ("evaluations", evals, ["cell", "candidate", "success"])):
+            df = pd.DataFrame(data) if data else pd.DataFrame(columns=c0)
+            if name == "checkpoints" and df.empty:
+                df = df.astype({"checkpoint_step": "int64", "success": "float64"})
+            if name == "results" and df.empty:
+                df = df.astype({"schema_version": "int64", "demos": "int64", "seed": "int64", "success": "float64",
+                                "n_seeds_asked": "int64"})
+            import io
+            buf = io.BytesIO()
+            df.to_parquet(buf, index=False)
+            atomic_write(self.path("results", f"{name}.parquet"), buf.getvalue())
+        return {"results": len(rows), "checkpoints": len(curves), "evaluations": len(evals)}
+
+
+def record_equal_view(rec: dict) -> dict:
+    """The parts of a record that must not depend on timing or on interruptions."""
+    drop = {"wall_s", "stage_s", "written_at", "session", "started_at", "attempts", "pid", "host", "per_episode_wall"}
+    out = {k: v for k, v in rec.items() if k not in drop}
+    if "episodes" in out:
+        out["episodes"] = [{k: v for k, v in e.items() if k != "wall_s"} for e in out["episodes"]]
+    return out
+
+
+def eprint(*a) -> None:
+    print(*a, file=sys.stderr, flush=True)

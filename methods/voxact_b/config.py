@@ -1,0 +1,71 @@
+"""VoxAct-B's configuration: one dataclass, three profiles. The ``paper`` profile is the paper's
+appendix ("Additional Implementation Details") and PerAct's defaults where the paper is silent."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from methods.config import MethodConfig
+
+_PAPER = dict(voxel_size=50, stem_channels=64, token_dim=64, latents=2048, latent_dim=512, layers=6, heads=8,
+              lr=5e-4, batch_size=1, steps=400_000, checkpoint_every=10_000)
+_CPU = dict(voxel_size=50, stem_channels=8, token_dim=64, latents=128, latent_dim=128, layers=2, heads=4,
+            lr=1e-3, optimizer="adam", batch_size=2, steps=6000, checkpoint_every=1000)
+_SMOKE = dict(voxel_size=20, stem_channels=4, token_dim=16, latents=8, latent_dim=16, layers=1, heads=2,
+              lr=1e-3, batch_size=2, steps=6, checkpoint_every=3, image_size=96, episode_length=4)
+
+
+@dataclass
+class VoxActBConfig(MethodConfig):
+    PROFILES: ClassVar[dict] = {"smoke": _SMOKE, "cpu": _CPU, "paper": _PAPER}
+
+    # --- perception (the VLM stage and the alpha crop)
+    voxel_size: int = 50                  # V: V^3 voxels
+    crop: bool = True                     # False: "w/o VLMs", the full 2 m scene cube with the same V
+    alpha: float | None = None            # crop side = alpha * 2 m; None: the paper's per-task alpha
+    auto_alpha: bool = False              # appendix "Automatic Selection of alpha"
+    detector: str = "sim_mask"            # evaluation detector; the paper's is owlvit_sam (needs weights)
+    detector_config: dict = field(default_factory=dict)
+    cameras: tuple = ("front", "left_wrist", "right_wrist")
+    image_size: int = 128
+    # --- the policies
+    policy_mode: str = "acting_stabilizing"   # or "left_right" ("w/o acting and stabilizing", PerActs)
+    arm_id_loss: bool = True                   # False: "w/o arm ID"
+    # --- the Perceiver (PerAct's PerceiverIO)
+    stem_channels: int = 64
+    patch: int = 5
+    token_dim: int = 64
+    latents: int = 2048
+    latent_dim: int = 512
+    layers: int = 6
+    heads: int = 8
+    dropout: float = 0.1
+    text_encoder: str = "learned"          # or a local path of a transformers CLIP text model
+    rotation_resolution: int = 5
+    # --- training
+    lr: float = 5e-4
+    optimizer: str = "lamb"
+    weight_decay: float = 1e-6
+    batch_size: int = 1
+    steps: int = 400_000
+    checkpoint_every: int = 10_000
+    aug_translation: float = 0.125        # metres, each axis (PerAct's SE(3) augmentation)
+    aug_yaw_deg: float = 45.0
+    demo_augmentation_every: int = 10     # extra inputs every k frames between keyframes (PerAct)
+    # --- rollout
+    episode_length: int = 25              # keyframe predictions per arm (official code: 25)
+    execution: str = "alternate"          # "alternate" (stabilizing, then acting) or "concurrent"
+    device: str = "cpu"
+    torch_threads: int = 1                # intra-op threads (1: the harness runs one worker per core)
+
+    def __post_init__(self):
+        from methods.config import ConfigError
+        if self.voxel_size % self.patch:
+            raise ConfigError(f"voxel_size: {self.voxel_size} is not a multiple of patch {self.patch}")
+        if self.policy_mode not in ("acting_stabilizing", "left_right"):
+            raise ConfigError(f"policy_mode: unknown mode {self.policy_mode!r}; known: acting_stabilizing, left_right")
+        if self.execution not in ("alternate", "concurrent"):
+            raise ConfigError(f"execution: unknown mode {self.execution!r}; known: alternate, concurrent")
+        if self.optimizer not in ("lamb", "adam"):
+            raise ConfigError(f"optimizer: unknown optimizer {self.optimizer!r}; known: lamb, adam")
+        self.cameras = tuple(self.cameras)

@@ -1,0 +1,186 @@
+"""Keyframe training data for voxel policies, from the harness's HDF5 demos.
+
+For one policy (``acting``, ``stabilizing``, ``left`` or ``right``) and each demo: the arm it
+drives (the demo's acting arm, the other one, or a fixed arm), that arm's keyframes k_1..k_K, and
+one sample per keyframe whose input is the observation at the previous keyframe (frame 0 for the
+first) plus, as in PerAct's demo augmentation, every ``demo_augmentation_every``-th frame in
+between, all with the next keyframe's gripper pose, open state and collide flag as target.
+
+The crop centre of an episode is the object's ground-truth position at its first frame (the paper
+trains on ground truth; evaluation uses the detector). PerAct's SE(3) augmentation (a random
+translation and yaw about the crop centre) moves the point cloud and the target pose together.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+
+import h5py
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+
+from methods.perception import SceneBounds, bounds_for, fuse_cameras, quaternion_to_discrete_euler, voxelize
+from methods.perception.voxel import PAPER_ALPHA, point_to_voxel_index
+from tasks.types import CameraObs
+
+ARM_INDEX = {"left": 0, "right": 1}
+
+
+def policy_arm(policy: str, acting_arm: str) -> str:
+    if policy in ("left", "right"):
+        return policy
+    if policy == "acting":
+        return acting_arm
+    if policy == "stabilizing":
+        return "right" if acting_arm == "left" else "left"
+    raise ValueError(f"unknown policy {policy!r}")
+
+
+def proprio_vector(gripper_open: dict, fingers: dict, keyframe_index: int, episode_length: int) -> np.ndarray:
+    """Both grippers' open state, the four finger positions (x25: metres -> ~[0, 1]) and PerAct's
+    timestep feature in [-1, 1]."""
+    t = (1.0 - keyframe_index / max(1, episode_length - 1)) * 2.0 - 1.0
+    return np.array([gripper_open["left"], gripper_open["right"], *(np.asarray(fingers["left"]) * 25),
+                     *(np.asarray(fingers["right"]) * 25), t], dtype=np.float32)
+
+
+def crop_bounds(cfg, task: str, centre: np.ndarray, object_points: np.ndarray | None = None) -> SceneBounds:
+    from methods.perception.voxel import auto_alpha
+    if not cfg.crop:
+        return bounds_for(1.0)
+    if cfg.auto_alpha and object_points is not None and len(object_points):
+        alpha = auto_alpha(object_points)
+    else:
+        alpha = cfg.alpha if cfg.alpha is not None else PAPER_ALPHA[task]
+    return bounds_for(alpha, centre)
+
+
+@dataclass
+class Sample:
+    points: np.ndarray       # (N, 3) float32, world
+    colours: np.ndarray      # (N, 3) uint8
+    proprio: np.ndarray      # (7,)
+    goal: str
+    arm_id: int
+    target_pose: np.ndarray  # (7,) xyz + quat xyzw
+    target_open: int
+    target_collide: int
+    bounds: SceneBounds
+    task: str
+
+
+def _cameras_at(ep: h5py.Group, names, t: int) -> dict[str, CameraObs]:
+    out = {}
+    for c in names:
+        g = ep[f"cameras/{c}"]
+        out[c] = CameraObs(rgb=g["rgb"][t], depth=g["depth"][t], seg=g["seg"][t].astype(np.int32),
+                           intrinsics=g["intrinsics"][()], extrinsics=g["extrinsics"][t])
+    return out
+
+
+def _keep_near(points: np.ndarray, colours: np.ndarray, bounds: SceneBounds, margin: float):
+    c = bounds.centre
+    half = bounds.size / 2 * 1.42 + margin
+    m = np.all(np.abs(points - c) <= half, axis=1)
+    return points[m], colours[m]
+
+
+class KeyframeDataset:
+    def __init__(self, paths: list[str], policy: str, cfg, progress: bool = False):
+        self.cfg = cfg
+        self.samples: list[Sample] = []
+        for path in paths:
+            with h5py.File(path, "r") as f:
+                task = f.attrs["task"]
+                cams = [c for c in cfg.cameras if c in json.loads(f.attrs["cameras"])]
+                if not cams:
+                    raise ValueError(f"{path}: none of the cameras {cfg.cameras} were recorded")
+                for name in sorted(k for k in f if k.startswith("episode_")):
+                    self._add_episode(f[name], task, cams, policy)
+        if not self.samples:
+            raise ValueError("no keyframe samples in the datasets")
+
+    def _add_episode(self, ep: h5py.Group, task: str, cams, policy: str) -> None:
+        cfg = self.cfg
+        acting = ep.attrs["acting_arm"]
+        arm = policy_arm(policy, acting)
+        goal = ep.attrs["goal"]
+        kfs = [int(k) for k in ep[f"keyframes/{arm}"][()]]
+        arms = {a: {k: ep[f"arms/{a}/{k}"][()] for k in ("gripper_open", "finger_positions", "gripper_pose")}
+                for a in ("left", "right")}
+        collide = ep[f"actions/{arm}/collide"][()]
+        centre = ep["object_position"][0]
+        bounds = crop_bounds(cfg, task, centre)
+        cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        prev = 0
+        for j, k in enumerate(kfs):
+            frames = [prev] + list(range(prev + cfg.demo_augmentation_every, k, cfg.demo_augmentation_every))
+            for t in frames:
+                if t not in cache:
+                    cloud = fuse_cameras(_cameras_at(ep, cams, t))
+                    pts = cloud.points.numpy().astype(np.float32)
+                    col = (cloud.colours.numpy() * 255).round().astype(np.uint8)
+                    cache[t] = _keep_near(pts, col, bounds, cfg.aug_translation + 0.05)
+                pts, col = cache[t]
+                prop = proprio_vector({a: arms[a]["gripper_open"][t] for a in arms},
+                                      {a: arms[a]["finger_positions"][t] for a in arms}, j, cfg.episode_length)
+                self.samples.append(Sample(points=pts, colours=col, proprio=prop, goal=goal, arm_id=ARM_INDEX[arm],
+                                           target_pose=arms[arm]["gripper_pose"][k].astype(np.float64),
+                                           target_open=int(arms[arm]["gripper_open"][k] >= 0.5),
+                                           target_collide=int(bool(collide[k])), bounds=bounds, task=task))
+            prev = k
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    # ------------------------------------------------------------------ batches
+    def augment(self, s: Sample, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """PerAct's SE(3) augmentation about the crop centre; retried until the target stays in
+        the grid (else the sample is used as recorded)."""
+        cfg = self.cfg
+        if cfg.aug_translation <= 0 and cfg.aug_yaw_deg <= 0:
+            return s.points, s.target_pose
+        c = s.bounds.centre
+        margin = s.bounds.size / cfg.voxel_size
+        for _ in range(10):
+            t = rng.uniform(-cfg.aug_translation, cfg.aug_translation, 3)
+            yaw = np.deg2rad(rng.uniform(-cfg.aug_yaw_deg, cfg.aug_yaw_deg))
+            R = Rotation.from_euler("z", yaw)
+            p = R.apply(s.target_pose[:3] - c) + c + t
+            if np.all(p > s.bounds.lo + margin) and np.all(p < s.bounds.hi - margin):
+                pts = (R.apply(s.points - c) + c + t).astype(np.float32)
+                q = (R * Rotation.from_quat(s.target_pose[3:])).as_quat()
+                return pts, np.concatenate([p, q])
+        return s.points, s.target_pose
+
+    def batch(self, idx, rng: np.random.Generator | None, device: str = "cpu") -> dict:
+        cfg = self.cfg
+        pts, cols, bounds, poses = [], [], [], []
+        for i in idx:
+            s = self.samples[i]
+            p, pose = self.augment(s, rng) if rng is not None else (s.points, s.target_pose)
+            pts.append(torch.from_numpy(p))
+            cols.append(torch.from_numpy(s.colours))
+            bounds.append(s.bounds)
+            poses.append(pose)
+        vox = voxelize(pts, cols, bounds, cfg.voxel_size).to(device)
+        V = cfg.voxel_size
+        trans, rot = [], []
+        for pose, b in zip(poses, bounds):
+            ijk = point_to_voxel_index(pose[:3], b, V)
+            trans.append(int(ijk[0]) * V * V + int(ijk[1]) * V + int(ijk[2]))
+            rot.append(quaternion_to_discrete_euler(pose[3:], cfg.rotation_resolution))
+        ss = [self.samples[i] for i in idx]
+        return {
+            "voxels": vox,
+            "proprio": torch.from_numpy(np.stack([s.proprio for s in ss])).to(device),
+            "goals": [s.goal for s in ss],
+            "arm_id": torch.tensor([s.arm_id for s in ss], device=device),
+            "target": {"trans": torch.tensor(trans, device=device),
+                       "rot": torch.from_numpy(np.stack(rot).astype(np.int64)).to(device),
+                       "open": torch.tensor([s.target_open for s in ss], device=device),
+                       "collide": torch.tensor([s.target_collide for s in ss], device=device),
+                       "arm_id": torch.tensor([s.arm_id for s in ss], device=device)},
+            "poses": np.stack(poses), "bounds": bounds,
+        }

@@ -1,0 +1,226 @@
+"""VoxAct-B as a Runner: training the acting and stabilizing policies, checkpoints, and the
+keyframe rollout (detect -> roles and language goal -> crop -> alternate policy predictions)."""
+from __future__ import annotations
+
+import csv
+import os
+import sys
+import time
+from typing import ClassVar
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from methods.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from methods.runner import Runner, register
+from methods.voxact_b.config import VoxActBConfig
+from methods.voxact_b.data import ARM_INDEX, KeyframeDataset, crop_bounds, policy_arm, proprio_vector
+from methods.voxact_b.lamb import Lamb
+from methods.voxact_b.language import make_language_encoder
+from methods.voxact_b.model import VoxelPerceiver, losses
+
+ARCH_FIELDS = ("voxel_size", "stem_channels", "patch", "token_dim", "latents", "latent_dim", "layers", "heads",
+               "dropout", "text_encoder", "rotation_resolution")
+
+
+class VoxelPolicy(nn.Module):
+    """One policy: the language encoder and the voxel Perceiver."""
+
+    def __init__(self, cfg: VoxActBConfig):
+        super().__init__()
+        self.language = make_language_encoder(cfg.text_encoder, cfg.token_dim)
+        self.net = VoxelPerceiver(cfg.voxel_size, cfg.stem_channels, cfg.patch, cfg.token_dim, cfg.latents,
+                                  cfg.latent_dim, cfg.layers, cfg.heads, self.language.dim, self.language.length,
+                                  cfg.dropout, 360 // cfg.rotation_resolution)
+
+    def forward(self, voxels, proprio, goals, arm_id):
+        return self.net(voxels, proprio, self.language(goals), arm_id)
+
+    def trainable_state(self) -> dict[str, torch.Tensor]:
+        return {k: v for k, v in self.state_dict().items() if not k.startswith("language.model.")}
+
+
+def _optimizer(cfg: VoxActBConfig, params):
+    if cfg.optimizer == "lamb":
+        return Lamb(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    return torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+
+
+@register
+class VoxActBRunner(Runner):
+    """VoxAct-B (the paper's method). Ablations are presets of the same runner's flags."""
+    name = "voxact_b"
+    config_cls = VoxActBConfig
+    policies: ClassVar[tuple[str, ...]] = ("acting", "stabilizing")
+    PRESET: ClassVar[dict] = {}
+
+    def __init__(self, config=None, profile: str = "smoke"):
+        if not isinstance(config, VoxActBConfig):
+            config = self.config_cls.from_profile(profile, **{**self.PRESET, **(config or {})})
+        super().__init__(config)
+        self.policies = ("acting", "stabilizing") if self.config.policy_mode == "acting_stabilizing" else ("left", "right")
+        self.models: dict[str, VoxelPolicy] = {}
+
+    def tags(self) -> dict:
+        c = self.config
+        return {"detector": c.detector if (c.crop or self.name == "bimanual_peracts") else "none",
+                "voxel_size": c.voxel_size}
+
+    # ------------------------------------------------------------------ training
+    def train(self, datasets, out_dir, policy=None, progress=True) -> dict[str, list[Checkpoint]]:
+        from tqdm import tqdm
+        cfg = self.config
+        torch.set_num_threads(cfg.torch_threads)
+        os.makedirs(out_dir, exist_ok=True)
+        todo = self.policies if policy is None else (policy,)
+        result: dict[str, list[Checkpoint]] = {}
+        for k, pol in enumerate(todo):
+            if pol not in self.policies:
+                raise ValueError(f"policy: {self.name} has no policy {pol!r}; it has {', '.join(self.policies)}")
+            seed = cfg.seed * 1000 + self.policies.index(pol)
+            torch.manual_seed(seed)
+            rng = np.random.default_rng(seed)
+            data = KeyframeDataset(datasets, pol, cfg)
+            model = VoxelPolicy(cfg).to(cfg.device)
+            opt = _optimizer(cfg, [p for p in model.parameters() if p.requires_grad])
+            log_path = os.path.join(out_dir, f"{pol}_train_log.csv")
+            ckpts: list[Checkpoint] = []
+            with open(log_path, "w", newline="") as logf:
+                log = csv.writer(logf)
+                log.writerow(["step", "total", "trans", "rot", "open", "collide", "arm_id", "trans_err_voxels", "wall_s"])
+                t0 = time.perf_counter()
+                bar = tqdm(range(1, cfg.steps + 1), desc=f"train {self.name}/{pol}", disable=not progress,
+                           file=sys.stderr, unit="it")
+                model.train()
+                for step in bar:
+                    idx = rng.integers(0, len(data), cfg.batch_size)
+                    b = data.batch(idx, rng, cfg.device)
+                    out = model(b["voxels"], b["proprio"], b["goals"], b["arm_id"])
+                    ls = losses(out, b["target"], cfg.arm_id_loss)
+                    opt.zero_grad(set_to_none=True)
+                    ls["total"].backward()
+                    opt.step()
+                    with torch.no_grad():
+                        V = cfg.voxel_size
+                        pred = out["trans"].argmax(1)
+                        pi = torch.stack([pred // (V * V), (pred // V) % V, pred % V], 1)
+                        t = b["target"]["trans"]
+                        ti = torch.stack([t // (V * V), (t // V) % V, t % V], 1)
+                        err = (pi - ti).float().norm(dim=1).mean().item()
+                    if step % 10 == 0 or step == cfg.steps:
+                        log.writerow([step, *(f"{ls[x].item():.5f}" for x in ("total", "trans", "rot", "open", "collide", "arm_id")),
+                                      f"{err:.3f}", f"{time.perf_counter() - t0:.1f}"])
+                        logf.flush()
+                        bar.set_postfix(loss=f"{ls['total'].item():.3f}", trans_err=f"{err:.2f}")
+                    if step % cfg.checkpoint_every == 0 or step == cfg.steps:
+                        path = os.path.join(out_dir, f"{pol}_step{step:07d}.safetensors")
+                        ckpts.append(save_checkpoint(path, model.trainable_state(), method=self.name, policy=pol,
+                                                     step=step, config=cfg.to_dict()))
+            result[pol] = ckpts
+        return result
+
+    # ------------------------------------------------------------------ loading
+    def load(self, checkpoints: dict[str, str] | None) -> None:
+        if not checkpoints:
+            raise ValueError(f"{self.name} needs checkpoints for {', '.join(self.policies)}")
+        torch.set_num_threads(self.config.torch_threads)
+        missing = [p for p in self.policies if p not in checkpoints]
+        if missing:
+            raise ValueError(f"checkpoint: no checkpoint given for policy {missing[0]!r} of {self.name}")
+        for pol in self.policies:
+            state, meta = load_checkpoint(checkpoints[pol], method=self.name, policy=pol)
+            arch = {k: meta["config"][k] for k in ARCH_FIELDS if k in meta["config"]}
+            cfg = self.config.replace(**arch)
+            model = VoxelPolicy(cfg).to(cfg.device)
+            res = model.load_state_dict(state, strict=False)
+            unexpected = list(res.unexpected_keys)
+            missing_keys = [k for k in res.missing_keys if not k.startswith("language.model.")]
+            if unexpected or missing_keys:
+                from methods.checkpoint import CheckpointError
+                raise CheckpointError(f"checkpoint {checkpoints[pol]!r} does not fit {self.name}'s model")
+            model.eval()
+            self.models[pol] = model
+            self.config = cfg
+
+    # ------------------------------------------------------------------ acting
+    def reset(self, env, obs, info) -> None:
+        from methods.perception import assign_roles, make_detector
+        from methods.perception.detection import TASK_QUERY
+        from methods.perception.pointcloud import backproject
+        cfg = self.config
+        self.task = env.task_name
+        det = make_detector(cfg.detector, **cfg.detector_config).detect(obs, TASK_QUERY[self.task])
+        self.detection = det
+        self.acting = assign_roles(self.task, det)
+        self.goal = env.task_cls.goal_for(self.acting)
+        obj_pts = None
+        if cfg.auto_alpha and det.mask.any():
+            cloud = backproject(obs.cameras["front"])
+            H, W = det.mask.shape
+            keep = torch.from_numpy(det.mask.reshape(-1))
+            full = backproject(obs.cameras["front"], min_depth=-1.0)
+            obj_pts = full.points[keep].numpy() if len(full.points) == H * W else cloud.points.numpy()
+        self.bounds = crop_bounds(cfg, self.task, det.centroid, obj_pts)
+        stab = "right" if self.acting == "left" else "left"
+        self.arm_of = {"acting": self.acting, "stabilizing": stab, "left": "left", "right": "right"}
+        order = [stab, self.acting]                       # the paper alternates stabilizing, acting
+        self.schedule = [order] if cfg.execution == "concurrent" else [[a] for a in order]
+        self.turn = 0
+        self.count = {"left": 0, "right": 0}
+        env.max_keyframes = cfg.episode_length * (2 if cfg.execution == "alternate" else 1)
+
+    def _policy_for(self, arm: str) -> str:
+        return next(p for p in self.policies if self.arm_of[p] == arm)
+
+    @torch.no_grad()
+    def predict(self, obs, arm: str):
+        """The keyframe action for one physical arm from the current observation."""
+        from methods.perception import discrete_euler_to_quaternion, fuse_cameras, voxel_index_to_point
+        from tasks.types import PoseAction
+        cfg = self.config
+        cams = {c: obs.cameras[c] for c in cfg.cameras if c in obs.cameras}
+        cloud = fuse_cameras(cams)
+        from methods.perception import voxelize
+        vox = voxelize(cloud.points, cloud.colours, self.bounds, cfg.voxel_size)[None].to(cfg.device)
+        prop = proprio_vector({a: obs.arms[a].gripper_open for a in ("left", "right")},
+                              {a: obs.arms[a].finger_positions for a in ("left", "right")},
+                              self.count[arm], cfg.episode_length)
+        model = self.models[self._policy_for(arm)]
+        out = model(vox, torch.from_numpy(prop)[None].to(cfg.device), [self.goal],
+                    torch.tensor([ARM_INDEX[arm]], device=cfg.device))
+        V = cfg.voxel_size
+        i = int(out["trans"][0].argmax())
+        ijk = np.array([i // (V * V), (i // V) % V, i % V])
+        pos = voxel_index_to_point(ijk, self.bounds, V)
+        bins = out["rot"][0].argmax(-1).cpu().numpy()
+        quat = discrete_euler_to_quaternion(bins, cfg.rotation_resolution)
+        return PoseAction(position=np.asarray(pos, float), quaternion=np.asarray(quat, float),
+                          gripper_open=bool(out["open"][0].argmax() == 1),
+                          collide=bool(out["collide"][0].argmax() == 1))
+
+    def act(self, obs):
+        arms = self.schedule[self.turn % len(self.schedule)]
+        if all(self.count[a] >= self.config.episode_length for a in arms):
+            return None
+        action = {}
+        for a in arms:
+            action[a] = self.predict(obs, a)
+            self.count[a] += 1
+        self.turn += 1
+        return action
+
+
+def _preset(name: str, doc: str, **preset):
+    cls = type(f"VoxActB_{name}", (VoxActBRunner,), {"name": name, "PRESET": preset, "__doc__": doc,
+                                                      "__module__": __name__})
+    cls.policies = ("left", "right") if preset.get("policy_mode") == "left_right" else ("acting", "stabilizing")
+    return register(cls)
+
+
+WoVLM = _preset("voxact_b_wo_vlm", "w/o VLMs: no detection crop; the full 2 m scene with the same V.", crop=False)
+WoSAM = _preset("voxact_b_wo_sam", "w/o Segment Anything: the centroid from the detector's box (sim_box stand-in).",
+                detector="sim_box")
+WoAS = _preset("voxact_b_wo_acting_stabilizing", "w/o acting and stabilizing: a left policy and a right policy.",
+               policy_mode="left_right")
+WoArmID = _preset("voxact_b_wo_arm_id", "w/o arm ID: the arm-ID loss is switched off.", arm_id_loss=False)

@@ -1,0 +1,13 @@
+"""Test-session settings: one intra-op torch thread per process (the suite shares 2 cores with
+the simulator; more threads only oversubscribe them)."""
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("RAY_AUTH_MODE", "disabled")
+
+try:
+    import torch
+
+    torch.set_num_threads(1)
+except ImportError:  # pragma: no cover
+    pass

@@ -1,0 +1,86 @@
+"""Test-only runners for the harness tests, named in sweeps as ``tests.harness_helpers:ClassName``
+(the ``package.module:ClassName`` form: they are not registered, and live only in tests/)."""
+from __future__ import annotations
+
+import os
+import signal
+import time
+from dataclasses import dataclass
+
+import torch
+
+from methods.checkpoint import read_header, save_checkpoint
+from methods.config import MethodConfig
+from methods.runner import Runner
+
+
+@dataclass
+class CrashConfig(MethodConfig):
+    how: str = "sigkill"          # "sigkill" (os.kill) or "exit" (os._exit)
+
+
+class CrashRunner(Runner):
+    """Kills its own worker process in the first episode."""
+    name = "crash"
+    config_cls = CrashConfig
+
+    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> dict:
+        if self.config.how == "exit":
+            os._exit(3)
+        os.kill(os.getpid(), signal.SIGKILL)
+        raise AssertionError("unreachable")
+
+
+# The toy two-policy method's validation/test success is a known function of the checkpoint pair:
+# an episode succeeds when (seed % 10) < QUALITY[acting step][stabilizing step].
+QUALITY = {1: {1: 2, 2: 1, 3: 3}, 2: {1: 6, 2: 9, 3: 5}, 3: {1: 4, 2: 3, 3: 4}}
+
+
+@dataclass
+class ToyConfig(MethodConfig):
+    steps: int = 3                # checkpoints at steps 1..steps
+    episode_sleep: float = 0.0    # seconds per episode (to make runs long enough to interrupt)
+
+
+class ToyTwoPolicyRunner(Runner):
+    """Trains nothing real: writes one tiny checkpoint per step; acting quality is QUALITY."""
+    name = "toy2"
+    config_cls = ToyConfig
+    policies = ("acting", "stabilizing")
+
+    def train(self, datasets, out_dir, policy=None, progress=True):
+        assert datasets and all(os.path.isfile(d) for d in datasets), datasets
+        out = {}
+        for pol in ([policy] if policy else self.policies):
+            out[pol] = [save_checkpoint(os.path.join(out_dir, f"{pol}_{s}.safetensors"),
+                                        {"w": torch.full((2,), float(s + self.config.seed))}, method=self.name,
+                                        policy=pol, step=s, config=self.config.to_dict())
+                        for s in range(1, self.config.steps + 1)]
+        return out
+
+    def load(self, checkpoints):
+        self.steps = {p: read_header(checkpoints[p])["step"] for p in self.policies}
+
+    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> dict:
+        env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
+        time.sleep(self.config.episode_sleep)
+        q = QUALITY[self.steps["acting"]][self.steps["stabilizing"]]
+        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": (seed % 10) < q,
+                "steps": 0, "wall_s": 0.0}
+
+
+@dataclass
+class SlowNoopConfig(MethodConfig):
+    episode_sleep: float = 0.5
+
+
+class SlowNoopRunner(Runner):
+    """Resets and waits: a predictable, interruptible evaluation."""
+    name = "slow_noop"
+    config_cls = SlowNoopConfig
+
+    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> dict:
+        env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
+        time.sleep(self.config.episode_sleep)
+        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": bool(env.task.success()),
+                "steps": int(env.scene.timestep), "wall_s": 0.0}

@@ -1,0 +1,41 @@
+"""The README's "Adding a method" example, run end to end: train on 2 demos, save, load,
+evaluate 2 episodes; and named the way a sweep names an external method."""
+from __future__ import annotations
+
+import importlib
+import os
+import re
+import sys
+
+from harness.evaluate import evaluate
+from methods.runner import get_runner
+from tasks.demos import DemoSpec, record_demos
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _example_source() -> str:
+    text = open(os.path.join(ROOT, "README.md")).read()
+    section = text.split("## Adding a method", 1)[1]
+    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+
+
+def test_readme_example_trains_saves_loads_and_evaluates(tmp_path, monkeypatch):
+    pkg = tmp_path / "my_methods"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "mean_keyframe.py").write_text(_example_source())
+    monkeypatch.syspath_prepend(str(tmp_path))
+    sys.modules.pop("my_methods", None)
+    importlib.invalidate_caches()
+
+    cls = get_runner("my_methods.mean_keyframe:MeanKeyframeRunner")   # the sweep's external form
+    assert cls.name == "mean_keyframe" and get_runner("mean_keyframe") is cls
+    demos = record_demos(DemoSpec(task="hand_over_item", num=2, image_size=96), str(tmp_path / "d"), progress=False)
+    ck = cls().train([demos], str(tmp_path / "ck"))
+    assert os.path.isfile(ck["policy"][0].path)
+    runner = cls()
+    runner.load({"policy": ck["policy"][0].path})
+    res = evaluate(runner, "hand_over_item", 2, image_size=96, progress=False)
+    assert res["episodes"] == 2 and len(res["per_episode"]) == 2
+    assert all(p["steps"] > 0 for p in res["per_episode"])

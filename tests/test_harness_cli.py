@@ -1,0 +1,87 @@
+"""The harness's train, eval --checkpoint, status commands, and a clean stop on Ctrl-C."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import yaml
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TOY = "tests.harness_helpers:ToyTwoPolicyRunner"
+
+
+def harness(*args, timeout=180):
+    env = dict(os.environ, PYTHONPATH=ROOT, RAY_AUTH_MODE="disabled")
+    return subprocess.run([sys.executable, "-m", "harness", *args], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def error_line(r) -> str:
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith("pybullet build time")]
+    assert r.returncode == 2 and len(lines) == 1 and lines[0].startswith("error:"), r.stderr
+    return lines[0]
+
+
+def test_train_then_eval_with_checkpoints(tmp_path):
+    out = str(tmp_path / "t")
+    r = harness("train", "--task", "open_drawer", "--method", TOY, "--demos", "1", "--out", out, "--cameras", "front",
+                "--image-size", "16", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert len(d["datasets"]) == 1 and os.path.isfile(d["datasets"][0])
+    ck = {(c["policy"], c["step"]): c["path"] for c in d["checkpoints"]}
+    assert sorted(ck) == [("acting", 1), ("acting", 2), ("acting", 3), ("stabilizing", 1), ("stabilizing", 2),
+                          ("stabilizing", 3)]
+    # the toy's success is a known function of the pair: QUALITY[2][2] = 9 of every 10 seeds
+    r = harness("eval", "--task", "open_drawer", "--method", TOY, "--episodes", "2", "--cameras", "front",
+                "--image-size", "16", "--json", "--checkpoint", f"acting={ck[('acting', 2)]}",
+                "--checkpoint", f"stabilizing={ck[('stabilizing', 2)]}")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["success_rate"] == 1.0
+    assert "name each as POLICY=PATH" in error_line(harness("eval", "--task", "open_drawer", "--method", TOY,
+                                                            "--checkpoint", ck[("acting", 1)]))
+    assert "no checkpoint for stabilizing" in error_line(harness("eval", "--task", "open_drawer", "--method", TOY,
+                                                                 "--checkpoint", f"acting={ck[('acting', 1)]}"))
+    assert "loads no checkpoints" in error_line(harness("eval", "--task", "open_drawer", "--method", "noop",
+                                                        "--checkpoint", ck[("acting", 1)]))
+    assert "has nothing to train" in error_line(harness("train", "--task", "open_drawer", "--method", "expert",
+                                                        "--demos", "1"))
+
+
+def test_ctrl_c_stops_cleanly_and_a_rerun_resumes(tmp_path):
+    out = str(tmp_path / "run")
+    doc = {"name": "stop", "output": out,
+           "grid": {"tasks": ["open_drawer"], "demos": [1], "seeds": [0, 1, 2, 3], "variations": [{"cameras": ["front"]}],
+                    "methods": [{"name": "tests.harness_helpers:SlowNoopRunner", "label": "slow",
+                                 "options": {"episode_sleep": 1.0}}]},
+           "evaluation": {"val_episodes": 0, "test_episodes": 2, "image_size": 16}}
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    env = dict(os.environ, PYTHONPATH=ROOT, RAY_AUTH_MODE="disabled")
+    proc = subprocess.Popen([sys.executable, "-m", "harness", "sweep", str(p), "--num-cpus", "2", "--no-progress"],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 90
+    while time.time() < deadline:           # wait until stages are running
+        try:
+            st = json.load(open(os.path.join(out, "status.json")))
+            if st["running"]:
+                break
+        except (OSError, ValueError, KeyError):
+            pass
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    so, se = proc.communicate(timeout=60)
+    assert proc.returncode == 130, se[-2000:]
+    assert "stopped: rerun the same command to resume" in so
+    s = harness("status", out, "--json")
+    assert s.returncode == 0 and json.loads(s.stdout)["state"] == "stopped"
+    done_before = len(os.listdir(os.path.join(out, "records"))) if os.path.isdir(os.path.join(out, "records")) else 0
+    assert done_before < 4
+    r = harness("sweep", str(p), "--num-cpus", "2", "--no-progress", "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    summary = json.loads(r.stdout)
+    assert summary["cells"]["done"] == 4 and summary["stages_run"] == 4 - done_before

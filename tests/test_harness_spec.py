@@ -1,0 +1,176 @@
+"""Sweep specs: errors name their YAML path (exit 2, one line); profiles and overrides; the plan;
+every sweep file in sweeps/ validates and plans at every profile."""
+from __future__ import annotations
+
+import glob
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from harness.errors import InputError
+from harness.plan import build_plan
+from harness.spec import PAPER_METHODS, load_spec
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+BASE = {
+    "name": "t",
+    "grid": {"tasks": ["open_drawer"], "methods": [{"name": "expert"}, {"name": "noop"}], "demos": [10],
+             "seeds": [0, 1]},
+    "evaluation": {"val_episodes": 2, "test_episodes": 2, "image_size": 16},
+}
+
+
+def write(tmp_path, doc, name="s.yaml") -> str:
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(doc))
+    return str(p)
+
+
+def err(tmp_path, doc, *overrides, profile=None) -> str:
+    with pytest.raises(InputError) as e:
+        load_spec(write(tmp_path, doc), profile, list(overrides))
+    return str(e.value)
+
+
+def with_(path: str, value):
+    import copy
+    d = copy.deepcopy(BASE)
+    cur = d
+    parts = path.split(".")
+    for p in parts[:-1]:
+        cur = cur[int(p)] if isinstance(cur, list) else cur[p]
+    last = parts[-1]
+    if isinstance(cur, list):
+        cur[int(last)] = value
+    else:
+        cur[last] = value
+    return d
+
+
+@pytest.mark.parametrize("path, value, expect", [
+    ("grid.methods.1.name", "vox_act", "grid.methods[1].name: unknown method 'vox_act'; known: "),
+    ("grid.tasks.0", "open_drawr", "grid.tasks[0]: unknown task 'open_drawr'; known: open_jar"),
+    ("grid.demos", [10, "many"], "grid.demos[1]: "),
+    ("grid.seeds", "zero", "grid.seeds: "),
+    ("evaluation.test_episodes", 0, "evaluation.test_episodes: "),
+    ("evaluation.tset_episodes", 3, "evaluation.tset_episodes: unknown key 'tset_episodes'; known: val_episodes"),
+    ("grid.methods.0.options", {"skip": "stabilizing", "colour": 1}, "grid.methods[0].options.colour: unknown option"),
+    ("grid.variations", [{"cameras": ["top"]}], "grid.variations[0].cameras[0]: unknown camera 'top'"),
+    ("grid.variations", [{"appearance": "purple"}], "grid.variations[0].appearance: 'purple' is not an appearance"),
+    ("exclude", [{"method": "act2"}], "exclude[0].method: 'act2' is not a method of this grid"),
+    ("table", "table-9", "table: unknown table 'table-9'"),
+    ("resources", {"train": {"gpus": -1}}, "resources.train.gpus: "),
+    ("grid.methods.0.selection", "smart", "grid.methods[0].selection: "),
+])
+def test_errors_name_the_yaml_path(tmp_path, path, value, expect):
+    msg = err(tmp_path, with_(path, value))
+    assert msg.startswith(expect), msg
+    assert "\n" not in msg
+
+
+def test_missing_and_wrong_top_level(tmp_path):
+    assert err(tmp_path, {"name": "x"}).startswith("grid: required key is missing")
+    assert "unknown key 'gird'" in err(tmp_path, {**BASE, "gird": {}})
+    p = tmp_path / "bad.yaml"
+    p.write_text("name: [unclosed\n")
+    with pytest.raises(InputError, match="not valid YAML"):
+        load_spec(str(p))
+
+
+def test_profile_and_command_line_overrides(tmp_path):
+    doc = {**BASE, "profiles": {"smoke": {"grid": {"seeds": [7]}, "evaluation.test_episodes": 3},
+                                "paper": {"evaluation": {"test_episodes": 25}}}}
+    s = load_spec(write(tmp_path, doc))
+    assert s.profile == "smoke" and s.grid.seeds == [7] and s.evaluation.test_episodes == 3
+    s = load_spec(write(tmp_path, doc), "paper", ["grid.seeds=[0,1,2]", "grid.methods.1.options.steps=5"])
+    assert s.evaluation.test_episodes == 25 and s.grid.seeds == [0, 1, 2] and s.grid.methods[1].options == {"steps": 5}
+    # an error inside a profile's override says where it came from
+    bad = {**BASE, "profiles": {"cpu": {"evaluation": {"test_episodes": -4}}}}
+    assert err(tmp_path, bad, profile="cpu").startswith("profiles.cpu.evaluation.test_episodes: ")
+    assert err(tmp_path, BASE, "grid.methods.0.name=vox_act").startswith("command line: grid.methods[0].name: unknown")
+    assert "expected key=value" in err(tmp_path, BASE, "grid.seeds")
+    assert "has no item '5'" in err(tmp_path, BASE, "grid.methods.5.name=noop")
+    assert err(tmp_path, {**BASE, "profiles": {"laptop": {}}}).startswith("profiles.laptop: unknown profile")
+
+
+def test_plan_cells_exclusions_shared_demos_and_skips(tmp_path):
+    from methods.runner import known_methods
+    missing = [m for m in PAPER_METHODS if m not in known_methods()]
+    methods = [{"name": "expert"}, {"name": "noop", "demos": [10]}]
+    if missing:
+        methods.append({"name": missing[0]})
+    doc = {**BASE, "grid": {**BASE["grid"], "tasks": ["open_drawer", "open_jar"], "methods": methods,
+                            "demos": [10, 100]},
+           "exclude": [{"method": "noop", "task": "open_jar"}]}
+    plan = build_plan(load_spec(write(tmp_path, doc)))
+    ids = [c.id for c in plan.cells]
+    assert "expert/open_jar/d100/s1" in ids and "noop/open_drawer/d10/s0" in ids
+    assert not any(i.startswith("noop/open_jar") for i in ids) and not any(i.startswith("noop/open_drawer/d100") for i in ids)
+    by = {c.id: c for c in plan.cells}
+    # a method that does not train runs the same evaluation at 10 and 100 demos: shared, run once
+    assert by["expert/open_jar/d10/s0"].test_stages == by["expert/open_jar/d100/s0"].test_stages
+    assert by["expert/open_jar/d10/s0"].test_stages != by["expert/open_jar/d10/s1"].test_stages
+    if missing:
+        sk = plan.skipped
+        assert sk and all(c.method == missing[0] and "not built yet" in c.reason for c in sk)
+    # the same inputs -> the same stage ids (content addressing)
+    again = build_plan(load_spec(write(tmp_path, doc)))
+    assert [c.stage_ids() for c in again.cells] == [c.stage_ids() for c in plan.cells]
+
+
+def test_alpha_axis_and_two_policy_datasets_are_shared(tmp_path):
+    doc = {**BASE, "grid": {"tasks": ["open_drawer"], "demos": [1], "seeds": [0, 1],
+                            "methods": [{"name": "tests.harness_helpers:ToyTwoPolicyRunner", "label": "toy2",
+                                         "sweep": {"steps": [2, 3]}}]}}
+    plan = build_plan(load_spec(write(tmp_path, doc)))
+    assert [c.variant for c in plan.cells] == ["steps=2", "steps=2", "steps=3", "steps=3"]
+    stages = plan.stages()
+    demos = [s for s, v in stages.items() if v["kind"] == "demos"]
+    assert len(demos) == 1 and len(stages[demos[0]]["cells"]) == 4      # one dataset for all four cells
+    assert sum(v["kind"] == "train" for v in stages.values()) == 8       # two policies per cell
+    from harness.plan import variant_name
+    from harness.spec import Variation
+    assert variant_name(Variation(), {"alpha": "auto"}) == "auto_alpha"
+    assert variant_name(Variation(), {"alpha": 0.3}) == "alpha=0.3"
+    assert variant_name(Variation(name="fas"), {}) == "fas"
+
+
+def harness(*args, cwd=ROOT):
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    return subprocess.run([sys.executable, "-m", "harness", *args], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_cli_bad_spec_is_one_line_exit_2(tmp_path):
+    r = harness("sweep", write(tmp_path, with_("grid.methods.1.name", "vox_act")), "--dry-run")
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith("pybullet build time")]
+    assert len(lines) == 1 and lines[0].startswith("error: grid.methods[1].name: unknown method 'vox_act'"), r.stderr
+    assert not os.path.exists(tmp_path / "runs")
+
+
+def test_every_sweep_file_plans_at_every_profile():
+    files = sorted(glob.glob(os.path.join(ROOT, "sweeps", "*.yaml")))
+    assert {os.path.basename(f) for f in files} >= {"table1.yaml", "ablations.yaml", "multitask.yaml",
+                                                    "act_dp_ablation.yaml", "alpha.yaml", "appearance.yaml",
+                                                    "single_camera.yaml"}
+    for f in files:
+        for prof in ("smoke", "cpu", "paper"):
+            plan = build_plan(load_spec(f, prof))
+            assert plan.cells, (f, prof)
+    t1 = build_plan(load_spec(os.path.join(ROOT, "sweeps", "table1.yaml"), "paper"))
+    paper = [c for c in t1.cells if c.label in ("diffusion_policy", "act", "voxposer", "bimanual_peracts", "voxact_b")]
+    assert len(paper) == 4 * 5 * 5 * 2 - 4 * 5          # PerActs has no 100-demo column
+    assert not any(c.label == "bimanual_peracts" and c.demos == 100 for c in paper)
+
+
+def test_dry_run_json_is_one_object(tmp_path):
+    r = harness("sweep", write(tmp_path, {**BASE, "output": str(tmp_path / "run")}), "--dry-run", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["counts"]["cells"] == 4 and all(c["status"] == "queued" for c in d["cells"])
+    assert {s["kind"] for c in d["cells"] for s in c["stages"]} == {"test"}

@@ -1,0 +1,161 @@
+"""Sweeps on a real local Ray with the real simulator: expected success rates, the coordinate
+search end to end, a worker that crashes (retried, then failed while the others finish), and a
+driver SIGKILLed mid-run whose rerun ends with exactly the records of an uninterrupted run."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+import yaml
+
+from harness.store import record_equal_view
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TOY = "tests.harness_helpers:ToyTwoPolicyRunner"
+
+
+def spec(out: str, name: str = "hs") -> dict:
+    return {
+        "name": name,
+        "grid": {
+            "tasks": ["open_drawer"],
+            "methods": [
+                {"name": "expert"},
+                {"name": "noop", "options": {"steps": 5}},
+                {"name": TOY, "label": "toy2"},
+                {"name": "tests.harness_helpers:SlowNoopRunner", "label": "slow", "options": {"episode_sleep": 0.4}},
+            ],
+            "demos": [1],
+            "seeds": [0, 1],
+            "variations": [{"cameras": ["front"]}],
+        },
+        "evaluation": {"val_episodes": 10, "test_episodes": 4, "image_size": 16},
+        "retries": 1,
+        "output": out,
+    }
+
+
+def sweep_cmd(path: str, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "harness", "sweep", path, "--num-cpus", "2", "--no-progress", *extra]
+
+
+def env():
+    return dict(os.environ, PYTHONPATH=ROOT, RAY_AUTH_MODE="disabled")
+
+
+def run(path: str, *extra: str) -> subprocess.CompletedProcess:
+    return subprocess.run(sweep_cmd(path, *extra), cwd=ROOT, env=env(), capture_output=True, text=True, timeout=300)
+
+
+def records(run_dir: str) -> dict[str, dict]:
+    d = os.path.join(run_dir, "records")
+    return {f[:-5]: json.load(open(os.path.join(d, f))) for f in sorted(os.listdir(d)) if f.endswith(".json")}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    base = tmp_path_factory.mktemp("ref")
+    out = str(base / "run")
+    p = base / "s.yaml"
+    p.write_text(yaml.safe_dump(spec(out)))
+    r = run(str(p), "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    return {"dir": out, "summary": json.loads(r.stdout), "stderr": r.stderr}
+
+
+def test_expected_success_rates_and_the_coordinate_search(reference):
+    df = pd.read_parquet(os.path.join(reference["dir"], "results", "results.parquet"))
+    rate = df.groupby("method")["success"].mean().to_dict()
+    assert rate == {"expert": 100.0, "noop": 0.0, "toy2": 100.0, "slow": 0.0}
+    assert len(df) == 8 and set(df["seed"]) == {0, 1} and (df["split"] == "test").all()
+    # the reports read this file as it is
+    from reports.data import load_results
+    assert len(load_results(reference["dir"])) == 8
+    # toy2's known optimum (tests/harness_helpers.QUALITY): acting step 2, stabilizing step 2,
+    # found with 3 + 3 - 1 validation evaluations per cell, each recorded
+    recs = records(reference["dir"])
+    sels = [r for r in recs.values() if r["stage"] == "select"]
+    assert len(sels) == 2
+    for s in sels:
+        assert {p: c["step"] for p, c in s["chosen"].items()} == {"acting": 2, "stabilizing": 2}
+        assert s["evaluations_requested"] == 5 and s["best_score"] == pytest.approx(0.9)
+    assert sum(r["stage"] == "eval" and r["split"] == "val" for r in recs.values()) == 10
+    ck = pd.read_parquet(os.path.join(reference["dir"], "results", "checkpoints.parquet"))
+    assert set(ck["policy"]) == {"acting", "stabilizing"} and len(ck) == 12
+    # one shared dataset for both toy2 cells, and provenance in every record
+    assert sum(r["stage"] == "demos" for r in recs.values()) == 1
+    for r in recs.values():
+        assert r["git_commit"] and r["versions"]["ray"] and r["config_hash"] and "wall_s" in r
+    assert reference["summary"]["cells"]["done"] == 8 and reference["summary"]["stages_run"] == len(recs)
+    live = json.load(open(os.path.join(reference["dir"], "status.json")))    # what `status` and the view show
+    assert live["final"] and live["cells"]["done"] == 8 and live["stages"]["test"]["done"] == 8
+    # a rerun resumes: nothing runs again
+    r = run(os.path.join(os.path.dirname(reference["dir"]), "s.yaml"), "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert json.loads(r.stdout)["stages_run"] == 0
+    assert records(reference["dir"]).keys() == recs.keys()
+
+
+def test_driver_sigkill_then_rerun_equals_uninterrupted(reference, tmp_path):
+    out = str(tmp_path / "run")
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(spec(out)))
+    proc = subprocess.Popen(sweep_cmd(str(p)), cwd=ROOT, env=env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    rec_dir = os.path.join(out, "records")
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        n = len([f for f in os.listdir(rec_dir) if f.endswith(".json")]) if os.path.isdir(rec_dir) else 0
+        if n >= 4:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = {f: open(os.path.join(rec_dir, f), "rb").read() for f in os.listdir(rec_dir) if f.endswith(".json")}
+    ref = records(reference["dir"])
+    assert 4 <= len(before) < len(ref), "the kill should land mid-run"
+    r = run(str(p), "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    summary = json.loads(r.stdout)
+    after = records(out)
+    assert after.keys() == ref.keys()                                   # nothing lost, nothing extra
+    for sid in ref:
+        assert record_equal_view(after[sid]) == record_equal_view(ref[sid]), sid
+    for f, data in before.items():                                      # nothing that finished ran again
+        assert open(os.path.join(rec_dir, f), "rb").read() == data
+    assert summary["stages_run"] == len(ref) - len(before)
+    cols = ["table", "method", "task", "demos", "variant", "seed", "success", "cell", "checkpoints"]
+    a = pd.read_parquet(os.path.join(out, "results", "results.parquet"))[cols].sort_values("cell").reset_index(drop=True)
+    b = pd.read_parquet(os.path.join(reference["dir"], "results", "results.parquet"))[cols].sort_values("cell").reset_index(drop=True)
+    pd.testing.assert_frame_equal(a, b)
+
+
+def test_a_crashing_worker_is_retried_then_failed_while_the_others_finish(tmp_path):
+    out = str(tmp_path / "run")
+    doc = spec(out, "crash")
+    doc["grid"]["methods"] = [
+        {"name": "expert"},
+        {"name": "tests.harness_helpers:CrashRunner", "label": "crash"},
+        {"name": "tests.harness_helpers:CrashRunner", "label": "crash_exit", "options": {"how": "exit"}},
+    ]
+    doc["grid"]["seeds"] = [0]
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    r = run(str(p), "--json")
+    assert r.returncode == 1, r.stderr[-3000:]
+    s = json.loads(r.stdout)
+    assert s["cells"]["done"] == 1 and s["cells"]["failed"] == 2
+    assert set(s["failed_cells"]) == {"crash/open_drawer/d1/s0", "crash_exit/open_drawer/d1/s0"}
+    for err in s["failed_stages"].values():
+        assert "worker died 2 times (1 retries)" in err
+    df = pd.read_parquet(os.path.join(out, "results", "results.parquet"))
+    assert df[["method", "success"]].values.tolist() == [["expert", 100.0]]
+    st = subprocess.run([sys.executable, "-m", "harness", "status", out], cwd=ROOT, env=env(), capture_output=True,
+                        text=True, timeout=60)
+    assert st.returncode == 0 and "2 failed" in st.stdout and "worker died" in st.stdout, st.stdout

@@ -1,0 +1,148 @@
+"""VoxAct-B, its ablations and Bimanual PerActs: real demos, real training, real rollouts (smoke)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from methods.checkpoint import CheckpointError
+from methods.runner import get_runner
+from methods.voxact_b.config import VoxActBConfig
+from methods.voxact_b.data import KeyframeDataset
+from methods.voxact_b.model import losses
+from methods.voxact_b.runner import VoxelPolicy
+from tasks.demos import DemoSpec, record_demos
+
+SIZE = 96   # the smallest image size at which the stand-in detector still estimates the cabinet's yaw
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    d = tmp_path_factory.mktemp("demos")
+    return record_demos(DemoSpec(task="open_drawer", num=2, image_size=SIZE), str(d), progress=False)
+
+
+def _cfg(**kw) -> VoxActBConfig:
+    return VoxActBConfig.from_profile("smoke", image_size=SIZE, **kw)
+
+
+def test_dataset_holds_keyframe_targets(demos):
+    cfg = _cfg()
+    for policy in ("acting", "stabilizing"):
+        data = KeyframeDataset([demos], policy, cfg)
+        b = data.batch(range(len(data)), rng=None)
+        assert b["voxels"].shape == (len(data), 10, cfg.voxel_size, cfg.voxel_size, cfg.voxel_size)
+        t = b["target"]
+        assert int(t["trans"].max()) < cfg.voxel_size ** 3 and int(t["rot"].max()) < 72
+        assert set(t["open"].tolist()) <= {0, 1} and set(t["collide"].tolist()) <= {0, 1}
+        # demo 0 is left-acting, demo 1 right-acting: both arm IDs occur in each role's data
+        assert set(b["arm_id"].tolist()) == {0, 1}
+    # the expert's first motions are planned (collide) and its grasps are not: both labels occur
+    acting = KeyframeDataset([demos], "acting", cfg)
+    assert set(acting.batch(range(len(acting)), rng=None)["target"]["collide"].tolist()) == {0, 1}
+
+
+def test_augmentation_moves_grid_and_target_together(demos):
+    cfg = _cfg(voxel_size=40)
+    data = KeyframeDataset([demos], "acting", cfg)
+    s = data.samples[3]
+    # a marker point exactly at the target position, coloured pure red
+    s.points = np.concatenate([s.points, s.target_pose[None, :3].astype(np.float32)])
+    s.colours = np.concatenate([s.colours, np.array([[255, 0, 0]], np.uint8)])
+    rng = np.random.default_rng(0)
+    moved = 0
+    for _ in range(8):
+        pts, pose = data.augment(s, rng)
+        moved += not np.allclose(pose[:3], s.target_pose[:3])
+        # the marker is the last point; it must sit where the target went
+        assert np.allclose(pts[-1], pose[:3], atol=1e-5)
+        from methods.perception import point_to_voxel_index, voxelize
+        grid = voxelize(torch.from_numpy(pts), torch.from_numpy(s.colours), s.bounds, cfg.voxel_size)
+        i, j, k = point_to_voxel_index(pose[:3], s.bounds, cfg.voxel_size)
+        assert grid[9, i, j, k] == 1.0            # occupancy channel of the target voxel
+        assert grid[3, i, j, k] > 0.0             # it holds (at least part of) the red marker
+    assert moved >= 6
+
+
+def test_loss_decreases_and_overfits_two_demos(demos):
+    torch.manual_seed(0)
+    cfg = _cfg(voxel_size=20, stem_channels=8, token_dim=32, latents=32, latent_dim=32, aug_translation=0.0,
+               aug_yaw_deg=0.0, dropout=0.0, optimizer="adam", lr=2e-3)
+    data = KeyframeDataset([demos], "acting", cfg)
+    model = VoxelPolicy(cfg)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
+    b = data.batch(range(len(data)), rng=None)
+    first = None
+    for step in range(250):
+        out = model(b["voxels"], b["proprio"], b["goals"], b["arm_id"])
+        ls = losses(out, b["target"])
+        first = first if first is not None else ls["total"].item()
+        opt.zero_grad()
+        ls["total"].backward()
+        opt.step()
+    model.eval()
+    with torch.no_grad():
+        out = model(b["voxels"], b["proprio"], b["goals"], b["arm_id"])
+    V = cfg.voxel_size
+    pred, tgt = out["trans"].argmax(1), b["target"]["trans"]
+    err = torch.stack([(pred // (V * V) - tgt // (V * V)), (pred // V % V - tgt // V % V), (pred % V - tgt % V)], 1)
+    assert losses(out, b["target"])["total"].item() < 0.2 * first
+    assert err.float().norm(dim=1).mean().item() < 0.5          # near-zero translation error (voxels)
+    assert (out["open"].argmax(1) == b["target"]["open"]).float().mean() == 1.0
+
+
+def test_train_checkpoint_roundtrip_and_rejections(demos, tmp_path):
+    R = get_runner("voxact_b")
+    r = R({"image_size": SIZE}, profile="smoke")
+    ck = r.train([demos], str(tmp_path / "ckpt"), progress=False)
+    assert set(ck) == {"acting", "stabilizing"}
+    assert [c.step for c in ck["acting"]] == [3, 6]
+    paths = {k: v[-1].path for k, v in ck.items()}
+    a, b = R({"image_size": SIZE}), R({"image_size": SIZE})
+    a.load(paths)
+    b.load(paths)
+    data = KeyframeDataset([demos], "acting", a.config)
+    batch = data.batch([0, 1], rng=None)
+    with torch.no_grad():
+        oa = a.models["acting"](batch["voxels"], batch["proprio"], batch["goals"], batch["arm_id"])
+        ob = b.models["acting"](batch["voxels"], batch["proprio"], batch["goals"], batch["arm_id"])
+    for k in oa:
+        assert torch.equal(oa[k], ob[k])
+    # another method's checkpoint, a swapped policy, a corrupt file
+    with pytest.raises(CheckpointError, match="belongs to method 'voxact_b'"):
+        get_runner("voxact_b_wo_arm_id")({"image_size": SIZE}).load(paths)
+    with pytest.raises(CheckpointError, match="policy"):
+        R({"image_size": SIZE}).load({"acting": paths["stabilizing"], "stabilizing": paths["acting"]})
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"\x00" * 64)
+    with pytest.raises(CheckpointError):
+        R({"image_size": SIZE}).load({"acting": str(bad), "stabilizing": paths["stabilizing"]})
+    # the training log a person can read
+    log = (tmp_path / "ckpt" / "acting_train_log.csv").read_text().splitlines()
+    assert log[0].startswith("step,total,trans,rot,open,collide,arm_id")
+
+
+@pytest.mark.parametrize("method", ["voxact_b", "voxact_b_wo_vlm", "voxact_b_wo_acting_stabilizing", "bimanual_peracts"])
+def test_variants_configure_as_the_paper_says(method):
+    r = get_runner(method)(profile="paper")
+    c = r.config
+    assert (c.latents, c.latent_dim, c.layers, c.lr, c.batch_size, c.steps, c.checkpoint_every) == \
+        (2048, 512, 6, 5e-4, 1, 400_000, 10_000)
+    assert c.voxel_size == (100 if method == "bimanual_peracts" else 50)
+    assert c.crop == (method in ("voxact_b", "voxact_b_wo_acting_stabilizing"))
+    assert r.policies == (("left", "right") if method in ("bimanual_peracts", "voxact_b_wo_acting_stabilizing")
+                          else ("acting", "stabilizing"))
+
+
+@pytest.mark.parametrize("task", ["open_jar", "open_drawer", "put_item_in_drawer", "hand_over_item"])
+def test_smoke_rollout_completes_on_each_task(task, tmp_path):
+    from harness.evaluate import evaluate
+    d = record_demos(DemoSpec(task=task, num=1, image_size=SIZE, cameras=("front",)), str(tmp_path), progress=False)
+    R = get_runner("voxact_b")
+    cfg = {"image_size": SIZE, "cameras": ("front",), "episode_length": 2, "steps": 2, "checkpoint_every": 2}
+    ck = R(cfg).train([d], str(tmp_path / "ck"), progress=False)
+    r = R(cfg)
+    r.load({k: v[-1].path for k, v in ck.items()})
+    res = evaluate(r, task, 1, image_size=SIZE, cameras=("front",), progress=False)
+    assert res["episodes"] == 1 and res["per_episode"][0]["steps"] > 0
+    assert r.turn == 4              # 2 keyframes per arm, alternating stabilizing and acting
