@@ -63,6 +63,14 @@ def _parser() -> Parser:
     st.add_argument("--json", action="store_true")
     st.add_argument("--rebuild", action="store_true", help="also rebuild results/*.parquet from the records")
 
+    sh = sub.add_parser("show", help="PNGs of what a voxel policy sees: detection, full and cropped grids")
+    sh.add_argument("--task", required=True)
+    sh.add_argument("--seed", type=int, default=0)
+    sh.add_argument("--alpha", type=float, default=None, help="crop fraction (default: the paper's for the task)")
+    sh.add_argument("--detector", default="sim_mask")
+    sh.add_argument("--voxel-size", type=int, default=50)
+    sh.add_argument("--out", default="runs/show")
+
     b = sub.add_parser("bench", help="throughput benchmarks beside same-run references")
     b.add_argument("what", choices=["sim", "perception", "harness", "train"])
     b.add_argument("--json", action="store_true")
@@ -162,6 +170,24 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_show(args) -> int:
+    from methods.perception.detection import DETECTORS
+    from methods.perception.show import show
+    from tasks.registry import TASK_NAMES
+    if args.task not in TASK_NAMES:
+        raise InputError(f"--task: unknown task {args.task!r}; known: {', '.join(TASK_NAMES)}")
+    if args.detector not in DETECTORS:
+        raise InputError(f"--detector: unknown detector {args.detector!r}; known: {', '.join(DETECTORS)}")
+    if args.alpha is not None and not 0 < args.alpha <= 1:
+        raise InputError(f"--alpha must be in (0, 1], got {args.alpha}")
+    if args.voxel_size <= 0:
+        raise InputError(f"--voxel-size must be positive, got {args.voxel_size}")
+    _writable_dir(args.out, "--out")
+    for p in show(args.task, args.seed, args.out, alpha=args.alpha, detector=args.detector, voxel_size=args.voxel_size):
+        print(p)
+    return 0
+
+
 def cmd_bench(args) -> int:
     from harness import bench
     res = bench.run(args.what, quick=args.quick)
@@ -172,8 +198,9 @@ def cmd_bench(args) -> int:
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] == "report":
+        from harness.hparams import paper_hyperparameters
         from reports.cli import main as report_main
-        return report_main(argv[1:])
+        return report_main(argv[1:], hparams=paper_hyperparameters())
     p = _parser()
     try:
         args = p.parse_args(argv)
@@ -181,7 +208,7 @@ def main(argv=None) -> int:
             p.print_help()
             return 0
         from harness.commands import cmd_status, cmd_sweep, cmd_train
-        return {"demos": cmd_demos, "eval": cmd_eval, "bench": cmd_bench, "train": cmd_train, "sweep": cmd_sweep,
+        return {"demos": cmd_demos, "eval": cmd_eval, "bench": cmd_bench, "show": cmd_show, "train": cmd_train, "sweep": cmd_sweep,
                 "status": cmd_status}[args.command](args)
     except InputError as e:
         return fail(str(e))

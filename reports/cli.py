@@ -85,7 +85,10 @@ def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
 
 
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: Sequence[str] | None = None,
+         hparams: Mapping[str, Mapping[str, Any]] | None = None) -> int:
+    """``hparams``: the baselines' paper configurations (method -> {row key: value}) from the code;
+    the harness passes them so that the hyperparameter table is rendered, never retyped."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -97,7 +100,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         result = run_report(args.run_dir, paper=args.paper, out=args.out,
                             compare_paper=args.compare_paper, std=args.std, ci=args.ci,
-                            paper_yaml=args.paper_yaml, compile_latex=not args.no_pdf)
+                            paper_yaml=args.paper_yaml, compile_latex=not args.no_pdf, hparams=hparams)
     except ReportInputError as exc:
         print(f"error: {_one_line(exc)}", file=sys.stderr)
         return 2

@@ -60,3 +60,14 @@ def test_eval_expert_table():
     r = harness("eval", "--task", "hand_over_item", "--method", "expert", "--episodes", "2", "--image-size", "32")
     assert r.returncode == 0, r.stderr
     assert "100.0% over 2 episodes" in r.stdout
+
+
+def test_show_writes_the_three_pictures(tmp_path):
+    r = harness("show", "--task", "open_jar", "--seed", "0", "--alpha", "0.3", "--voxel-size", "20",
+                "--out", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    for name in ("front.png", "voxels_full.png", "voxels_crop.png"):
+        p = tmp_path / name
+        assert p.is_file() and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = harness("show", "--task", "open_jar", "--alpha", "1.5", "--out", str(tmp_path))
+    assert bad.returncode == 2 and "--alpha" in bad.stderr
