@@ -73,8 +73,32 @@ def bench_perception(quick: bool = False) -> dict:
     from methods.perception.bench import bench_voxelize
     torch.set_num_threads(1)
     r = bench_voxelize(repeats=5 if quick else 20)
-    return {"what": "perception", "raw": r, "rows": _perception_rows(r),
+    rows = _perception_rows(r) + _detection_rows(3 if quick else 10)
+    return {"what": "perception", "raw": r, "rows": rows,
             "target": "50^3 voxelization under 5 ms on one CPU core"}
+
+
+def _detection_rows(repeats: int) -> list[dict]:
+    """Latency of one detection on a rendered open_drawer scene per weight-free detector.
+    owlvit_sam / owlvit need local weights (detector_config) and are timed only when given."""
+    from methods.perception import make_detector
+    from methods.perception.detection import TASK_QUERY
+    from tasks.env import BimanualEnv
+    env = BimanualEnv("open_drawer", seed=0, acting_arm="left")
+    obs, _ = env.reset()
+    rows = []
+    try:
+        for name in ("ground_truth", "sim_mask", "sim_box"):
+            det = make_detector(name)
+            det.detect(obs, TASK_QUERY["open_drawer"])
+            t = time.perf_counter()
+            for _ in range(repeats):
+                det.detect(obs, TASK_QUERY["open_drawer"])
+            rows.append(dict(metric=f"detect latency, {name} (ms)", value=(time.perf_counter() - t) / repeats * 1e3,
+                             reference=None, reference_is="owlvit_sam needs local weights: not timed here"))
+    finally:
+        env.close()
+    return rows
 
 
 def _perception_rows(r: dict) -> list[dict]:

@@ -167,13 +167,17 @@ class Task(ABC):
         return PoseAction(position=np.asarray(p, float), quaternion=np.asarray(q, float), gripper_open=open_,
                           collide=collide)
 
-    def best_quat(self, arm: str, position, quats) -> np.ndarray:
-        """Of several equivalent grasp orientations, the one the arm's IK reaches best from HOME."""
+    def best_quat(self, arm: str, position, quats, tol_pos: float = 3e-3, tol_rot: float = 3e-2) -> np.ndarray:
+        """Of several equivalent grasp orientations, the first the arm's IK reaches from HOME (so the
+        demos keep one grasp wherever they can: fewer multi-modal rotation targets for the
+        policies), else the one it reaches best."""
         from tasks.robot import HOME
         kin = self.scene.arms[arm].kin
         scores = []
         for q in quats:
             _, ep, er = kin.ik(position, q, HOME)
+            if ep < tol_pos and er < tol_rot:
+                return np.asarray(q)
             scores.append(ep + 0.1 * er)
         return np.asarray(quats[int(np.argmin(scores))])
 

@@ -146,3 +146,28 @@ def test_smoke_rollout_completes_on_each_task(task, tmp_path):
     res = evaluate(r, task, 1, image_size=SIZE, cameras=("front",), progress=False)
     assert res["episodes"] == 1 and res["per_episode"][0]["steps"] > 0
     assert r.turn == 4              # 2 keyframes per arm, alternating stabilizing and acting
+
+
+def test_rotation_bins_avoid_gimbal_lock_on_the_experts_grasps():
+    """Horizontal grasps (handle, jar side, hand-over) have a vertical gripper x axis: PerAct's
+    Euler bins are singular there (pitch +-90 degrees); VoxAct-B bins a frame turned 90 degrees
+    about the gripper's z axis, so every grasp the experts use round-trips within one bin."""
+    from scipy.spatial.transform import Rotation
+
+    from methods.perception import quaternion_to_discrete_euler
+    from methods.voxact_b.data import rotation_bins, rotation_from_bins
+    from tasks.base import down_quat, gripper_quat
+    rng = np.random.default_rng(0)
+    grasps = []
+    for yaw in rng.uniform(-np.pi, np.pi, 20):
+        d = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        side = np.array([-d[1], d[0], 0.0])
+        grasps += [gripper_quat(d, side), gripper_quat(d, -side), down_quat(yaw)]
+    singular = 0
+    for q in grasps:
+        b = rotation_bins(q, 5)
+        assert 18 + 4 <= b[1] <= 54 - 4                 # pitch well away from +-90 degrees
+        err = (Rotation.from_quat(q).inv() * Rotation.from_quat(rotation_from_bins(b, 5))).magnitude()
+        assert np.degrees(err) < 4.4                     # within one 5-degree bin per axis
+        singular += quaternion_to_discrete_euler(q, 5)[1] in (18, 54)
+    assert singular >= 40    # PerAct's own frame is singular on every horizontal grasp

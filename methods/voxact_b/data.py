@@ -26,6 +26,26 @@ from tasks.types import CameraObs
 
 ARM_INDEX = {"left": 0, "right": 1}
 
+# The rotation value map bins the Euler angles (xyz, 5 degrees) of the gripper frame turned by
+# 90 degrees about its own z axis. PerAct bins the gripper frame itself; its Euler angles are
+# singular (gimbal lock, pitch = +-90 degrees) whenever the gripper's x axis is vertical, which is
+# the case for every horizontal grasp here (the drawer handles, the jar's side grasp, the
+# hand-over), where the bins of roll and yaw stop being unique and the targets are not learnable.
+# Turned by 90 degrees the singular poses are those with a vertical closing (y) axis, which no
+# expert uses. Measured: with PerAct's frame the acting policy's open_drawer pre-grasp came out
+# 122 degrees from the expert's after 6000 steps.
+ROTATION_FRAME = Rotation.from_euler("z", 90, degrees=True)
+
+
+def rotation_bins(quat, resolution: int) -> np.ndarray:
+    return quaternion_to_discrete_euler((Rotation.from_quat(quat) * ROTATION_FRAME).as_quat(), resolution)
+
+
+def rotation_from_bins(bins, resolution: int) -> np.ndarray:
+    from methods.perception import discrete_euler_to_quaternion
+    q = discrete_euler_to_quaternion(bins, resolution)
+    return (Rotation.from_quat(q) * ROTATION_FRAME.inv()).as_quat()
+
 
 def policy_arm(policy: str, acting_arm: str) -> str:
     if policy in ("left", "right"):
@@ -170,7 +190,7 @@ class KeyframeDataset:
         for pose, b in zip(poses, bounds):
             ijk = point_to_voxel_index(pose[:3], b, V)
             trans.append(int(ijk[0]) * V * V + int(ijk[1]) * V + int(ijk[2]))
-            rot.append(quaternion_to_discrete_euler(pose[3:], cfg.rotation_resolution))
+            rot.append(rotation_bins(pose[3:], cfg.rotation_resolution))
         ss = [self.samples[i] for i in idx]
         return {
             "voxels": vox,

@@ -15,7 +15,8 @@ import torch.nn as nn
 from methods.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from methods.runner import Runner, register
 from methods.voxact_b.config import VoxActBConfig
-from methods.voxact_b.data import ARM_INDEX, KeyframeDataset, crop_bounds, policy_arm, proprio_vector
+from methods.voxact_b.data import (ARM_INDEX, KeyframeDataset, crop_bounds, policy_arm, proprio_vector,
+                                   rotation_from_bins)
 from methods.voxact_b.lamb import Lamb
 from methods.voxact_b.language import make_language_encoder
 from methods.voxact_b.model import VoxelPerceiver, losses
@@ -176,7 +177,7 @@ class VoxActBRunner(Runner):
     @torch.no_grad()
     def predict(self, obs, arm: str):
         """The keyframe action for one physical arm from the current observation."""
-        from methods.perception import discrete_euler_to_quaternion, fuse_cameras, voxel_index_to_point
+        from methods.perception import fuse_cameras, voxel_index_to_point
         from tasks.types import PoseAction
         cfg = self.config
         cams = {c: obs.cameras[c] for c in cfg.cameras if c in obs.cameras}
@@ -194,7 +195,7 @@ class VoxActBRunner(Runner):
         ijk = np.array([i // (V * V), (i // V) % V, i % V])
         pos = voxel_index_to_point(ijk, self.bounds, V)
         bins = out["rot"][0].argmax(-1).cpu().numpy()
-        quat = discrete_euler_to_quaternion(bins, cfg.rotation_resolution)
+        quat = rotation_from_bins(bins, cfg.rotation_resolution)
         return PoseAction(position=np.asarray(pos, float), quaternion=np.asarray(quat, float),
                           gripper_open=bool(out["open"][0].argmax() == 1),
                           collide=bool(out["collide"][0].argmax() == 1))
