@@ -247,7 +247,7 @@ def bench_harness(quick: bool = False) -> dict:
         dict(metric="harness overhead (% of stage time)", value=100 * frac, reference=2.0, reference_is="target"),
         dict(metric=f"sweep of {cells} eval-bound cells, 1 worker (s)", value=passes[1]["wall_s"], reference=None,
              reference_is=None),
-        dict(metric=f"same sweep, 2 workers (s)", value=passes[2]["wall_s"], reference=None, reference_is=None),
+        dict(metric="same sweep, 2 workers (s)", value=passes[2]["wall_s"], reference=None, reference_is=None),
         dict(metric="speed-up of 2 workers over 1", value=speed, reference=1.8, reference_is="target"),
         dict(metric="mean stage compute with 2 workers / with 1 (CPU contention)",
              value=(sum(passes[2]["compute_s"]) / cells) / (sum(one["compute_s"]) / cells), reference=1.0,

@@ -5,7 +5,7 @@ import json
 import os
 import sys
 
-from harness.errors import InputError, Parser, fail
+from harness.errors import InputError, Parser, fail, method_class
 
 
 def _parser() -> Parser:
@@ -137,14 +137,10 @@ def cmd_demos(args) -> int:
 
 def cmd_eval(args) -> int:
     from harness.evaluate import evaluate
-    from methods.runner import get_runner
     cams = _check_common(args)
     if args.episodes <= 0:
         raise InputError(f"--episodes must be positive, got {args.episodes}")
-    try:
-        cls = get_runner(args.method)
-    except KeyError as e:
-        raise InputError(f"--method: {e.args[0]}") from None
+    cls = method_class(args.method)
     config = {"skip": args.expert_skip} if args.expert_skip else {}
     if args.expert_skip and cls.name != "expert":
         raise InputError("--expert-skip: only the expert method has waypoints to skip")

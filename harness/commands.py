@@ -5,7 +5,7 @@ import json
 import os
 import sys
 
-from harness.errors import InputError
+from harness.errors import InputError, method_class
 
 
 # ------------------------------------------------------------------ eval --checkpoint
@@ -53,7 +53,6 @@ def cmd_train(args) -> int:
     from harness.cli import _check_common
     from harness.spec import parse_override
     from methods.config import ConfigError
-    from methods.runner import get_runner
     from tasks.demos import DemoSpec, record_demos
     from tasks.registry import TASK_NAMES
 
@@ -64,10 +63,7 @@ def cmd_train(args) -> int:
     args.task = tasks[0]
     if args.demos <= 0:
         raise InputError(f"--demos must be positive, got {args.demos}")
-    try:
-        cls = get_runner(args.method)
-    except KeyError as e:
-        raise InputError(f"--method: {e.args[0]}") from None
+    cls = method_class(args.method)
     if not cls.policies:
         raise InputError(f"--method: {cls.name} has nothing to train")
     if args.policy is not None and args.policy not in cls.policies:

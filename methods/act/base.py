@@ -5,8 +5,6 @@ chunk prediction."""
 from __future__ import annotations
 
 import dataclasses
-import os
-import time
 from typing import Any, ClassVar
 
 import numpy as np

@@ -15,7 +15,7 @@ import torch.nn as nn
 from methods.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from methods.runner import Runner, register
 from methods.voxact_b.config import VoxActBConfig
-from methods.voxact_b.data import (ARM_INDEX, KeyframeDataset, crop_bounds, policy_arm, proprio_vector,
+from methods.voxact_b.data import (ARM_INDEX, KeyframeDataset, crop_bounds, proprio_vector,
                                    rotation_from_bins)
 from methods.voxact_b.lamb import Lamb
 from methods.voxact_b.language import make_language_encoder
