@@ -81,6 +81,7 @@ def compile_pdf(out: Path, *, timeout_s: float = 120.0) -> tuple[list[Path], int
     pdflatex = shutil.which("pdflatex")
     if pdflatex is None:
         return None
+    out = Path(out).resolve()      # pdflatex runs inside ``out``: a relative output dir would nest
     written: list[Path] = []
     with tempfile.TemporaryDirectory(dir=out, prefix=".latex-") as tmp_name:
         tmp = Path(tmp_name)

@@ -33,7 +33,7 @@ resources:
 retries: 2
 profiles:
   smoke:                  # the whole grid on 2 CPU cores in minutes (CI, `make run`)
-    grid.demos: [2]
+    grid.demos: [10]         # the table's own 10-demo column, so the report shows the smoke cells
     grid.seeds: [0]
     evaluation: {val_episodes: 1, test_episodes: 2, image_size: 96, max_steps: 40}
   cpu:                    # honest small-scale numbers on a laptop

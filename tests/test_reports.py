@@ -395,3 +395,14 @@ def test_alpha_and_demos_figures_only_with_data(tmp_path: Path) -> None:
 def test_default_paper_path_is_beside_the_repo() -> None:
     path = default_paper_path()
     assert path.is_file() and path.parts[-3:] == ("shared", "paper", "published_results.yaml")
+
+
+def test_pdf_compiles_into_a_relative_out_dir(tmp_path, monkeypatch):
+    """pdflatex runs inside the output folder: a relative --out (as `make run` passes) must work."""
+    if shutil.which("pdflatex") is None:
+        if IN_CI:
+            pytest.fail("pdflatex is missing in CI")
+        pytest.skip("pdflatex not installed")
+    monkeypatch.chdir(tmp_path)
+    assert main(["--paper", "--out", "rel/report"]) == 0
+    assert (tmp_path / "rel" / "report" / "tables.pdf").is_file()
