@@ -101,6 +101,18 @@ class JointChunkRunner(Runner):
         d["cameras"] = list(self.cameras)
         return d
 
+    def _optimise(self, model, tr: dict, batch) -> dict:
+        """One optimisation step (loss, backward, optimiser, scheduler, EMA); returns the loss terms."""
+        terms = self.loss(model, *batch)
+        tr["optimizer"].zero_grad(set_to_none=True)
+        terms["loss"].backward()
+        tr["optimizer"].step()
+        if tr.get("scheduler") is not None:
+            tr["scheduler"].step()
+        if tr.get("ema") is not None:
+            tr["ema"].step(model.parameters())
+        return terms
+
     def train(self, datasets: list[str], out_dir: str, policy: str | None = None,
               progress: bool = True) -> dict[str, list[Checkpoint]]:
         if policy not in (None, POLICY):
@@ -113,19 +125,11 @@ class JointChunkRunner(Runner):
         self._setup(demos)
         model = self.model
         tr = self.make_training(model)
-        opt, sched, ema = tr["optimizer"], tr.get("scheduler"), tr.get("ema")
+        opt = tr["optimizer"]
         model.train()
 
         def step_fn(step: int) -> dict[str, float]:
-            batch = self._batch(demos, gen)
-            terms = self.loss(model, *batch)
-            opt.zero_grad(set_to_none=True)
-            terms["loss"].backward()
-            opt.step()
-            if sched is not None:
-                sched.step()
-            if ema is not None:
-                ema.step(model.parameters())
+            terms = self._optimise(model, tr, self._batch(demos, gen))
             out = {k: float(v.detach()) for k, v in terms.items()}
             out["lr"] = opt.param_groups[0]["lr"]
             return out
@@ -221,21 +225,13 @@ class JointChunkRunner(Runner):
         runner._setup(demos)
         model = runner.model
         tr = runner.make_training(model)
-        opt, sched, ema = tr["optimizer"], tr.get("scheduler"), tr.get("ema")
         is_cuda = str(c.device).startswith("cuda")
         if is_cuda:
             torch.cuda.reset_peak_memory_stats()
 
         def it():
             model.train()
-            terms = runner.loss(model, *runner._batch(demos, gen))
-            opt.zero_grad(set_to_none=True)
-            terms["loss"].backward()
-            opt.step()
-            if sched is not None:
-                sched.step()
-            if ema is not None:
-                ema.step(model.parameters())
+            runner._optimise(model, tr, runner._batch(demos, gen))
             if is_cuda:
                 torch.cuda.synchronize()
 
