@@ -7,6 +7,7 @@ from scipy.spatial.transform import Rotation
 
 from tasks.assets import CABINET_APPEARANCES, CabinetGeometry, cabinet_urdf
 from tasks.base import Variation, gripper_quat
+from tasks.robot import FINGER_LINKS, HAND_LINK
 from tasks.scene import BimanualScene
 
 # The paper's spawn area for the cabinet is 0.65 x 0.91 m (RLBench's). Two Pandas standing 0.64 m
@@ -17,6 +18,7 @@ PAPER_CABINET_AREA = (0.65, 0.91)
 CABINET_AREA_SCALE = 0.2
 CABINET_CENTRE = np.array([0.20, 0.0])
 MAX_ROTATION = np.pi / 8
+PROXIMITY_RANGE = 0.02   # metres above the top plate the stabilizing sensor sees a hand
 DRAWERS = {"bottom": 0, "middle": 1, "top": 2}
 
 
@@ -83,9 +85,19 @@ class Cabinet:
         return self.to_world([g.s(g.depth / 2 - 0.07), side * g.s(g.width / 2 - 0.07), g.height])
 
     def top_contact(self, scene: BimanualScene, arm: str) -> bool:
-        """The arm's hand touches the cabinet's top plate (the paper's proximity sensor)."""
+        """The paper's proximity sensor on the cabinet top: some link of the arm's hand (hand,
+        fingers) is within PROXIMITY_RANGE of the top plate, from above. A sensor, not a contact
+        test: a keyframe policy's voxel-centre targets land up to half a voxel (0.8 cm at the
+        paper's crop) above the expert's press point, and a hand hovering there still holds the
+        top for the task's purpose (measured: with a contact test, replaying the demos' own
+        keyframes snapped to the 50^3 crop's voxel centres succeeded on 4 of 10 open_drawer
+        demos, every failure a hand hovering above the top)."""
         z_top = self.g.height
-        for c in scene.touching(arm, self.body, link=-1):
-            if c[6][2] >= z_top - 0.01:
-                return True
+        a = scene.arms[arm]
+        for hl in (HAND_LINK, *FINGER_LINKS, 7):
+            for c in scene.sim.closest(a.body, self.body, PROXIMITY_RANGE, link_a=hl, link_b=-1):
+                local = self.rot.inv().apply(np.asarray(c[5]) - self.origin)
+                over = abs(local[0]) <= self.g.s(self.g.depth / 2) and abs(local[1]) <= self.g.s(self.g.width / 2)
+                if over and c[6][2] >= z_top - 0.01 and c[5][2] >= z_top - 0.005:
+                    return True
         return False

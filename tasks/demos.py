@@ -1,6 +1,6 @@
 """Demonstrations: run the scripted expert, record every control step, write one HDF5 file.
 
-Layout (``SCHEMA_VERSION`` 1)::
+Layout (``SCHEMA_VERSION`` 2; 2: joint velocities are control-step averages)::
 
     /                       attrs: schema_version, task, split, num, seed, variations (json),
                                    cameras, control_hz, image_size, retries, episodes
@@ -41,7 +41,7 @@ from tasks.keyframes import ACTING_BUFFER, STABILIZING_BUFFER, keyframes
 from tasks.scene import CAMERA_NAMES, CONTROL_HZ
 from tasks.types import ARMS, Observation
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 MAX_RETRIES_PER_EPISODE = 10
 
 

@@ -92,6 +92,11 @@ class ArmState:
     grasp: Grasp | None = None
     target_q: np.ndarray = field(default_factory=lambda: HOME.copy())
     motion_collide: bool = False      # the collide flag of the keyframe motion under way (recorded)
+    # joint velocities averaged over the last control step (finite difference of positions). The
+    # physics engine's instantaneous velocity is ~10x smaller during motion (the position motors
+    # reach each substep's target and wait), which made the keyframe heuristic's "stopped" test
+    # fire every few frames along every Cartesian line.
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(7))
 
 
 class BimanualScene:
@@ -206,11 +211,14 @@ class BimanualScene:
                 self.set_gripper(arm, gripper[arm])
             self.sim.position_control(a.body, ARM_JOINTS, a.target_q, FORCES, gains=[0.3] * 7)
             self.sim.position_control(a.body, FINGER_JOINTS, [a.finger_target] * 2, [40.0, 40.0])
+        q_before = {arm: self.sim.joint_states(self.arms[arm].body, ARM_JOINTS)[0] for arm in ARMS}
         for _ in range(self.substeps):
             self.sim.step(1)
             for hook in self.substep_hooks:
                 hook()
         for arm in ARMS:
+            a = self.arms[arm]
+            a.velocity = (self.sim.joint_states(a.body, ARM_JOINTS)[0] - q_before[arm]) * CONTROL_HZ
             self._try_grasp(arm)
         self.timestep += 1
 
@@ -234,9 +242,9 @@ class BimanualScene:
 
     def arm_obs(self, arm: str) -> ArmObs:
         a = self.arms[arm]
-        q, dq = self.sim.joint_states(a.body, ARM_JOINTS)
+        q, _ = self.sim.joint_states(a.body, ARM_JOINTS)
         p, quat = self.grasp_pose(arm)
-        return ArmObs(joint_positions=q, joint_velocities=dq, gripper_open=float(a.gripper_cmd),
+        return ArmObs(joint_positions=q, joint_velocities=a.velocity.copy(), gripper_open=float(a.gripper_cmd),
                       gripper_pose=np.concatenate([p, quat]), finger_positions=self.finger_positions(arm))
 
     def observe(self, object_position, object_ids, goal: str = "", acting_arm: str = "left",

@@ -117,6 +117,47 @@ def test_open_drawer_without_stabilizing_fails_although_drawer_opened(env_factor
     assert not cab.top_contact(env.scene, env.task.stabilizing_arm)
 
 
+@pytest.mark.parametrize("height,seen", [(0.008, True), (0.015, True), (0.04, False)])
+def test_cabinet_top_proximity_sensor_range(env_factory, height, seen):
+    """The paper's proximity sensor on the cabinet top: a hand hovering within PROXIMITY_RANGE
+    (2 cm) above the top plate stabilizes it, one 4 cm above does not."""
+    from tasks.base import down_quat
+    from tasks.cabinet import PROXIMITY_RANGE
+    env = env_factory("open_drawer", 0, "left")
+    t, S = env.task, env.task.stabilizing_arm
+    n = t.cab.front_normal
+    q = down_quat(np.arctan2(n[1], n[0]) + np.pi / 2)
+    sp = t.stabilize_point()
+    env.executor.execute_keyframe({S: PoseAction(sp + [0, 0, 0.10], q, False, collide=True)})
+    # the grasp frame sits between the fingertips: the fingertips' lowest point is ~1 cm below it
+    env.executor.execute_keyframe({S: PoseAction(sp + [0, 0, height + 0.01], q, False)})
+    gap = min(c[8] for hl in (HAND_LINK, 9, 10) for c in env.scene.sim.closest(env.scene.arms[S].body, t.cab.body, 0.2, link_a=hl))
+    assert (gap <= PROXIMITY_RANGE) == seen, gap
+    assert t.cab.top_contact(env.scene, S) is seen
+    assert not t.cab.top_contact(env.scene, t.acting_arm)     # the other hand is at home
+
+
+def test_joint_velocities_are_control_step_averages(env_factory):
+    """Observed joint velocities are the motion over the last control step, so the keyframe
+    heuristic sees a Cartesian line as motion (the engine's instantaneous velocities are ~10x
+    smaller there) and finds no stop in the middle of the pre-grasp -> handle approach."""
+    env = env_factory("open_drawer", 0, "left")
+    qs, dqs = [], []
+
+    def rec(scene, targets):
+        o = scene.arm_obs("left")
+        qs.append(o.joint_positions)
+        dqs.append(o.joint_velocities)
+
+    assert run_expert(env, on_step=rec)
+    q, dq = np.array(qs), np.array(dqs)
+    from tasks.scene import CONTROL_HZ
+    np.testing.assert_allclose(dq[1:], np.diff(q, axis=0) * CONTROL_HZ, atol=1e-6)
+    moving = np.abs(dq).max(axis=1) > 0.1
+    kf = keyframes(np.ones(len(q)), dq, ACTING_BUFFER)
+    assert not any(moving[k - 1] and moving[k] and moving[min(k + 1, len(q) - 1)] for k in kf[:-1])
+
+
 def test_open_jar_without_stabilizing_fails(env_factory):
     env = env_factory("open_jar", 0, "left")
     t = env.task
