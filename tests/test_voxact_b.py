@@ -155,7 +155,7 @@ def test_rotation_bins_avoid_gimbal_lock_on_the_experts_grasps():
     from scipy.spatial.transform import Rotation
 
     from methods.perception import quaternion_to_discrete_euler
-    from methods.voxact_b.data import rotation_bins, rotation_from_bins
+    from methods.voxact_b.data import canonical_grasp, rotation_bins, rotation_from_bins
     from tasks.base import down_quat, gripper_quat
     rng = np.random.default_rng(0)
     grasps = []
@@ -167,7 +167,24 @@ def test_rotation_bins_avoid_gimbal_lock_on_the_experts_grasps():
     for q in grasps:
         b = rotation_bins(q, 5)
         assert 18 + 4 <= b[1] <= 54 - 4                 # pitch well away from +-90 degrees
-        err = (Rotation.from_quat(q).inv() * Rotation.from_quat(rotation_from_bins(b, 5))).magnitude()
+        err = (Rotation.from_quat(canonical_grasp(q)).inv() * Rotation.from_quat(rotation_from_bins(b, 5))).magnitude()
         assert np.degrees(err) < 4.4                     # within one 5-degree bin per axis
         singular += quaternion_to_discrete_euler(q, 5)[1] in (18, 54)
     assert singular >= 40    # PerAct's own frame is singular on every horizontal grasp
+
+
+def test_mirror_grasps_share_one_rotation_target():
+    """A half turn about the approach axis gives the same parallel-jaw grasp: both mirror handle
+    grasps map to the same bins (x axis down); top-down grasps keep their own yaw."""
+    from scipy.spatial.transform import Rotation
+
+    from methods.voxact_b.data import rotation_bins, rotation_from_bins
+    from tasks.base import down_quat, gripper_quat
+    for yaw in np.linspace(-np.pi, np.pi, 13):
+        d = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        side = np.array([-d[1], d[0], 0.0])
+        a, b = rotation_bins(gripper_quat(d, side), 5), rotation_bins(gripper_quat(d, -side), 5)
+        assert np.array_equal(a, b)
+        assert Rotation.from_quat(rotation_from_bins(a, 5)).as_matrix()[2, 0] < 0     # x axis down
+        q1, q2 = down_quat(yaw), down_quat(yaw + np.pi)
+        assert not np.array_equal(rotation_bins(q1, 5), rotation_bins(q2, 5))

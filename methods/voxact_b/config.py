@@ -9,8 +9,13 @@ from methods.config import MethodConfig
 
 _PAPER = dict(voxel_size=50, stem_channels=64, token_dim=64, latents=2048, latent_dim=512, layers=6, heads=8,
               lr=5e-4, batch_size=1, steps=400_000, checkpoint_every=10_000)
+# cpu: PerAct's +-12.5 cm / +-45 degree augmentation is far more than 10 demos and a few thousand
+# steps can absorb (measured on open_drawer, acting policy, 1500 steps, held-out keyframes: mean
+# translation error 6.4 cm with +-6 cm / +-20 degrees, 4.8 cm with +-3 cm / +-10 degrees, and the
+# paper's range left the training error at 9.4 cm); +-3 cm covers the detector's centroid error.
 _CPU = dict(voxel_size=50, stem_channels=8, token_dim=64, latents=128, latent_dim=128, layers=2, heads=4,
-            lr=1e-3, optimizer="adam", batch_size=2, steps=6000, checkpoint_every=1000)
+            lr=1e-3, optimizer="adam", batch_size=2, steps=5000, checkpoint_every=1000,
+            aug_translation=0.03, aug_yaw_deg=10.0)
 _SMOKE = dict(voxel_size=20, stem_channels=4, token_dim=16, latents=8, latent_dim=16, layers=1, heads=2,
               lr=1e-3, batch_size=2, steps=6, checkpoint_every=3, image_size=96, episode_length=4)
 
@@ -49,6 +54,7 @@ class VoxActBConfig(MethodConfig):
     batch_size: int = 1
     steps: int = 400_000
     checkpoint_every: int = 10_000
+    trans_label_sigma: float = 0.0       # > 0: Gaussian next-best-voxel target (voxels); 0: one-hot (paper)
     aug_translation: float = 0.125        # metres, each axis (PerAct's SE(3) augmentation)
     aug_yaw_deg: float = 45.0
     demo_augmentation_every: int = 10     # extra inputs every k frames between keyframes (PerAct)

@@ -37,8 +37,27 @@ ARM_INDEX = {"left": 0, "right": 1}
 ROTATION_FRAME = Rotation.from_euler("z", 90, degrees=True)
 
 
+# A parallel-jaw gripper is symmetric under a half turn about its approach (z) axis. For the
+# horizontal grasps (drawer handles, the jar's side, the hand-over) the experts keep whichever of
+# the two mirror grasps the arm reaches from home, so the same layout family gives targets 180
+# degrees apart (measured on 10 open_drawer demos: the left arm's handle grasp was x-up in 2, x-down
+# in 3; val layouts x-up in all 3). The targets are mapped to one representative of the pair, the
+# one with the gripper's x axis pointing down; top-down grasps (z within 60 degrees of vertical)
+# are left as they are.
+HALF_TURN_Z = Rotation.from_euler("z", 180, degrees=True)
+
+
+def canonical_grasp(quat) -> np.ndarray:
+    r = Rotation.from_quat(quat)
+    m = r.as_matrix()
+    if abs(m[2, 2]) < 0.5 and m[2, 0] > 0:
+        return (r * HALF_TURN_Z).as_quat()
+    return np.asarray(quat, dtype=np.float64)
+
+
 def rotation_bins(quat, resolution: int) -> np.ndarray:
-    return quaternion_to_discrete_euler((Rotation.from_quat(quat) * ROTATION_FRAME).as_quat(), resolution)
+    return quaternion_to_discrete_euler((Rotation.from_quat(canonical_grasp(quat)) * ROTATION_FRAME).as_quat(),
+                                        resolution)
 
 
 def rotation_from_bins(bins, resolution: int) -> np.ndarray:

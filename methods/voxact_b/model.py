@@ -80,11 +80,28 @@ class VoxelPerceiver(nn.Module):
                 "collide": h[:, nb + 2:nb + 4], "arm_id": h[:, nb + 4:nb + 6]}
 
 
-def losses(out: dict[str, torch.Tensor], target: dict[str, torch.Tensor], arm_id_loss: bool = True) -> dict[str, torch.Tensor]:
-    """The paper's per-policy loss: cross-entropies of the five value maps."""
+def soft_voxel_target(index: torch.Tensor, V: int, sigma: float) -> torch.Tensor:
+    """(B, V^3) probabilities of a Gaussian (``sigma`` in voxels) around each target voxel."""
+    ax = torch.arange(V, device=index.device, dtype=torch.float32)
+    ijk = torch.stack([index // (V * V), (index // V) % V, index % V], 1).float()      # (B, 3)
+    d2 = [((ax[None, :] - ijk[:, k:k + 1]) ** 2) for k in range(3)]                     # 3 x (B, V)
+    logp = -(d2[0][:, :, None, None] + d2[1][:, None, :, None] + d2[2][:, None, None, :]) / (2 * sigma ** 2)
+    return torch.softmax(logp.flatten(1), dim=1)
+
+
+def losses(out: dict[str, torch.Tensor], target: dict[str, torch.Tensor], arm_id_loss: bool = True,
+           trans_label_sigma: float = 0.0) -> dict[str, torch.Tensor]:
+    """The paper's per-policy loss: cross-entropies of the five value maps. ``trans_label_sigma``
+    > 0 spreads the next-best-voxel target over a Gaussian of that many voxels (0: the paper's
+    one-hot target)."""
     V3 = out["trans"].shape[1]
     t = target
-    l_trans = F.cross_entropy(out["trans"], t["trans"].clamp(0, V3 - 1))
+    idx = t["trans"].clamp(0, V3 - 1)
+    if trans_label_sigma > 0:
+        V = round(V3 ** (1 / 3))
+        l_trans = F.cross_entropy(out["trans"], soft_voxel_target(idx, V, trans_label_sigma))
+    else:
+        l_trans = F.cross_entropy(out["trans"], idx)
     l_rot = sum(F.cross_entropy(out["rot"][:, i], t["rot"][:, i]) for i in range(3))
     l_open = F.cross_entropy(out["open"], t["open"])
     l_col = F.cross_entropy(out["collide"], t["collide"])

@@ -98,7 +98,7 @@ class VoxActBRunner(Runner):
                     idx = rng.integers(0, len(data), cfg.batch_size)
                     b = data.batch(idx, rng, cfg.device)
                     out = model(b["voxels"], b["proprio"], b["goals"], b["arm_id"])
-                    ls = losses(out, b["target"], cfg.arm_id_loss)
+                    ls = losses(out, b["target"], cfg.arm_id_loss, cfg.trans_label_sigma)
                     opt.zero_grad(set_to_none=True)
                     ls["total"].backward()
                     opt.step()
