@@ -78,6 +78,13 @@ AGG_COLUMNS: tuple[str, ...] = (
     *KEY_COLUMNS, "mean", "std", "ci_lo", "ci_hi", "n_seeds", "n_seeds_asked", "detector", "stand_in",
 )
 
+# Methods that do not train: their results do not depend on the number of demonstrations, and
+# the paper prints one run in both demo columns of Table 1 ("VoxPoser does not have training, so
+# its 10 and 100 results are identical"). A run that has such a method's result for one of a
+# table's demo columns only (the smoke profile runs the 10-demo column) shows it in the others.
+TRAINING_FREE_METHODS: tuple[str, ...] = ("voxposer",)
+TRAINING_FREE_DEMOS: dict[str, tuple[int, ...]] = {"sim-results": (10, 100)}
+
 # Demonstrations of the appendix experiments: the paper's text trains them on 10 demos (the
 # setting of the main open_drawer result they are compared with); the YAML does not repeat it.
 APPENDIX_DEMOS = 10
@@ -233,7 +240,27 @@ def load_results(run_dir: Path | str) -> pd.DataFrame:
     out["variant"] = out["variant"].fillna("").astype(str)
     out["detector"] = out["detector"].fillna("").astype(str)
     out["n_seeds"] = np.nan
+    out = fill_training_free(out)
     return out[list(LONG_COLUMNS)].reset_index(drop=True)
+
+
+def fill_training_free(df: pd.DataFrame) -> pd.DataFrame:
+    """Copy the rows of :data:`TRAINING_FREE_METHODS` into the demo columns of
+    :data:`TRAINING_FREE_DEMOS` that they lack (same table, task, variant and seed)."""
+    extra = []
+    for table, demos in TRAINING_FREE_DEMOS.items():
+        sel = df[(df["table"] == table) & df["method"].isin(TRAINING_FREE_METHODS)]
+        if sel.empty:
+            continue
+        for _, group in sel.groupby(["method", "task", "variant", "seed"], sort=False, dropna=False):
+            have = set(int(d) for d in group["demos"])
+            src = group[group["demos"] == min(have)]
+            for d in demos:
+                if d not in have:
+                    extra.append(src.assign(demos=int(d)))
+    if not extra:
+        return df
+    return pd.concat([df, *extra], ignore_index=True)
 
 
 def _version_text(value: object) -> str:
