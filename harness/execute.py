@@ -117,7 +117,10 @@ def start_ray(store: Store, address: str | None = None, num_cpus: int | None = N
     paths = [ROOT] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
     os.environ["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(paths))   # workers import the project
     if address:
-        ray.init(address=address, log_to_driver=False)
+        # the cluster's workers import this project from the same path (one machine, or a shared
+        # filesystem, which the run folder needs anyway): PYTHONPATH travels in the runtime env
+        ray.init(address=address, log_to_driver=False, logging_level="ERROR",
+                 runtime_env={"env_vars": {"PYTHONPATH": os.environ["PYTHONPATH"]}})
         return False
     os.environ.setdefault("RAY_AUTH_MODE", "disabled")
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")

@@ -159,3 +159,51 @@ def test_a_crashing_worker_is_retried_then_failed_while_the_others_finish(tmp_pa
     st = subprocess.run([sys.executable, "-m", "harness", "status", out], cwd=ROOT, env=env(), capture_output=True,
                         text=True, timeout=60)
     assert st.returncode == 0 and "2 failed" in st.stdout and "worker died" in st.stdout, st.stdout
+
+
+def test_a_sweep_joins_an_existing_cluster_with_address(tmp_path):
+    """``--address`` joins a Ray cluster started outside the harness (here a head node on this
+    machine, ``ray start --head --block``) instead of starting a local one; the cluster outlives
+    the sweep."""
+    import shutil
+    import socket
+    import tempfile
+
+    ray_bin = os.path.join(os.path.dirname(sys.executable), "ray")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    tmp = tempfile.mkdtemp(prefix="rh", dir="/tmp")     # short: Ray's socket paths have a length limit
+    head = subprocess.Popen([ray_bin, "start", "--head", "--block", f"--port={port}", "--num-cpus=2",
+                             f"--temp-dir={tmp}", "--include-dashboard=false", "--disable-usage-stats"],
+                            cwd=ROOT, env=env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    try:
+        out = str(tmp_path / "run")
+        doc = spec(out, "addr")
+        doc["grid"]["methods"] = [{"name": "expert"}, {"name": "noop", "options": {"steps": 5}}]
+        doc["grid"]["seeds"] = [0]
+        doc["evaluation"] = {"val_episodes": 0, "test_episodes": 2, "image_size": 16}
+        p = tmp_path / "s.yaml"
+        p.write_text(yaml.safe_dump(doc))
+        deadline = time.time() + 60
+        while True:
+            r = subprocess.run([sys.executable, "-m", "harness", "sweep", str(p), "--address", f"127.0.0.1:{port}",
+                                "--no-progress", "--json"], cwd=ROOT, env=env(), capture_output=True, text=True,
+                               timeout=300)
+            if r.returncode == 0 or time.time() > deadline or "connect" not in r.stderr.lower():
+                break
+            time.sleep(2)                                # the head node is still starting
+        assert r.returncode == 0, r.stderr[-3000:]
+        df = pd.read_parquet(os.path.join(out, "results", "results.parquet"))
+        assert df.groupby("method")["success"].mean().to_dict() == {"expert": 100.0, "noop": 0.0}
+        assert json.loads(r.stdout)["cells"]["done"] == 2
+        assert not os.path.exists(os.path.join(out, "ray_tmp")) and not os.path.exists(os.path.join(out, "ray_tmp.txt"))
+        assert head.poll() is None                             # the cluster is still up
+    finally:
+        os.killpg(head.pid, signal.SIGTERM)
+        try:
+            head.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)
+        shutil.rmtree(tmp, ignore_errors=True)

@@ -188,3 +188,17 @@ def test_mirror_grasps_share_one_rotation_target():
         assert Rotation.from_quat(rotation_from_bins(a, 5)).as_matrix()[2, 0] < 0     # x axis down
         q1, q2 = down_quat(yaw), down_quat(yaw + np.pi)
         assert not np.array_equal(rotation_bins(q1, 5), rotation_bins(q2, 5))
+
+
+def test_keyframe_replay_oracle_reaches_the_goal_with_snapped_targets(tmp_path):
+    """The action space can express the demos: each demo's own keyframes, snapped to the centres
+    of the 50^3 crop's voxels and to the 5-degree rotation bins (what a perfect policy predicts),
+    replayed in the rollout's alternate schedule, open the drawer and hold the cabinet."""
+    from methods.voxact_b.oracle import replay_keyframes
+    from tasks.demos import DemoSpec, record_demos
+    path = record_demos(DemoSpec(task="open_drawer", split="train", num=2, cameras=("front",), image_size=32),
+                        str(tmp_path), progress=False)
+    res = replay_keyframes(path)
+    assert [r["success"] for r in res] == [True, True]
+    assert {r["acting_arm"] for r in res} == {"left", "right"}
+    assert all(r["keyframes"][r["acting_arm"]] <= 10 for r in res)   # pre-grasp, handle, close, pull, ... not every 5 frames
