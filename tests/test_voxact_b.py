@@ -202,3 +202,38 @@ def test_keyframe_replay_oracle_reaches_the_goal_with_snapped_targets(tmp_path):
     assert [r["success"] for r in res] == [True, True]
     assert {r["acting_arm"] for r in res} == {"left", "right"}
     assert all(r["keyframes"][r["acting_arm"]] <= 10 for r in res)   # pre-grasp, handle, close, pull, ... not every 5 frames
+
+
+def test_multi_task_policy_trains_on_three_tasks_and_acts_on_each(tmp_path):
+    """Appendix "Multi-Task Experiment": one acting and one stabilizing policy trained on
+    open_jar, open_drawer and put_item_in_drawer together (``harness train --task a,b,c``); the
+    samples keep their task's goal and alpha crop, and the same checkpoints act on every task."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from harness.evaluate import evaluate
+    from methods.perception.voxel import PAPER_ALPHA
+    tasks = ["open_jar", "open_drawer", "put_item_in_drawer"]
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    r = subprocess.run([sys.executable, "-m", "harness", "train", "--task", ",".join(tasks), "--method", "voxact_b",
+                        "--demos", "1", "--profile", "smoke", "--cameras", "front", "--image-size", str(SIZE),
+                        "--option", "steps=2", "--option", "checkpoint_every=2", "--out", str(tmp_path), "--json"],
+                       cwd=root, capture_output=True, text=True, timeout=600, env=dict(os.environ, PYTHONPATH=root))
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout)
+    assert out["tasks"] == tasks and len(out["datasets"]) == 3
+    cfg = VoxActBConfig.from_profile("smoke", image_size=SIZE, cameras=("front",))
+    data = KeyframeDataset(out["datasets"], "acting", cfg)
+    by_task = {s.task: s for s in data.samples}
+    assert set(by_task) == set(tasks)
+    assert len({s.goal for s in by_task.values()}) == 3
+    for t, s in by_task.items():
+        assert s.bounds.size == pytest.approx(PAPER_ALPHA[t] * 2.0)
+    ck = {c["policy"]: c["path"] for c in out["checkpoints"]}
+    runner = get_runner("voxact_b")({"image_size": SIZE, "cameras": ("front",), "episode_length": 1})
+    runner.load(ck)
+    for t in tasks:
+        res = evaluate(runner, t, 1, image_size=SIZE, cameras=("front",), progress=False)
+        assert res["episodes"] == 1 and runner.task == t
