@@ -25,8 +25,8 @@ def test_sim_mask_centroid_close_to_ground_truth(task, measurements):
     m, b = measurements[(task, "sim_mask")], measurements[(task, "sim_box")]
     print(f"{task}: sim_mask mean {m['mean_cm']:.2f} max {m['max_cm']:.2f} cm | "
           f"sim_box mean {b['mean_cm']:.2f} max {b['max_cm']:.2f} cm")
-    assert m["mean_cm"] < 2.0
-    assert m["max_cm"] < 3.5          # measured at 8 seeds: up to 2.9 cm (open_drawer); the 2 cm goal is not met for every seed
+    assert m["mean_cm"] < 1.5
+    assert m["max_cm"] < 2.0          # the issue's goal; measured on 40 seeds: at most 1.22 cm (open_drawer)
     assert b["mean_cm"] > m["mean_cm"]  # the box (with background points) is worse than the mask
 
 
@@ -36,6 +36,26 @@ def test_roles_agree_with_task_label(task, measurements):
     assert m["agree"].all(), m["agree"]
     if task in ("open_drawer", "put_item_in_drawer"):
         assert np.nanmax(m["yaw_errors"]) < np.deg2rad(3)
+
+
+def test_cylinder_fit_and_front_plane_on_synthetic_surfaces():
+    """The "shape" centroid's two corrections, on exact surfaces: the near half of a vertical
+    cylinder gives its axis and radius; a flat face is not mistaken for one; the front plane of a
+    box is the median of the points facing along the normal (a protruding handle does not move it)."""
+    from methods.perception.detection import fit_vertical_cylinder, front_plane_offset
+    rng = np.random.default_rng(0)
+    ang = rng.uniform(np.pi / 2, 3 * np.pi / 2, 200)                 # the half facing -x (the camera)
+    n = np.stack([np.cos(ang), np.sin(ang), np.zeros_like(ang)], 1)
+    p = np.array([0.1, -0.2, 0.0]) + 0.04 * n + np.stack([0 * ang, 0 * ang, rng.uniform(0, 0.1, 200)], 1)
+    c, r = fit_vertical_cylinder(p, n)
+    np.testing.assert_allclose(c, [0.1, -0.2], atol=1e-9)
+    assert r == pytest.approx(0.04)
+    face_n = np.tile([-1.0, 0.0, 0.0], (200, 1))
+    face_p = np.c_[np.full(200, -0.15), rng.uniform(-0.2, 0.2, 200), rng.uniform(0, 0.3, 200)]
+    assert fit_vertical_cylinder(face_p, face_n) is None
+    handle_p = np.c_[np.full(30, -0.18), rng.uniform(-0.01, 0.01, 30), rng.uniform(0.05, 0.1, 30)]
+    pts, nrm = np.r_[face_p, handle_p], np.r_[face_n, np.tile([-1.0, 0.0, 0.0], (30, 1))]
+    assert front_plane_offset(pts, nrm, np.pi) == pytest.approx(0.15)     # u = (-1, 0, 0): -x . p
 
 
 def test_goal_for_and_rules():

@@ -11,10 +11,16 @@ decides which arm acts. Detectors here (``make_detector(name, **config)``):
 - ``sim_box``: the 2D bounding box of that mask, all points inside it (oracle box, no SAM).
 - ``ground_truth``: ``obs.object_position``.
 
-Centroid estimators (config ``centroid``): ``"bbox"`` (default) the centre of the points' 3D
-extent, taken in the frame of the estimated front-face yaw when there is one (axis-aligned
-otherwise), with percentile trimming of 2% horizontally (the handles) and 0.5% vertically; ``"mean"`` the plain mean of the points (the paper's
-literal "mean of the masked points"; biased towards the visible surfaces, ~9 cm for the cabinet).
+Centroid estimators (config ``centroid``): ``"bbox"`` the centre of the points' 3D extent, taken
+in the frame of the estimated front-face yaw when there is one (axis-aligned otherwise), with
+percentile trimming of 2% horizontally (the handles) and 0.5% vertically; ``"shape"`` (default)
+the same box, corrected for what one camera cannot see: a round object (a vertical cylinder fits
+the side surfaces' normals: the jar) takes its axis from that fit, since only its near half is
+visible; a box-like one takes its near face from the dominant front plane rather than from the
+extent, which the drawer handles protrude past (measured on 40 test seeds: open_drawer mean / max
+error 1.65 / 3.71 cm with ``bbox``, 1.02 / 1.74 cm with ``shape``; open_jar 1.78 / 2.38 and
+0.28 / 0.53 cm); ``"mean"`` the plain mean of the points (the paper's literal "mean of the masked
+points"; biased towards the visible surfaces, ~9 cm for the cabinet).
 
 Weights are read only from local directories (``owlvit_path``, ``sam_path``,
 ``local_files_only=True``); nothing is downloaded.
@@ -32,6 +38,7 @@ from .pointcloud import _camera_matrix
 __all__ = [
     "Detection", "Detector", "DetectorConfigError", "DETECTORS", "make_detector",
     "QUERY_TO_BODY", "target_body_ids", "front_points", "estimate_front_yaw", "estimate_centroid",
+    "estimate_shape_centre", "fit_vertical_cylinder", "front_plane_offset",
     "OwlVitSamDetector", "OwlVitDetector", "SimMaskDetector", "SimBoxDetector", "GroundTruthDetector",
 ]
 
@@ -147,6 +154,74 @@ def estimate_centroid(points: np.ndarray, yaw: float | None = None, mode: str = 
     return R @ ((lo + hi) / 2)
 
 
+def _oriented_normals(cam, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World points and unit normals (facing the camera) of the masked pixels with a normal."""
+    pts, valid = front_points(cam)
+    n, ok = _normals(pts, valid)
+    sel = ok & mask
+    nn, p = n[sel], pts[sel]
+    cam_pos = np.asarray(cam.extrinsics, np.float64)[:3, 3]
+    flip = np.einsum("ij,ij->i", nn, cam_pos - p) < 0
+    nn[flip] *= -1
+    return p, nn
+
+
+def fit_vertical_cylinder(points: np.ndarray, normals: np.ndarray, min_points: int = 12,
+                          max_rms: float = 0.004) -> tuple[np.ndarray, float] | None:
+    """Axis (x, y) and radius of a vertical cylinder through side points p_i with horizontal
+    normals n_i (p_i = c + r n_i, least squares), or None when the side normals do not span a
+    round surface (a box's faces) or the fit's residual exceeds ``max_rms`` metres."""
+    side = np.abs(normals[:, 2]) < 0.35
+    if side.sum() < min_points:
+        return None
+    nh = normals[side, :2]
+    nh = nh / np.linalg.norm(nh, axis=1, keepdims=True)
+    ph = points[side, :2]
+    if np.linalg.eigvalsh(nh.T @ nh / len(nh))[0] < 0.1:      # one dominant direction: a face
+        return None
+    A = np.zeros((2 * len(ph), 3))
+    A[0::2, 0] = 1.0
+    A[1::2, 1] = 1.0
+    A[:, 2] = nh.reshape(-1)
+    sol, *_ = np.linalg.lstsq(A, ph.reshape(-1), rcond=None)
+    rms = float(np.sqrt(np.mean((A @ sol - ph.reshape(-1)) ** 2)))
+    if sol[2] <= 0 or rms > max_rms:
+        return None
+    return sol[:2], float(sol[2])
+
+
+def front_plane_offset(points: np.ndarray, normals: np.ndarray, yaw: float, tol_deg: float = 20.0,
+                       min_points: int = 20) -> float | None:
+    """Signed distance along the front normal (yaw) of the dominant front plane: the median of
+    the points whose normals face within ``tol_deg`` of it."""
+    u = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    facing = normals @ u > np.cos(np.deg2rad(tol_deg))
+    if facing.sum() < min_points:
+        return None
+    return float(np.median(points[facing] @ u))
+
+
+def estimate_shape_centre(cam, mask: np.ndarray, yaw: float | None) -> np.ndarray:
+    """The ``"shape"`` centroid (see the module docstring)."""
+    pts, valid = front_points(cam)
+    P = pts[mask & valid]
+    if len(P) == 0:
+        return np.full(3, np.nan)
+    c = estimate_centroid(P, yaw, "bbox")
+    p, nn = _oriented_normals(cam, mask)
+    cyl = fit_vertical_cylinder(p, nn)
+    if cyl is not None:
+        return np.array([cyl[0][0], cyl[0][1], c[2]])
+    if yaw is None or len(P) < 50:
+        return c
+    front = front_plane_offset(p, nn, yaw)
+    if front is None:
+        return c
+    u = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    back = float(np.percentile(P @ u, 2.0))             # the far boundary, trimmed as in "bbox"
+    return c + u * ((front + back) / 2 - float(c @ u))
+
+
 def mask_to_box(mask: np.ndarray) -> tuple[float, float, float, float]:
     rows, cols = np.nonzero(mask)
     if len(rows) == 0:
@@ -185,10 +260,10 @@ def target_body_ids(obs, query: str, target: str | None = None) -> list[int]:
 class Detector:
     name: str = "base"
 
-    def __init__(self, noise_std: float = 0.0, seed: int = 0, centroid: str = "bbox", orientation: bool = True,
+    def __init__(self, noise_std: float = 0.0, seed: int = 0, centroid: str = "shape", orientation: bool = True,
                  camera: str = FRONT):
-        if centroid not in ("bbox", "mean"):
-            raise DetectorConfigError(f"centroid: unknown mode {centroid!r} (use 'bbox' or 'mean')")
+        if centroid not in ("shape", "bbox", "mean"):
+            raise DetectorConfigError(f"centroid: unknown mode {centroid!r} (use 'shape', 'bbox' or 'mean')")
         self.noise_std = float(noise_std)
         self.rng = np.random.default_rng(seed)
         self.centroid_mode = centroid
@@ -211,7 +286,10 @@ class Detector:
         pts, valid = front_points(cam)
         sel = mask & valid
         yaw = estimate_front_yaw(cam, mask if yaw_mask is None else yaw_mask) if self.orientation else None
-        c = estimate_centroid(pts[sel], yaw, self.centroid_mode)
+        if self.centroid_mode == "shape":
+            c = estimate_shape_centre(cam, sel, yaw)
+        else:
+            c = estimate_centroid(pts[sel], yaw, self.centroid_mode)
         return Detection(box=tuple(float(b) for b in box), mask=sel, centroid=self._noisy(c),
                          orientation_yaw=yaw, score=float(score), detector=self.name, n_points=int(sel.sum()),
                          extra=extra or {})
