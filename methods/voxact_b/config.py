@@ -13,9 +13,13 @@ _PAPER = dict(voxel_size=50, stem_channels=64, token_dim=64, latents=2048, laten
 # steps can absorb (measured on open_drawer, acting policy, 1500 steps, held-out keyframes: mean
 # translation error 6.4 cm with +-6 cm / +-20 degrees, 4.8 cm with +-3 cm / +-10 degrees, and the
 # paper's range left the training error at 9.4 cm); +-3 cm covers the detector's centroid error.
+# No dropout: the heads read max-pooled tokens, and the max over dropout-scaled activations is
+# larger than over the same activations in eval mode, so heads fitted with dropout misread eval
+# features (measured after 5000 steps with dropout 0.1, acting policy, 30 training samples: the
+# collide cross-entropy 0.001 in train mode, 16.1 in eval mode; rotation 1.5 vs 12.9).
 _CPU = dict(voxel_size=50, stem_channels=8, token_dim=64, latents=128, latent_dim=128, layers=2, heads=4,
-            lr=1e-3, optimizer="adam", batch_size=2, steps=5000, checkpoint_every=1000,
-            aug_translation=0.03, aug_yaw_deg=10.0)
+            lr=1e-3, optimizer="adam", batch_size=2, steps=4000, checkpoint_every=1000,
+            aug_translation=0.03, aug_yaw_deg=10.0, dropout=0.0)
 _SMOKE = dict(voxel_size=20, stem_channels=4, token_dim=16, latents=8, latent_dim=16, layers=1, heads=2,
               lr=1e-3, batch_size=2, steps=6, checkpoint_every=3, image_size=96, episode_length=4)
 
