@@ -28,14 +28,6 @@ JOINTS = [*range(7), *range(8, 15)]
 FRAMES = [20, 40, 60, 80]
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
-
-
 @pytest.fixture(scope="module")
 def demo_file(tmp_path_factory) -> str:
     return record_demos(SPEC, str(tmp_path_factory.mktemp("dp_demos")), progress=False)

@@ -38,7 +38,8 @@ from .pointcloud import _camera_matrix
 __all__ = [
     "Detection", "Detector", "DetectorConfigError", "DETECTORS", "make_detector",
     "QUERY_TO_BODY", "target_body_ids", "front_points", "estimate_front_yaw", "estimate_centroid",
-    "estimate_shape_centre", "fit_vertical_cylinder", "front_plane_offset",
+    "estimate_shape_centre", "fit_vertical_cylinder", "front_plane_offset", "front_yaw_from_normals",
+    "oriented_normals",
     "OwlVitSamDetector", "OwlVitDetector", "SimMaskDetector", "SimBoxDetector", "GroundTruthDetector",
 ]
 
@@ -106,15 +107,14 @@ def estimate_front_yaw(cam, mask: np.ndarray, *, min_points: int = 20, vertical_
     """World yaw of the dominant vertical plane among the masked pixels, its normal facing the
     camera (and so the robots, -x). None if too few vertical-surface pixels."""
     pts, valid = front_points(cam)
-    n, ok = _normals(pts, valid)
-    sel = ok & mask
-    if sel.sum() < min_points:
+    return front_yaw_from_normals(oriented_normals(cam, pts, valid, mask)[1], min_points=min_points,
+                                  vertical_tol=vertical_tol)
+
+
+def front_yaw_from_normals(nn: np.ndarray, *, min_points: int = 20, vertical_tol: float = 0.35) -> float | None:
+    """:func:`estimate_front_yaw` on already oriented normals (N, 3)."""
+    if len(nn) < min_points:
         return None
-    nn = n[sel]
-    p = pts[sel]
-    cam_pos = np.asarray(cam.extrinsics, np.float64)[:3, 3]
-    flip = np.einsum("ij,ij->i", nn, cam_pos - p) < 0
-    nn[flip] *= -1
     vert = np.abs(nn[:, 2]) < vertical_tol
     if vert.sum() < min_points:
         return None
@@ -154,9 +154,9 @@ def estimate_centroid(points: np.ndarray, yaw: float | None = None, mode: str = 
     return R @ ((lo + hi) / 2)
 
 
-def _oriented_normals(cam, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World points and unit normals (facing the camera) of the masked pixels with a normal."""
-    pts, valid = front_points(cam)
+def oriented_normals(cam, pts: np.ndarray, valid: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World points and unit normals (facing the camera) of the masked pixels with a normal, from
+    the camera's organised cloud ``pts`` / ``valid`` (:func:`front_points`)."""
     n, ok = _normals(pts, valid)
     sel = ok & mask
     nn, p = n[sel], pts[sel]
@@ -201,14 +201,12 @@ def front_plane_offset(points: np.ndarray, normals: np.ndarray, yaw: float, tol_
     return float(np.median(points[facing] @ u))
 
 
-def estimate_shape_centre(cam, mask: np.ndarray, yaw: float | None) -> np.ndarray:
-    """The ``"shape"`` centroid (see the module docstring)."""
-    pts, valid = front_points(cam)
-    P = pts[mask & valid]
+def estimate_shape_centre(P: np.ndarray, p: np.ndarray, nn: np.ndarray, yaw: float | None) -> np.ndarray:
+    """The ``"shape"`` centroid (see the module docstring) of the masked points ``P``, given the
+    masked points ``p`` that have a normal and their oriented normals ``nn``."""
     if len(P) == 0:
         return np.full(3, np.nan)
     c = estimate_centroid(P, yaw, "bbox")
-    p, nn = _oriented_normals(cam, mask)
     cyl = fit_vertical_cylinder(p, nn)
     if cyl is not None:
         return np.array([cyl[0][0], cyl[0][1], c[2]])
@@ -285,9 +283,12 @@ class Detector:
         cam = obs.cameras[self.camera]
         pts, valid = front_points(cam)
         sel = mask & valid
-        yaw = estimate_front_yaw(cam, mask if yaw_mask is None else yaw_mask) if self.orientation else None
+        p, nn = oriented_normals(cam, pts, valid, sel)
+        yaw = None
+        if self.orientation:
+            yaw = front_yaw_from_normals(nn if yaw_mask is None else oriented_normals(cam, pts, valid, yaw_mask)[1])
         if self.centroid_mode == "shape":
-            c = estimate_shape_centre(cam, sel, yaw)
+            c = estimate_shape_centre(pts[sel], p, nn, yaw)
         else:
             c = estimate_centroid(pts[sel], yaw, self.centroid_mode)
         return Detection(box=tuple(float(b) for b in box), mask=sel, centroid=self._noisy(c),
