@@ -193,11 +193,14 @@ def format_table(res: dict) -> str:
 def bench_harness(quick: bool = False) -> dict:
     """The harness's own cost per stage and the speed-up of 2 Ray workers over 1, in one run.
 
-    One local Ray (2 CPUs). The same evaluation-bound sweep (the scripted expert's test episodes)
-    runs twice into fresh run folders: with each stage asking for 2 CPUs (one worker at a time)
-    and asking for 1 (two workers). Workers are warmed first. Overhead per stage = the driver's
-    time from submit to record written, minus the worker's own compute time, in the 1-worker
-    pass (no queueing there)."""
+    One local Ray (2 CPUs). The same evaluation-bound sweep (the scripted expert's test episodes,
+    sharded at the spec's default ``evaluation.shard_episodes``) runs into fresh run folders: with
+    each stage asking for 2 CPUs (one worker at a time) and asking for 1 (two workers); then, as the
+    same-run reference, unsharded on two workers. Two workers are warmed first and the 2-worker
+    passes run right after (during a 1-worker pass Ray retires the idle second worker, and a
+    2-worker pass after it paid ~2.5 s of a cold worker's start, measured). Overhead per stage =
+    the driver's time from submit to record written, minus the workers' own compute time, in the
+    1-worker pass (no queueing there)."""
     import os
     import shutil
 
@@ -205,53 +208,66 @@ def bench_harness(quick: bool = False) -> dict:
 
     from harness.execute import Sweep, start_ray
     from harness.plan import build_plan
-    from harness.spec import validate_doc
+    from harness.spec import Evaluation, validate_doc
     from harness.store import Store
 
-    cells, episodes = (4, 3) if quick else (8, 6)
+    cells, episodes = (4, 4) if quick else (8, 6)
+    per_shard = 2 if quick else Evaluation.model_fields["shard_episodes"].default
     root = tempfile.mkdtemp(prefix="hb", dir="/tmp")
     try:
         store0 = Store(os.path.join(root, "w"))
         start_ray(store0, None, 2)
         try:
             passes = {}
-            for workers in (0, 1, 2):       # 0: the warm-up pass (two workers, other seeds)
-                doc = {"name": f"bench{workers}",
+            # warm-up (two workers, other seeds); 2 workers; 2 workers, one stage per cell; 1 worker
+            for name, cpus, shard in (("warm", 1, per_shard), ("two", 1, per_shard), ("two_unsharded", 1, 0),
+                                      ("one", 2, per_shard)):
+                doc = {"name": f"bench_{name}",
                        "grid": {"tasks": ["open_drawer"], "methods": [{"name": "expert"}], "demos": [1],
-                                "seeds": list(range(100, 102)) if workers == 0 else list(range(cells)),
+                                "seeds": list(range(100, 102)) if name == "warm" else list(range(cells)),
                                 "variations": [{"cameras": ["front"]}]},
-                       "evaluation": {"val_episodes": 0, "test_episodes": 1 if workers == 0 else episodes,
-                                      "image_size": 32},
-                       "resources": {"test": {"cpus": 2 if workers == 1 else 1}}}
+                       "evaluation": {"val_episodes": 0, "test_episodes": 2 if name == "warm" else episodes,
+                                      "image_size": 32, "shard_episodes": shard},
+                       "resources": {"test": {"cpus": cpus}}}
                 plan = build_plan(validate_doc(doc))
-                store = Store(os.path.join(root, f"run{workers}"))
+                store = Store(os.path.join(root, name))
                 t = time.perf_counter()
                 Sweep(plan, store, progress=False).run()
                 wall = time.perf_counter() - t
-                recs = [r for r in store.all_records().values() if r["stage"] == "test"]
-                assert len(recs) == len(plan.cells), f"{len(recs)} of {len(plan.cells)} test stages finished"
-                passes[workers] = {"wall_s": wall, "stage_s": [r["stage_s"] for r in recs],
-                                   "compute_s": [r["wall_s"] for r in recs]}
+                recs = list(store.all_records().values())
+                tests = [r for r in recs if r["stage"] == "test"]
+                assert len(tests) == len(plan.cells), f"{len(tests)} of {len(plan.cells)} test stages finished"
+                work = [r for r in recs if r["stage"] == "shard"] or tests    # what the workers ran
+                passes[name] = {"wall_s": wall, "stages": len(work), "stage_s": [r["stage_s"] for r in work],
+                                "compute_s": [r["wall_s"] for r in work]}
         finally:
             ray.shutdown()
     finally:
         shutil.rmtree(root, ignore_errors=True)
-    passes.pop(0)
-    one = passes[1]
-    over = one["wall_s"] - sum(one["compute_s"])
+    passes.pop("warm")
+    one, two, ref = passes["one"], passes["two"], passes["two_unsharded"]
+    work = {k: sum(p["compute_s"]) for k, p in passes.items()}
+    over = one["wall_s"] - work["one"]
     frac = over / one["wall_s"]
-    speed = passes[1]["wall_s"] / passes[2]["wall_s"]
+    n = one["stages"]
     rows = [
-        dict(metric="harness overhead per stage (ms)", value=1000 * over / cells,
-             reference=1000 * sum(one["compute_s"]) / cells, reference_is="a stage's own compute, same run"),
+        dict(metric="harness overhead per stage (ms)", value=1000 * over / n,
+             reference=1000 * work["one"] / n, reference_is="a stage's own compute, same run"),
         dict(metric="harness overhead (% of stage time)", value=100 * frac, reference=2.0, reference_is="target"),
-        dict(metric=f"sweep of {cells} eval-bound cells, 1 worker (s)", value=passes[1]["wall_s"], reference=None,
-             reference_is=None),
-        dict(metric="same sweep, 2 workers (s)", value=passes[2]["wall_s"], reference=None, reference_is=None),
-        dict(metric="speed-up of 2 workers over 1", value=speed, reference=1.8, reference_is="target"),
+        dict(metric=f"sweep of {cells} eval-bound cells in {n} stages, 1 worker (s)", value=one["wall_s"],
+             reference=work["one"], reference_is="its stages' compute, summed"),
+        dict(metric="same sweep, 2 workers (s)", value=two["wall_s"], reference=work["two"] / 2,
+             reference_is=f"ideal: its stages' compute ({work['two']:.2f} s) / 2"),
+        dict(metric=f"same sweep unsharded ({ref['stages']} stages), 2 workers (s)", value=ref["wall_s"],
+             reference=work["two_unsharded"] / 2,
+             reference_is=f"ideal: its stages' compute ({work['two_unsharded']:.2f} s) / 2"),
+        dict(metric="speed-up of 2 workers over 1", value=one["wall_s"] / two["wall_s"], reference=1.8,
+             reference_is="target"),
+        dict(metric="speed-up of 2 workers over 1, unsharded", value=one["wall_s"] / ref["wall_s"], reference=None,
+             reference_is="same 1-worker pass (sharded)"),
         dict(metric="mean stage compute with 2 workers / with 1 (CPU contention)",
-             value=(sum(passes[2]["compute_s"]) / cells) / (sum(one["compute_s"]) / cells), reference=1.0,
-             reference_is="no contention"),
+             value=(work["two"] / two["stages"]) / (work["one"] / n), reference=1.0, reference_is="no contention"),
     ]
     return {"what": "harness", "rows": rows, "raw": passes, "cells": cells, "episodes_per_cell": episodes,
-            "cpu_count": os.cpu_count(), "load_average": os.getloadavg(), "target": "overhead < 2% of stage time; speed-up >= 1.8x on 2 cores"}
+            "shard_episodes": per_shard, "cpu_count": os.cpu_count(), "load_average": os.getloadavg(),
+            "target": "overhead < 2% of stage time; speed-up >= 1.8x on 2 cores"}

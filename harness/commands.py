@@ -114,6 +114,7 @@ def dry_run_text(plan, done: set, failed: set, run_dir: str) -> str:
              f"cells: {cnt['cells']} ({cnt['runnable']} runnable, {cnt['skipped']} skipped), {cnt['cells_done']} done"]
     st = ", ".join(f"{k} {v['done']}/{v['total']} done" for k, v in cnt["stages"].items())
     lines.append(f"stages: {st or 'none'} (select runs several validation evaluations)")
+    lines += shards_text(plan)
     reasons: dict[str, int] = {}
     for c in plan.skipped:
         reasons[c.reason] = reasons.get(c.reason, 0) + 1
@@ -123,6 +124,20 @@ def dry_run_text(plan, done: set, failed: set, run_dir: str) -> str:
         kinds = ",".join(dict.fromkeys(s["kind"] for s in c["stages"])) or "-"
         lines.append(f"  {c['id']:<58} {c['status']:<8} {kinds}")
     return "\n".join(lines)
+
+
+def shards_text(plan) -> list[str]:
+    """A line on how evaluations are sharded into Ray stages (none when nothing is)."""
+    from harness.plan import shard_slices
+    ev = plan.spec.evaluation
+    splits = [("test", ev.test_episodes)] + ([("validation", ev.val_episodes)]
+                                             if any(c.policies for c in plan.runnable) else [])
+    parts = [f"each {name} evaluation ({n} episodes) runs as {len(shard_slices(n, ev.shard_episodes))} shards"
+             for name, n in splits if len(shard_slices(n, ev.shard_episodes)) > 1]
+    if not parts:
+        return []
+    return [f"shards: at most {ev.shard_episodes} episodes a stage (evaluation.shard_episodes): "
+            + "; ".join(parts) + ", merged into one record"]
 
 
 def cmd_sweep(args) -> int:
@@ -230,9 +245,12 @@ def cmd_status(args) -> int:
             k["done"] += s["id"] in done
             k["running"] += s["id"] in running
             k["failed"] += s["id"] in failed
+    order = ("demos", "train", "select", "shard", "test")
+    kinds = dict(sorted(kinds.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else len(order)))
     out = {"name": planned["name"], "run_dir": store.root, "state": "running" if holder else "stopped",
            "pid": holder, "cells": cells, "stages": kinds,
            "evaluations_recorded": sum(1 for s in done if s.startswith("eval-")),
+           "evaluation_shards_recorded": sum(1 for s in done if s.startswith("shard-eval-")),
            "eta_s": live.get("eta_s") if live else None, "running": live["running"] if live else [],
            "failed": {s: failures[s].get("error") for s in failed},
            "cell_status": dict(per)}
@@ -253,6 +271,7 @@ def cmd_status(args) -> int:
     for k, v in kinds.items():
         print(f"  {k:<7} {v['done']}/{v['total']} done, {v['running']} running, {v['failed']} failed")
     print(f"  validation evaluations recorded: {out['evaluations_recorded']}"
+          + (f" (+ {out['evaluation_shards_recorded']} shards)" if out["evaluation_shards_recorded"] else "")
           + (f"; ETA {_dur(out['eta_s'])}" if out["eta_s"] else ""))
     for r in out["running"]:
         print(f"  running {r['id']} ({r['kind']}, {r['cell']}, attempt {r.get('attempt', 1)})")

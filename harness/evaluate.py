@@ -8,9 +8,11 @@ from tasks.base import episode_arm, episode_seed
 
 def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | None = None, *,
              fas: bool = False, nsv: bool = False, appearance: str | None = None, cameras=None,
-             image_size: int = 128, max_steps: int | None = None, progress: bool = True) -> dict:
+             image_size: int = 128, max_steps: int | None = None, progress: bool = True,
+             episode_range: tuple[int, int] | None = None) -> dict:
     """Runs ``episodes`` episodes: the first half favour the left arm, the second half the right
-    (FAS: all right). Episode i's seed is ``split_seed * 100000 + i``."""
+    (FAS: all right). Episode i's seed is ``split_seed * 100000 + i``. ``episode_range`` (start,
+    stop) runs just those of the ``episodes`` (a shard); seeds and arms are the same as in a full run."""
     from tqdm import tqdm
 
     from tasks.env import BimanualEnv
@@ -19,7 +21,10 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
     env = BimanualEnv(task, fas=fas, nsv=nsv, appearance=appearance, cameras=cameras or CAMERA_NAMES,
                       image_size=image_size)
     per = []
-    bar = tqdm(range(episodes), desc=f"eval {runner.name} {task}", unit="ep", disable=not progress, file=sys.stderr)
+    start, stop = episode_range or (0, episodes)
+    if not 0 <= start <= stop <= episodes:
+        raise ValueError(f"episode_range: {episode_range} is not within the {episodes} episodes")
+    bar = tqdm(range(start, stop), desc=f"eval {runner.name} {task}", unit="ep", disable=not progress, file=sys.stderr)
     try:
         for i in bar:
             arm = episode_arm(i, episodes, fas)
@@ -29,5 +34,5 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
     finally:
         env.close()
     return {"task": task, "method": runner.name, "split": split, "episodes": episodes,
-            "success_rate": (sum(p["success"] for p in per) / episodes) if episodes else 0.0,
+            "success_rate": (sum(p["success"] for p in per) / len(per)) if per else 0.0,
             "per_episode": [{k: p[k] for k in ("seed", "acting_arm", "success", "steps")} for p in per]}

@@ -5,7 +5,9 @@ The driver keeps one thread per cell in flight (at most ``max_cells``) and one p
 these block in ``ray.get`` (no polling). A stage is submitted once even when several cells need it
 (a table of in-flight futures by stage id, behind a lock), and not at all when its record exists.
 Workers compute and return; only the driver writes records, so nothing a killed driver's workers
-do afterwards can add to or change the store.
+do afterwards can add to or change the store. A sharded evaluation (harness/plan.py) is a
+driver-side merge stage that waits on its shard stages; merges run in their own thread pool, so
+they never hold the threads their shards need.
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures import wait as fwait
 
 from harness import select as selection
-from harness.plan import Cell, Plan, cell_status, eval_id
+from harness.plan import Cell, Plan, cell_status, eval_id, shards
 from harness.store import Store, atomic_write
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -155,7 +157,10 @@ class Sweep:
         self.stop = threading.Event()
         self.t0 = time.time()
         self.stage_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="stage")
+        self.merge_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="merge")
         self.stage_meta = plan.stages()
+        # sharded test stages: driver-side merges, whose work is their shards' (not counted in the ETA)
+        self.merges = {t["id"] for c in plan.runnable for t in c.test_stages if t["shards"]}
         self._last_render = 0.0
         self._last_line = ""
         self.rebuilds = 0
@@ -166,8 +171,9 @@ class Sweep:
         return getattr(self.spec.resources, kind)
 
     def stage(self, sid: str, kind: str, cell: Cell, task_kind: str | None, kwargs: dict | None,
-              to_record, res_kind: str, compute=None) -> Future:
-        """The future of stage ``sid``: its record if it exists, else one execution shared by all."""
+              to_record, res_kind: str, compute=None, merge: bool = False) -> Future:
+        """The future of stage ``sid``: its record if it exists, else one execution shared by all.
+        ``compute`` runs on the driver instead of a worker (in the merge pool when ``merge``)."""
         with self.lock:
             f = self.futures.get(sid)
             if f is not None:
@@ -178,7 +184,8 @@ class Sweep:
         if rec is not None:
             f.set_result(rec)
             return f
-        self.stage_pool.submit(self._own, f, sid, kind, cell, task_kind, kwargs, to_record, res_kind, compute)
+        pool = self.merge_pool if merge else self.stage_pool
+        pool.submit(self._own, f, sid, kind, cell, task_kind, kwargs, to_record, res_kind, compute)
         return f
 
     def _own(self, f: Future, sid, kind, cell, task_kind, kwargs, to_record, res_kind, compute) -> None:
@@ -278,23 +285,50 @@ class Sweep:
         return out
 
     # ------------------------------------------------------------------ one cell
-    def _kw_eval(self, cell: Cell, task: str, split: str, candidate: dict | None) -> dict:
+    def _kw_eval(self, cell: Cell, task: str, split: str, candidate: dict | None,
+                 episode_range: list[int] | None = None) -> dict:
         ev = self.spec.evaluation
         ck = {p: self.store.path(c["path"]) for p, c in candidate.items()} if candidate else None
         return dict(method=cell.method, profile=cell.profile, config=cell.config, checkpoints=ck, task=task,
                     variation=cell.variation, split=split,
                     episodes=ev.val_episodes if split == "val" else ev.test_episodes,
                     seed=ev.val_seed if split == "val" else ev.test_seed, image_size=cell.image_size,
-                    max_steps=ev.max_steps)
+                    max_steps=ev.max_steps, episode_range=episode_range)
 
     @staticmethod
-    def _eval_record(split: str, candidate: dict | None, task: str, seed):
+    def _eval_record(split: str, candidate: dict | None, task: str, seed, extra: dict | None = None):
         def to_record(out: dict) -> dict:
             per = out["episodes"]
-            return {"split": split, "task": task, "checkpoints": candidate or {}, "episodes": per,
-                    "success_rate": sum(p["success"] for p in per) / len(per), "split_seed": seed,
-                    "seeds": {"episodes": [p["seed"] for p in per]}, "pid": out.get("pid"), "host": out.get("host")}
+            rec = {"split": split, "task": task, "checkpoints": candidate or {}, "episodes": per,
+                   "success_rate": sum(p["success"] for p in per) / len(per), "split_seed": seed,
+                   "seeds": {"episodes": [p["seed"] for p in per]}, **(extra or {})}
+            if "shards" in out:
+                rec["shards"] = out["shards"]
+            else:
+                rec.update(pid=out.get("pid"), host=out.get("host"))
+            return rec
         return to_record
+
+    def _evaluation(self, sid: str, kind: str, cell: Cell, task: str, split: str, candidate: dict | None,
+                    res_kind: str) -> Future:
+        """Evaluation ``sid``'s record: one stage, or its shards' stages merged on the driver."""
+        ev = self.spec.evaluation
+        seed = ev.val_seed if split == "val" else ev.test_seed
+        parts = shards(sid, ev.val_episodes if split == "val" else ev.test_episodes, ev.shard_episodes)
+        if not parts:
+            return self.stage(sid, kind, cell, "eval", self._kw_eval(cell, task, split, candidate),
+                              self._eval_record(split, candidate, task, seed), res_kind)
+
+        def merge() -> dict:
+            recs = self._wait([self.stage(p["id"], "shard", cell, "eval",
+                                          self._kw_eval(cell, task, split, candidate, p["episodes"]),
+                                          self._eval_record(split, candidate, task, seed,
+                                                            {"of": sid, "episode_range": p["episodes"]}), res_kind)
+                               for p in parts])
+            return {"episodes": [e for r in recs for e in r["episodes"]], "shards": [r["id"] for r in recs],
+                    "wall_s": sum(r["wall_s"] for r in recs)}
+        return self.stage(sid, kind, cell, None, None, self._eval_record(split, candidate, task, seed), res_kind,
+                          compute=merge, merge=True)
 
     def run_cell(self, cell: Cell) -> None:
         self.cell_state[cell.id] = "running"
@@ -325,9 +359,7 @@ class Sweep:
                 sel = self._wait([self.stage(cell.select_stage["id"], "select", cell, None, None,
                                              lambda out: out, "select", compute=lambda: self._select(cell, ckpts))])[0]
                 chosen = sel["chosen"]
-            ev = self.spec.evaluation
-            self._wait([self.stage(t["id"], "test", cell, "eval", self._kw_eval(cell, t["task"], "test", chosen),
-                                   self._eval_record("test", chosen, t["task"], ev.test_seed), "test")
+            self._wait([self._evaluation(t["id"], "test", cell, t["task"], "test", chosen, "test")
                         for t in cell.test_stages])
             self.cell_state[cell.id] = "done"
         except Stopped:
@@ -352,8 +384,7 @@ class Sweep:
                 for task in cell.tasks:
                     ident = {p: {"train": c["train"], "step": c["step"]} for p, c in cand.items()}
                     sid = eval_id(cell, ident, task, "val", ev.val_episodes, ev.val_seed)
-                    futs.append(self.stage(sid, "eval", cell, "eval", self._kw_eval(cell, task, "val", cand),
-                                           self._eval_record("val", cand, task, ev.val_seed), "select"))
+                    futs.append(self._evaluation(sid, "eval", cell, task, "val", cand, "select"))
                     row.append(sid)
                 ids.append(row)
                 evals_records[key(cand)] = row
@@ -399,9 +430,13 @@ class Sweep:
     def eta(self, counts: dict) -> float | None:
         slots = max(1.0, float(self._slots))
         work = 0.0
+        merges_left: dict[str, int] = {}
+        with self.lock:
+            for sid in self.merges - self.done - set(self.failed):
+                merges_left[self.stage_meta[sid]["kind"]] = merges_left.get(self.stage_meta[sid]["kind"], 0) + 1
         for kind, k in counts["stages"].items():
             times = self.kind_times.get(kind)
-            left = k["total"] - k["done"] - k["failed"]
+            left = k["total"] - k["done"] - k["failed"] - merges_left.get(kind, 0)
             if left <= 0:
                 continue
             if not times:
@@ -479,6 +514,7 @@ class Sweep:
             for s, h in old.items():
                 signal.signal(s, h)
         pool.shutdown(wait=True)
+        self.merge_pool.shutdown(wait=True)
         self.stage_pool.shutdown(wait=True)
         self.render(final=True)
         return self.summary()

@@ -8,6 +8,12 @@ A cell is one (task or task group, method + options, demos, seed, variation). It
 - ``select``: the checkpoint search on the validation episodes (many evaluations, each recorded);
 - ``test``: the selected checkpoints on the test episodes, one stage per task.
 
+An evaluation (test, or one of select's validation evaluations) of more than
+``evaluation.shard_episodes`` episodes runs as ``shard`` stages, each a contiguous slice of the
+episode indices (an episode's seed and arm depend on its index and the total only, never on the
+slicing); a driver-side merge writes the one record, under the evaluation's own id, with the
+per-episode results in episode order. A shard's id is its evaluation's id plus its slice.
+
 Every stage id is a hash of everything its result depends on (content addressing): a rerun finds
 what is done by id, and two cells that need the same work share it.
 """
@@ -60,7 +66,7 @@ class Cell:
     demo_stages: list[dict] = field(default_factory=list)    # [{"id", "spec": DemoSpec kwargs}]
     train_stages: list[dict] = field(default_factory=list)   # [{"id", "policy"}]
     select_stage: dict | None = None                         # {"id"}
-    test_stages: list[dict] = field(default_factory=list)    # [{"id", "task"}]
+    test_stages: list[dict] = field(default_factory=list)    # [{"id", "task", "shards": [{"id", "episodes"}]}]
     eval_context: dict = field(default_factory=dict)
     image_size: int = 128
     tags: dict = field(default_factory=dict)   # the runner's tags() (detector, ...)
@@ -73,7 +79,7 @@ class Cell:
         ids = [s["id"] for s in self.demo_stages] + [s["id"] for s in self.train_stages]
         if self.select_stage:
             ids.append(self.select_stage["id"])
-        return ids + [s["id"] for s in self.test_stages]
+        return ids + [i for s in self.test_stages for i in [sh["id"] for sh in s["shards"]] + [s["id"]]]
 
 
 @dataclass
@@ -92,9 +98,11 @@ class Plan:
     def stages(self) -> dict[str, dict]:
         """Unique stages of the runnable cells: id -> {"kind", "cells": [cell ids]}."""
         out: dict[str, dict] = {}
-        for c in self.runnable:
-            for kind, lst in (("demos", c.demo_stages), ("train", c.train_stages),
-                              ("select", [c.select_stage] if c.select_stage else []), ("test", c.test_stages)):
+        for kind in ("demos", "train", "select", "shard", "test"):     # kinds in this order
+            for c in self.runnable:
+                lst = {"demos": c.demo_stages, "train": c.train_stages,
+                       "select": [c.select_stage] if c.select_stage else [],
+                       "shard": [sh for t in c.test_stages for sh in t["shards"]], "test": c.test_stages}[kind]
                 for s in lst:
                     out.setdefault(s["id"], {"kind": kind, "cells": []})["cells"].append(c.id)
         return out
@@ -214,8 +222,25 @@ def _stages(c: Cell, ev) -> None:
     else:
         base = digest(c.eval_context)
     for t in c.tasks:
-        c.test_stages.append({"id": "test-" + digest({"base": base, "task": t,
-                                                     "test": [ev.test_episodes, ev.test_seed]}), "task": t})
+        sid = "test-" + digest({"base": base, "task": t, "test": [ev.test_episodes, ev.test_seed]})
+        c.test_stages.append({"id": sid, "task": t, "shards": shards(sid, ev.test_episodes, ev.shard_episodes)})
+
+
+def shard_slices(episodes: int, per_shard: int) -> list[tuple[int, int]]:
+    """``range(episodes)`` as contiguous, near-equal slices of at most ``per_shard`` episodes
+    (longer ones first); one slice when ``per_shard`` is 0 or covers them all."""
+    n = max(1, min(episodes, -(-episodes // per_shard) if per_shard > 0 else 1))
+    q, r = divmod(episodes, n)
+    bounds = [0]
+    for k in range(n):
+        bounds.append(bounds[-1] + q + (k < r))
+    return list(zip(bounds, bounds[1:]))
+
+
+def shards(sid: str, episodes: int, per_shard: int) -> list[dict]:
+    """The shard stages of evaluation ``sid`` (none when it runs as one stage)."""
+    slices = shard_slices(episodes, per_shard)
+    return [] if len(slices) == 1 else [{"id": f"shard-{sid}-{a}-{b}", "episodes": [a, b]} for a, b in slices]
 
 
 def eval_id(cell: Cell, candidate: dict, task: str, split: str, episodes: int, seed) -> str:

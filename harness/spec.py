@@ -97,6 +97,9 @@ class Evaluation(Strict):
     demo_seed: int | None = None      # base of the training demos' seed stream (default 0)
     image_size: int = Field(128, ge=8)   # cameras' resolution; a config with an image_size field uses its own
     max_steps: int | None = Field(None, ge=1)   # cap on policy steps per episode (default: the task's horizon)
+    # episodes per Ray stage: a longer evaluation (test or validation) runs as near-equal contiguous
+    # shards of the episode seeds, merged into one record (0: one stage per evaluation)
+    shard_episodes: int = Field(5, ge=0, strict=True)
 
 
 class Selection(Strict):

@@ -51,7 +51,7 @@ def run_train(method: str, profile: str, config: dict, datasets: list[str], out_
 
 def run_eval(method: str, profile: str, config: dict, checkpoints: dict[str, str] | None, task: str,
              variation: dict, split: str, episodes: int, seed: int | None, image_size: int,
-             cpus: float = 1, max_steps: int | None = None) -> dict:
+             cpus: float = 1, max_steps: int | None = None, episode_range: list[int] | None = None) -> dict:
     _threads(cpus)
     from harness.evaluate import evaluate
     t0 = time.perf_counter()
@@ -59,7 +59,7 @@ def run_eval(method: str, profile: str, config: dict, checkpoints: dict[str, str
     runner.load(checkpoints or None)
     res = evaluate(runner, task, episodes, split, seed, fas=variation["fas"], nsv=variation["nsv"],
                    appearance=variation["appearance"], cameras=tuple(variation["cameras"]), image_size=image_size,
-                   max_steps=max_steps, progress=False)
+                   max_steps=max_steps, progress=False, episode_range=tuple(episode_range) if episode_range else None)
     return {"episodes": res["per_episode"], "success_rate": res["success_rate"], "wall_s": time.perf_counter() - t0}
 
 

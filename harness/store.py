@@ -4,7 +4,9 @@
 
     RUN/spec.yaml                 the resolved spec (profile and overrides applied)
     RUN/plan.json                 the cells and their stage ids
-    RUN/records/<stage id>.json   one record per finished stage or evaluation (atomic: temp + rename)
+    RUN/records/<stage id>.json   one record per finished stage or evaluation (atomic: temp + rename);
+                                  a sharded evaluation's shards too (``shard-<evaluation id>-<start>-<stop>``,
+                                  ``stage: shard``), beside the merged record under the evaluation's id
     RUN/failures/<stage id>.json  the last failure of a stage (removed when it later succeeds)
     RUN/datasets/                 demos (HDF5), shared by the cells
     RUN/checkpoints/<train id>/   checkpoints of one train stage

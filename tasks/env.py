@@ -39,6 +39,11 @@ class BimanualEnv(gym.Env):
         self.max_keyframes: int | None = None   # keyframe steps before truncation (default: the task's)
 
     # ---------------------------------------------------------------- gymnasium API
+    @property
+    def episode_seed(self) -> int | None:
+        """The seed of the current episode's layout (set by ``reset``)."""
+        return self._seed
+
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[Observation, dict]:
         if seed is not None:
             self._seed = int(seed)

@@ -162,13 +162,29 @@ def test_smoke_rollout_through_run_episode(trained):
     runner.config = runner.config.replace(execute_steps=4, inference_diffusion_steps=20)
     runner.executor.execute_steps = 4
     env = BimanualEnv("open_drawer", cameras=("front",), image_size=64)
+    actions: list = []
+    act = runner.act
+
+    def recording_act(obs):
+        a = act(obs)
+        actions.append({k: np.append(v.joint_positions, v.gripper_open) for k, v in (a or {}).items()})
+        return a
+    runner.act = recording_act
     try:
         res = runner.run_episode(env, seed=88, max_steps=20)
+        first = list(actions)
+        runner.run_episode(env, seed=89, max_steps=8)
+        actions.clear()
+        runner.run_episode(env, seed=88, max_steps=20)      # the same episode after another one
     finally:
+        del runner.act
         env.close()
         runner.config = runner.config.replace(execute_steps=None, inference_diffusion_steps=100)
         runner.executor.execute_steps = runner.config.horizon
     assert res["steps"] == 20 and isinstance(res["success"], bool)
+    # the sampling noise restarts per episode: an episode's actions do not depend on what ran before
+    assert len(actions) == len(first) == 20
+    assert all(a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a) for a, b in zip(first, actions))
 
 
 @pytest.mark.parametrize("backbone", ["cnn", "transformer"])

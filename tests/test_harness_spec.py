@@ -65,6 +65,9 @@ def with_(path: str, value):
     ("table", "table-9", "table: unknown table 'table-9'"),
     ("resources", {"train": {"gpus": -1}}, "resources.train.gpus: "),
     ("grid.methods.0.selection", "smart", "grid.methods[0].selection: "),
+    ("evaluation.shard_episodes", -1, "evaluation.shard_episodes: Input should be greater than or equal to 0"),
+    ("evaluation.shard_episodes", True, "evaluation.shard_episodes: Input should be a valid integer"),
+    ("evaluation.shard_episodes", "5", "evaluation.shard_episodes: Input should be a valid integer"),
 ])
 def test_errors_name_the_yaml_path(tmp_path, path, value, expect):
     msg = err(tmp_path, with_(path, value))
@@ -151,6 +154,42 @@ def test_cli_bad_spec_is_one_line_exit_2(tmp_path):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith("pybullet build time")]
     assert len(lines) == 1 and lines[0].startswith("error: grid.methods[1].name: unknown method 'vox_act'"), r.stderr
     assert not os.path.exists(tmp_path / "runs")
+    r = harness("sweep", write(tmp_path, BASE), "evaluation.shard_episodes=-2", "--dry-run")
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith("pybullet build time")]
+    assert r.returncode == 2 and lines == ["error: command line: evaluation.shard_episodes: Input should be greater "
+                                           "than or equal to 0, got -2"], r.stderr
+
+
+def test_shards_slice_the_episodes_and_leave_evaluation_ids_alone(tmp_path):
+    from harness.plan import shard_slices
+    assert shard_slices(25, 5) == [(0, 5), (5, 10), (10, 15), (15, 20), (20, 25)]
+    assert shard_slices(6, 5) == [(0, 3), (3, 6)]                  # near-equal, not 5 + 1
+    assert shard_slices(7, 2) == [(0, 2), (2, 4), (4, 6), (6, 7)]
+    assert shard_slices(4, 4) == shard_slices(4, 0) == [(0, 4)] and shard_slices(0, 5) == [(0, 0)]
+    doc = {**BASE, "evaluation": {"val_episodes": 0, "test_episodes": 6, "image_size": 16}}
+    default = build_plan(load_spec(write(tmp_path, doc)))         # default: at most 5 episodes a stage
+    one = build_plan(load_spec(write(tmp_path, doc), None, ["evaluation.shard_episodes=0"]))
+    three = build_plan(load_spec(write(tmp_path, doc), None, ["evaluation.shard_episodes=2"]))
+    for a, b, c in zip(default.cells, one.cells, three.cells):
+        assert a.key == b.key == c.key and [t["id"] for t in a.test_stages] == [t["id"] for t in b.test_stages] == \
+            [t["id"] for t in c.test_stages]                       # the merged record is the evaluation's own
+        assert [[s["episodes"] for s in t["shards"]] for t in a.test_stages] == [[[0, 3], [3, 6]]]
+        assert [t["shards"] for t in b.test_stages] == [[]] and b.stage_ids() == [b.test_stages[0]["id"]]
+        t = c.test_stages[0]
+        assert [s["id"] for s in t["shards"]] == [f"shard-{t['id']}-{i}-{i + 2}" for i in (0, 2, 4)]
+        assert c.stage_ids() == [s["id"] for s in t["shards"]] + [t["id"]]
+    kinds = {k: v["kind"] for k, v in three.stages().items()}
+    assert list(kinds.values()).count("shard") == 3 * len(three.cells) and list(kinds.values()).count("test") == 4
+    # --dry-run counts them, and says how evaluations are sharded
+    r = harness("sweep", write(tmp_path, {**doc, "output": str(tmp_path / "run")}), "evaluation.shard_episodes=2",
+                "--dry-run")
+    assert r.returncode == 0, r.stderr
+    assert "shard 0/12 done, test 0/4 done" in r.stdout, r.stdout
+    assert "each test evaluation (6 episodes) runs as 3 shards, merged into one record" in r.stdout, r.stdout
+    r = harness("sweep", write(tmp_path, {**doc, "output": str(tmp_path / "run")}), "--dry-run", "--json")
+    d = json.loads(r.stdout)
+    assert d["counts"]["stages"] == {"shard": {"total": 8, "done": 0, "failed": 0},
+                                     "test": {"total": 4, "done": 0, "failed": 0}}
 
 
 def test_every_sweep_file_plans_at_every_profile():

@@ -1,6 +1,7 @@
 """Sweeps on a real local Ray with the real simulator: expected success rates, the coordinate
-search end to end, a worker that crashes (retried, then failed while the others finish), and a
-driver SIGKILLed mid-run whose rerun ends with exactly the records of an uninterrupted run."""
+search end to end, sharded evaluations recording what unsharded ones do, a worker that crashes
+(retried, then failed while the others finish), and a driver SIGKILLed mid-run (with evaluations
+half-sharded) whose rerun ends with exactly the records of an uninterrupted run."""
 from __future__ import annotations
 
 import json
@@ -35,7 +36,8 @@ def spec(out: str, name: str = "hs") -> dict:
             "seeds": [0, 1],
             "variations": [{"cameras": ["front"]}],
         },
-        "evaluation": {"val_episodes": 10, "test_episodes": 4, "image_size": 16},
+        # 2 episodes a stage: each validation evaluation runs as 5 shards, each test as 2 (2 + 1 episodes)
+        "evaluation": {"val_episodes": 10, "test_episodes": 3, "image_size": 16, "shard_episodes": 2},
         "retries": 1,
         "output": out,
     }
@@ -58,6 +60,12 @@ def records(run_dir: str) -> dict[str, dict]:
     return {f[:-5]: json.load(open(os.path.join(d, f))) for f in sorted(os.listdir(d)) if f.endswith(".json")}
 
 
+def orphan_shards(names) -> set[str]:
+    """Shard records (``shard-<evaluation id>-<start>-<stop>``) whose evaluation has no record yet."""
+    ids = {n[:-5] for n in names if n.endswith(".json")}
+    return {i for i in ids if i.startswith("shard-") and i[len("shard-"):].rsplit("-", 2)[0] not in ids}
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
     base = tmp_path_factory.mktemp("ref")
@@ -73,7 +81,7 @@ def test_expected_success_rates_and_the_coordinate_search(reference):
     df = pd.read_parquet(os.path.join(reference["dir"], "results", "results.parquet"))
     rate = df.groupby("method")["success"].mean().to_dict()
     assert rate == {"expert": 100.0, "noop": 0.0, "toy2": 100.0, "slow": 0.0}
-    assert len(df) == 8 and set(df["seed"]) == {0, 1} and (df["split"] == "test").all()
+    assert len(df) == 8 and set(df["seed"]) == {0, 1} and (df["split"] == "test").all() and (df["episodes"] == 3).all()
     # the reports read this file as it is
     from reports.data import load_results
     assert len(load_results(reference["dir"])) == 8
@@ -86,6 +94,15 @@ def test_expected_success_rates_and_the_coordinate_search(reference):
         assert {p: c["step"] for p, c in s["chosen"].items()} == {"acting": 2, "stabilizing": 2}
         assert s["evaluations_requested"] == 5 and s["best_score"] == pytest.approx(0.9)
     assert sum(r["stage"] == "eval" and r["split"] == "val" for r in recs.values()) == 10
+    # every evaluation ran as shards (5 per validation evaluation, 2 per test), merged in episode order
+    shards = [r for r in recs.values() if r["stage"] == "shard"]
+    assert len(shards) == 10 * 5 + 2 * sum(r["stage"] == "test" for r in recs.values())
+    for r in recs.values():
+        if r["stage"] in ("eval", "test"):
+            parts = [recs[i] for i in r["shards"]]
+            assert [p["episode_range"] for p in parts] == ([[0, 2], [2, 4], [4, 6], [6, 8], [8, 10]]
+                                                           if r["split"] == "val" else [[0, 2], [2, 3]])
+            assert [e for p in parts for e in p["episodes"]] == r["episodes"] and all(p["of"] == r["id"] for p in parts)
     ck = pd.read_parquet(os.path.join(reference["dir"], "results", "checkpoints.parquet"))
     assert set(ck["policy"]) == {"acting", "stabilizing"} and len(ck) == 12
     # one shared dataset for both toy2 cells, and provenance in every record
@@ -95,6 +112,12 @@ def test_expected_success_rates_and_the_coordinate_search(reference):
     assert reference["summary"]["cells"]["done"] == 8 and reference["summary"]["stages_run"] == len(recs)
     live = json.load(open(os.path.join(reference["dir"], "status.json")))    # what `status` and the view show
     assert live["final"] and live["cells"]["done"] == 8 and live["stages"]["test"]["done"] == 8
+    assert live["stages"]["shard"] == {"total": 16, "done": 16, "running": 0, "failed": 0}   # the tests' shards
+    st = subprocess.run([sys.executable, "-m", "harness", "status", reference["dir"], "--json"], cwd=ROOT, env=env(),
+                        capture_output=True, text=True, timeout=60)
+    st = json.loads(st.stdout)
+    assert st["stages"]["shard"]["done"] == 16 and st["stages"]["test"]["done"] == 8
+    assert st["evaluations_recorded"] == 10 and st["evaluation_shards_recorded"] == 50
     # a rerun resumes: nothing runs again
     r = run(os.path.join(os.path.dirname(reference["dir"]), "s.yaml"), "--json")
     assert r.returncode == 0, r.stderr[-2000:]
@@ -110,16 +133,17 @@ def test_driver_sigkill_then_rerun_equals_uninterrupted(reference, tmp_path):
                             stderr=subprocess.DEVNULL)
     rec_dir = os.path.join(out, "records")
     deadline = time.time() + 120
-    while time.time() < deadline:
-        n = len([f for f in os.listdir(rec_dir) if f.endswith(".json")]) if os.path.isdir(rec_dir) else 0
-        if n >= 4:
-            break
-        time.sleep(0.05)
+    while time.time() < deadline and proc.poll() is None:
+        names = os.listdir(rec_dir) if os.path.isdir(rec_dir) else []
+        if len([f for f in names if f.endswith(".json")]) >= 4 and orphan_shards(names):
+            break                                   # mid-run, with an evaluation's shards part done
+        time.sleep(0.02)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     before = {f: open(os.path.join(rec_dir, f), "rb").read() for f in os.listdir(rec_dir) if f.endswith(".json")}
     ref = records(reference["dir"])
     assert 4 <= len(before) < len(ref), "the kill should land mid-run"
+    assert orphan_shards(before), "the kill should land between an evaluation's shards"
     r = run(str(p), "--json")
     assert r.returncode == 0, r.stderr[-3000:]
     summary = json.loads(r.stdout)
@@ -134,6 +158,26 @@ def test_driver_sigkill_then_rerun_equals_uninterrupted(reference, tmp_path):
     a = pd.read_parquet(os.path.join(out, "results", "results.parquet"))[cols].sort_values("cell").reset_index(drop=True)
     b = pd.read_parquet(os.path.join(reference["dir"], "results", "results.parquet"))[cols].sort_values("cell").reset_index(drop=True)
     pd.testing.assert_frame_equal(a, b)
+
+
+def test_sharded_and_unsharded_runs_record_the_same_episodes(reference, tmp_path):
+    out = str(tmp_path / "run")
+    doc = spec(out)
+    doc["evaluation"]["shard_episodes"] = 0                  # one stage per evaluation
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    r = run(str(p), "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    plain, sharded = records(out), records(reference["dir"])
+    assert not any(r["stage"] == "shard" for r in plain.values())
+    assert plain.keys() == {i for i, r in sharded.items() if r["stage"] != "shard"}   # the same ids
+    for sid, rec in plain.items():
+        merged = {k: v for k, v in record_equal_view(sharded[sid]).items() if k != "shards"}
+        assert record_equal_view(rec) == merged, sid
+    for name in ("results", "checkpoints", "evaluations"):
+        a = pd.read_parquet(os.path.join(out, "results", f"{name}.parquet"))
+        b = pd.read_parquet(os.path.join(reference["dir"], "results", f"{name}.parquet"))
+        pd.testing.assert_frame_equal(a, b, check_like=True)
 
 
 def test_a_crashing_worker_is_retried_then_failed_while_the_others_finish(tmp_path):

@@ -109,6 +109,13 @@ class DiffusionPolicyRunner(JointChunkRunner):
         super().load(checkpoints)
         self.sample_gen = torch.Generator().manual_seed(self.config.seed)
 
+    def reset(self, env, obs, info) -> None:
+        """The sampling noise restarts per episode from (seed, episode seed): an episode's actions
+        do not depend on which episodes ran before it in the same process (sharded evaluations)."""
+        super().reset(env, obs, info)
+        ep = getattr(env, "episode_seed", None) or 0
+        self.sample_gen = torch.Generator().manual_seed(self.config.seed * 1_000_003 + int(ep))
+
     @staticmethod
     def search_space(trial) -> dict[str, Any]:
         """Overrides for one Optuna trial (the paper tuned the action horizon among others)."""
