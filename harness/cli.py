@@ -1,4 +1,4 @@
-"""``python -m harness <command>``: demos, eval, train, sweep, status, bench, report."""
+"""``python -m harness <command>``: demos, eval, train, sweep, status, keyframe-error, bench, report."""
 from __future__ import annotations
 
 import json
@@ -70,6 +70,15 @@ def _parser() -> Parser:
     sh.add_argument("--detector", default="sim_mask")
     sh.add_argument("--voxel-size", type=int, default=50)
     sh.add_argument("--out", default="runs/show")
+
+    k = sub.add_parser("keyframe-error", help="a voxel policy's errors on the keyframes of demos (no rollout)")
+    k.add_argument("demos", nargs="+", help="HDF5 demo files (e.g. a validation split)")
+    k.add_argument("--method", required=True)
+    k.add_argument("--policy", required=True, help="acting, stabilizing, left or right")
+    k.add_argument("--checkpoint", required=True, help="the policy's checkpoint")
+    k.add_argument("--profile", default="cpu")
+    k.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="a method config field")
+    k.add_argument("--json", action="store_true")
 
     b = sub.add_parser("bench", help="throughput benchmarks beside same-run references")
     b.add_argument("what", choices=["sim", "perception", "harness", "train"])
@@ -184,6 +193,41 @@ def cmd_show(args) -> int:
     return 0
 
 
+def cmd_keyframe_error(args) -> int:
+    from harness.spec import parse_override
+    from methods.checkpoint import CheckpointError
+    from methods.config import ConfigError
+    cls = method_class(args.method)
+    if not hasattr(cls, "load_policy"):
+        raise InputError(f"--method: {cls.name} is not a voxel keyframe policy")
+    if args.policy not in cls.policies:
+        raise InputError(f"--policy: unknown policy {args.policy!r} for {cls.name}; known: {', '.join(cls.policies)}")
+    for d in args.demos:
+        if not os.path.isfile(d):
+            raise InputError(f"demos: no such file {d!r}")
+    try:
+        runner = cls(dict(parse_override(o) for o in args.option), profile=args.profile)
+        runner.load_policy(args.policy, args.checkpoint)
+    except ConfigError as e:
+        raise InputError(f"--option: {e}") from None
+    except CheckpointError as e:
+        raise InputError(f"--checkpoint: {e}") from None
+    from methods.voxact_b.diagnose import keyframe_errors
+    try:
+        s = keyframe_errors(runner, args.policy, args.demos).summary()
+    except (OSError, KeyError, ValueError) as e:
+        raise InputError(f"demos: {e}") from None
+    if args.json:
+        print(json.dumps(s))
+    else:
+        print(f"{cls.name}/{args.policy} on {s['samples']} keyframe samples: next-best voxel "
+              f"{s['translation_cm_mean']:.2f} cm mean, {s['translation_cm_median']:.2f} cm median from the expert's "
+              f"({s['within_1cm'] * 100:.0f}% within 1 cm, {s['within_2cm'] * 100:.0f}% within 2 cm); rotation "
+              f"{s['rotation_deg_median']:.1f} deg median; open {s['open_accuracy'] * 100:.0f}%, "
+              f"collide {s['collide_accuracy'] * 100:.0f}% right")
+    return 0
+
+
 def cmd_bench(args) -> int:
     from harness import bench
     res = bench.run(args.what, quick=args.quick)
@@ -205,7 +249,7 @@ def main(argv=None) -> int:
             return 0
         from harness.commands import cmd_status, cmd_sweep, cmd_train
         return {"demos": cmd_demos, "eval": cmd_eval, "bench": cmd_bench, "show": cmd_show, "train": cmd_train, "sweep": cmd_sweep,
-                "status": cmd_status}[args.command](args)
+                "status": cmd_status, "keyframe-error": cmd_keyframe_error}[args.command](args)
     except InputError as e:
         return fail(str(e))
     except KeyboardInterrupt:

@@ -37,6 +37,11 @@ def test_dataset_holds_keyframe_targets(demos):
         assert set(t["open"].tolist()) <= {0, 1} and set(t["collide"].tolist()) <= {0, 1}
         # demo 0 is left-acting, demo 1 right-acting: both arm IDs occur in each role's data
         assert set(b["arm_id"].tolist()) == {0, 1}
+        # the keyframe index of each sample's target counts 0, 1, ... within a demo
+        steps = b["step"].tolist()
+        assert steps[0] == 0 and all(b2 - a2 in (0, 1) or b2 == 0 for a2, b2 in zip(steps, steps[1:]))
+        with pytest.raises(ValueError, match="step"):
+            VoxelPolicy(cfg)(b["voxels"][:1], b["proprio"][:1], b["goals"][:1], b["arm_id"][:1])
     # the expert's first motions are planned (collide) and its grasps are not: both labels occur
     acting = KeyframeDataset([demos], "acting", cfg)
     assert set(acting.batch(range(len(acting)), rng=None)["target"]["collide"].tolist()) == {0, 1}
@@ -67,14 +72,14 @@ def test_augmentation_moves_grid_and_target_together(demos):
 def test_loss_decreases_and_overfits_two_demos(demos):
     torch.manual_seed(0)
     cfg = _cfg(voxel_size=20, stem_channels=8, token_dim=32, latents=32, latent_dim=32, aug_translation=0.0,
-               aug_yaw_deg=0.0, dropout=0.0, optimizer="adam", lr=2e-3)
+               aug_yaw_deg=0.0, dropout=0.0, optimizer="adam", lr=2e-3, trans_label_sigma=0.0)
     data = KeyframeDataset([demos], "acting", cfg)
     model = VoxelPolicy(cfg)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     b = data.batch(range(len(data)), rng=None)
     first = None
     for step in range(250):
-        out = model(b["voxels"], b["proprio"], b["goals"], b["arm_id"])
+        out = model(b["voxels"], b["proprio"], b["goals"], b["arm_id"], b["step"])
         ls = losses(out, b["target"])
         first = first if first is not None else ls["total"].item()
         opt.zero_grad()
@@ -82,13 +87,21 @@ def test_loss_decreases_and_overfits_two_demos(demos):
         opt.step()
     model.eval()
     with torch.no_grad():
-        out = model(b["voxels"], b["proprio"], b["goals"], b["arm_id"])
+        out = model(b["voxels"], b["proprio"], b["goals"], b["arm_id"], b["step"])
     V = cfg.voxel_size
     pred, tgt = out["trans"].argmax(1), b["target"]["trans"]
     err = torch.stack([(pred // (V * V) - tgt // (V * V)), (pred // V % V - tgt // V % V), (pred % V - tgt % V)], 1)
     assert losses(out, b["target"])["total"].item() < 0.2 * first
     assert err.float().norm(dim=1).mean().item() < 0.5          # near-zero translation error (voxels)
     assert (out["open"].argmax(1) == b["target"]["open"]).float().mean() == 1.0
+    # the keyframe-error diagnostic reads the same predictions in centimetres: within a voxel
+    from methods.voxact_b.diagnose import keyframe_errors
+    runner = get_runner("voxact_b")(cfg)
+    runner.models["acting"] = model
+    errs = keyframe_errors(runner, "acting", [demos])
+    voxel_cm = 100 * float(b["bounds"][0].size.max()) / V
+    assert errs.samples == len(data) and errs.summary()["open_accuracy"] == 1.0
+    assert errs.translation_cm.mean() < voxel_cm and np.median(errs.translation_cm) < 0.87 * voxel_cm
 
 
 def test_train_checkpoint_roundtrip_and_rejections(demos, tmp_path):
@@ -104,8 +117,8 @@ def test_train_checkpoint_roundtrip_and_rejections(demos, tmp_path):
     data = KeyframeDataset([demos], "acting", a.config)
     batch = data.batch([0, 1], rng=None)
     with torch.no_grad():
-        oa = a.models["acting"](batch["voxels"], batch["proprio"], batch["goals"], batch["arm_id"])
-        ob = b.models["acting"](batch["voxels"], batch["proprio"], batch["goals"], batch["arm_id"])
+        oa = a.models["acting"](batch["voxels"], batch["proprio"], batch["goals"], batch["arm_id"], batch["step"])
+        ob = b.models["acting"](batch["voxels"], batch["proprio"], batch["goals"], batch["arm_id"], batch["step"])
     for k in oa:
         assert torch.equal(oa[k], ob[k])
     # another method's checkpoint, a swapped policy, a corrupt file
@@ -120,6 +133,19 @@ def test_train_checkpoint_roundtrip_and_rejections(demos, tmp_path):
     # the training log a person can read
     log = (tmp_path / "ckpt" / "acting_train_log.csv").read_text().splitlines()
     assert log[0].startswith("step,total,trans,rot,open,collide,arm_id")
+    # the keyframe-error command on the same checkpoint; a swapped policy's checkpoint -> exit 2, one line
+    import json
+    import subprocess
+    import sys
+    cmd = [sys.executable, "-m", "harness", "keyframe-error", demos, "--method", "voxact_b", "--policy", "acting",
+           "--profile", "smoke", "--option", f"image_size={SIZE}", "--json", "--checkpoint"]
+    ok = subprocess.run(cmd + [paths["acting"]], capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    summary = json.loads(ok.stdout)
+    assert summary["samples"] == len(data) and 0 <= summary["within_2cm"] <= 1
+    bad_run = subprocess.run(cmd + [paths["stabilizing"]], capture_output=True, text=True)
+    assert bad_run.returncode == 2 and bad_run.stdout == ""
+    assert len(bad_run.stderr.strip().splitlines()) == 1 and "--checkpoint" in bad_run.stderr
 
 
 @pytest.mark.parametrize("method", ["voxact_b", "voxact_b_wo_vlm", "voxact_b_wo_acting_stabilizing", "bimanual_peracts"])
@@ -202,6 +228,25 @@ def test_keyframe_replay_oracle_reaches_the_goal_with_snapped_targets(tmp_path):
     assert [r["success"] for r in res] == [True, True]
     assert {r["acting_arm"] for r in res} == {"left", "right"}
     assert all(r["keyframes"][r["acting_arm"]] <= 10 for r in res)   # pre-grasp, handle, close, pull, ... not every 5 frames
+    merged = replay_keyframes(path, merge_repeated_keyframes=True)   # what a policy trained on merged keyframes learns
+    assert [r["success"] for r in merged] == [True, True]
+    assert all(m["keyframes"][m["acting_arm"]] < r["keyframes"][r["acting_arm"]] for m, r in zip(merged, res))
+
+
+def test_merge_repeated_keyframes_drops_waits_but_keeps_the_final_hold():
+    """A keyframe that repeats its predecessor's position and gripper state is a wait, dropped when
+    the arm moves again later; the repeats at the end (holding a pose) stay."""
+    from methods.voxact_b.data import merge_repeated_keyframes
+    pos = np.zeros((10, 3))
+    pos[3:] = [0.1, 0, 0]          # moves at frame 3
+    pos[7:] = [0.2, 0, 0]          # and at frame 7
+    pos[5] = [0.1, 0.003, 0]       # within the 5 mm tolerance
+    grip = np.ones(10)
+    grip[5:] = 0                   # closes at frame 5
+    # keyframes: 1 (start pose), 2 (wait), 3 (move), 4 (wait), 5 (close), 6 (wait), 7 (move), 8, 9 (hold)
+    assert merge_repeated_keyframes([1, 2, 3, 4, 5, 6, 7, 8, 9], pos, grip) == [1, 3, 5, 7, 8, 9]
+    assert merge_repeated_keyframes([3, 4], pos, grip) == [3, 4]           # a trailing hold only
+    assert merge_repeated_keyframes([], pos, grip) == []
 
 
 def test_multi_task_policy_trains_on_three_tasks_and_acts_on_each(tmp_path):

@@ -17,11 +17,19 @@ _PAPER = dict(voxel_size=50, stem_channels=64, token_dim=64, latents=2048, laten
 # larger than over the same activations in eval mode, so heads fitted with dropout misread eval
 # features (measured after 5000 steps with dropout 0.1, acting policy, 30 training samples: the
 # collide cross-entropy 0.001 in train mode, 16.1 in eval mode; rotation 1.5 vs 12.9).
+# Measured on open_drawer (acting policy, 2000 steps, 77 keyframe samples of 6 validation demos,
+# `python -m harness keyframe-error`): merging the repeated "stopped" keyframes and a Gaussian
+# next-best-voxel target alone, 5.3 cm mean error and the gripper state right 88% of the time; with
+# the keyframe-index embedding 4.5 cm one-hot / 3.6 cm Gaussian, gripper and collide 100% (the
+# handle keyframe: 2.9 cm instead of 8.8 cm, where the policy had stayed at the pre-grasp);
+# PerAct's 3x3x3 final block 4.4 cm at half the training speed (3.4 vs 7.6 it/s), left out.
 _CPU = dict(voxel_size=50, stem_channels=8, token_dim=64, latents=128, latent_dim=128, layers=2, heads=4,
-            lr=1e-3, optimizer="adam", batch_size=2, steps=4000, checkpoint_every=1000,
-            aug_translation=0.03, aug_yaw_deg=10.0, dropout=0.0)
+            lr=1e-3, optimizer="adam", batch_size=2, steps=10_000, checkpoint_every=2000,
+            aug_translation=0.03, aug_yaw_deg=10.0, dropout=0.0, final_conv=False,
+            merge_repeated_keyframes=True, step_embedding=True, trans_label_sigma=1.0)
 _SMOKE = dict(voxel_size=20, stem_channels=4, token_dim=16, latents=8, latent_dim=16, layers=1, heads=2,
-              lr=1e-3, batch_size=2, steps=6, checkpoint_every=3, image_size=96, episode_length=4)
+              lr=1e-3, batch_size=2, steps=6, checkpoint_every=3, image_size=96, episode_length=4,
+              final_conv=False, merge_repeated_keyframes=True, step_embedding=True, trans_label_sigma=1.0)
 
 
 @dataclass
@@ -49,6 +57,8 @@ class VoxActBConfig(MethodConfig):
     layers: int = 6
     heads: int = 8
     dropout: float = 0.1
+    final_conv: bool = True                # PerAct's 3x3x3 conv block before the translation head
+    step_embedding: bool = False           # a learned embedding of the keyframe index (model.py)
     text_encoder: str = "learned"          # or a local path of a transformers CLIP text model
     rotation_resolution: int = 5
     # --- training
@@ -62,6 +72,7 @@ class VoxActBConfig(MethodConfig):
     aug_translation: float = 0.125        # metres, each axis (PerAct's SE(3) augmentation)
     aug_yaw_deg: float = 45.0
     demo_augmentation_every: int = 10     # extra inputs every k frames between keyframes (PerAct)
+    merge_repeated_keyframes: bool = False  # drop "stopped" keyframes that repeat the previous pose (data.py)
     # --- rollout
     episode_length: int = 25              # keyframe predictions per arm (official code: 25)
     execution: str = "alternate"          # "alternate" (stabilizing, then acting) or "concurrent"

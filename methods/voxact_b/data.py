@@ -66,6 +66,21 @@ def rotation_from_bins(bins, resolution: int) -> np.ndarray:
     return (Rotation.from_quat(q) * ROTATION_FRAME.inv()).as_quat()
 
 
+def merge_repeated_keyframes(keyframes, positions, gripper_open, tol: float = 0.005) -> list[int]:
+    """Drops each keyframe that repeats its predecessor (same position within ``tol`` metres, same
+    gripper state) and is followed by a keyframe that moves: a "stopped" keyframe where the arm
+    only waits. Such a keyframe's inputs look like the next segment's (the arm at the same pose)
+    while its target is to stay, so the next-best voxel is ambiguous (measured on open_drawer: 3 of
+    the acting arm's 9 keyframes per demo). Trailing repeats, the arm holding its pose until the
+    end (the stabilizing arm pressing the cabinet top), are kept: they are its only "hold" data."""
+    kfs = [int(k) for k in keyframes]
+    def same(a: int, b: int) -> bool:
+        return (np.linalg.norm(positions[a] - positions[b]) <= tol
+                and (gripper_open[a] >= 0.5) == (gripper_open[b] >= 0.5))
+    last_move = max((j for j in range(len(kfs)) if j == 0 or not same(kfs[j], kfs[j - 1])), default=0)
+    return [k for j, k in enumerate(kfs) if j == 0 or j > last_move or not same(k, kfs[j - 1])]
+
+
 def policy_arm(policy: str, acting_arm: str) -> str:
     if policy in ("left", "right"):
         return policy
@@ -100,6 +115,7 @@ class Sample:
     points: np.ndarray       # (N, 3) float32, world
     colours: np.ndarray      # (N, 3) uint8
     proprio: np.ndarray      # (7,)
+    step: int                # the keyframe index j of the target (the rollout's prediction count)
     goal: str
     arm_id: int
     target_pose: np.ndarray  # (7,) xyz + quat xyzw
@@ -148,6 +164,8 @@ class KeyframeDataset:
         kfs = [int(k) for k in ep[f"keyframes/{arm}"][()]]
         arms = {a: {k: ep[f"arms/{a}/{k}"][()] for k in ("gripper_open", "finger_positions", "gripper_pose")}
                 for a in ("left", "right")}
+        if cfg.merge_repeated_keyframes:
+            kfs = merge_repeated_keyframes(kfs, arms[arm]["gripper_pose"][:, :3], arms[arm]["gripper_open"])
         collide = ep[f"actions/{arm}/collide"][()]
         centre = ep["object_position"][0]
         bounds = crop_bounds(cfg, task, centre)
@@ -164,7 +182,7 @@ class KeyframeDataset:
                 pts, col = cache[t]
                 prop = proprio_vector({a: arms[a]["gripper_open"][t] for a in arms},
                                       {a: arms[a]["finger_positions"][t] for a in arms}, j, cfg.episode_length)
-                self.samples.append(Sample(points=pts, colours=col, proprio=prop, goal=goal, arm_id=ARM_INDEX[arm],
+                self.samples.append(Sample(points=pts, colours=col, proprio=prop, step=j, goal=goal, arm_id=ARM_INDEX[arm],
                                            target_pose=arms[arm]["gripper_pose"][k].astype(np.float64),
                                            target_open=int(arms[arm]["gripper_open"][k] >= 0.5),
                                            target_collide=int(bool(collide[k])), bounds=bounds, task=task))
@@ -216,6 +234,7 @@ class KeyframeDataset:
             "proprio": torch.from_numpy(np.stack([s.proprio for s in ss])).to(device),
             "goals": [s.goal for s in ss],
             "arm_id": torch.tensor([s.arm_id for s in ss], device=device),
+            "step": torch.tensor([s.step for s in ss], device=device),
             "target": {"trans": torch.tensor(trans, device=device),
                        "rot": torch.from_numpy(np.stack(rot).astype(np.int64)).to(device),
                        "open": torch.tensor([s.target_open for s in ss], device=device),

@@ -1,15 +1,15 @@
 """PerAct's Perceiver voxel policy, extended with VoxAct-B's arm ID (one network per policy).
 
 Inputs: the 10-channel voxel grid (B, 10, V, V, V), proprioception (B, 7: both grippers' open
-state, the four finger positions, the timestep), language tokens (B, L, D_lang) and the arm ID
-xi in {0 (left), 1 (right)}. Outputs: Q-values for the next-best voxel (B, V^3), rotation
+state, the four finger positions, the timestep), language tokens (B, L, D_lang), the arm ID
+xi in {0 (left), 1 (right)} and, with ``step_embedding``, the keyframe index (B,). Outputs: Q-values for the next-best voxel (B, V^3), rotation
 (B, 3, 72), gripper open (B, 2), collide (B, 2) and arm ID (B, 2).
 
 Architecture (PerAct, Shridhar et al. 2022): a 1x1x1 conv stem, a 3-D patch embedding (patch 5,
 stride 5) into voxel tokens to which the proprioception and arm-ID embeddings are added, the
 language tokens appended, cross-attention into a latent array, self-attention layers, a
 cross-attention decoder back to the voxel tokens, a transposed-conv upsampling to V^3 with a skip
-from the stem, a 1x1x1 translation head, and MLP heads on max-pooled decoded tokens and latents.
+from the stem, a 3x3x3 conv block (``final_conv``) and a 1x1x1 translation head, and MLP heads on max-pooled decoded tokens and latents.
 """
 from __future__ import annotations
 
@@ -18,6 +18,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 PROPRIO_DIM = 7
+MAX_KEYFRAMES = 64     # rows of the keyframe-index embedding (indices beyond it share the last row)
 
 
 class CrossAttention(nn.Module):
@@ -36,7 +37,7 @@ class CrossAttention(nn.Module):
 class VoxelPerceiver(nn.Module):
     def __init__(self, voxel_size: int, stem_channels: int, patch: int, token_dim: int, latents: int,
                  latent_dim: int, layers: int, heads: int, lang_dim: int, lang_len: int, dropout: float = 0.1,
-                 rotation_bins: int = 72):
+                 rotation_bins: int = 72, final_conv: bool = True, step_embedding: bool = False):
         super().__init__()
         self.V, self.patch, self.bins = voxel_size, patch, rotation_bins
         g = voxel_size // patch
@@ -45,6 +46,9 @@ class VoxelPerceiver(nn.Module):
         self.patchify = nn.Conv3d(stem_channels, token_dim, patch, stride=patch)
         self.proprio = nn.Sequential(nn.Linear(PROPRIO_DIM, token_dim), nn.GELU(), nn.Linear(token_dim, token_dim))
         self.arm_embed = nn.Embedding(2, token_dim)
+        # the keyframe index as a learned embedding beside PerAct's scalar timestep in proprio: a
+        # phase is then one row, not a 0.083 step of one input of the proprioception MLP
+        self.step_embed = nn.Embedding(MAX_KEYFRAMES, token_dim) if step_embedding else None
         self.lang = nn.Linear(lang_dim, token_dim)
         self.pos = nn.Parameter(torch.randn(1, g ** 3 + lang_len, token_dim) * 0.02)
         self.latents = nn.Parameter(torch.randn(1, latents, latent_dim) * 0.02)
@@ -55,23 +59,33 @@ class VoxelPerceiver(nn.Module):
         self.process = nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
         self.decode = CrossAttention(token_dim, latent_dim, 1, dropout)
         self.up = nn.ConvTranspose3d(token_dim, stem_channels, patch, stride=patch)
-        self.trans_head = nn.Conv3d(2 * stem_channels, 1, 1)
+        if final_conv:     # PerAct's 3x3x3 "final" block before the translation decoder
+            self.final = nn.Sequential(nn.Conv3d(2 * stem_channels, stem_channels, 3, padding=1), nn.GELU())
+            self.trans_head = nn.Conv3d(stem_channels, 1, 1)
+        else:
+            self.final = nn.Identity()
+            self.trans_head = nn.Conv3d(2 * stem_channels, 1, 1)
         feat = token_dim + latent_dim
         self.heads = nn.Sequential(nn.Linear(feat, 256), nn.GELU(), nn.Linear(256, 3 * rotation_bins + 2 + 2 + 2))
 
     def forward(self, voxels: torch.Tensor, proprio: torch.Tensor, lang: torch.Tensor,
-                arm_id: torch.Tensor) -> dict[str, torch.Tensor]:
+                arm_id: torch.Tensor, step: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         B = voxels.shape[0]
         d0 = self.stem(voxels)                                    # (B, C, V, V, V)
         tok = self.patchify(d0).flatten(2).transpose(1, 2)        # (B, g^3, D)
-        tok = tok + (self.proprio(proprio) + self.arm_embed(arm_id))[:, None, :]
+        cond = self.proprio(proprio) + self.arm_embed(arm_id)
+        if self.step_embed is not None:
+            if step is None:
+                raise ValueError("this model embeds the keyframe index: pass step")
+            cond = cond + self.step_embed(step.clamp(0, MAX_KEYFRAMES - 1))
+        tok = tok + cond[:, None, :]
         x = torch.cat([tok, self.lang(lang)], dim=1) + self.pos
         lat = self.encode(self.latents.expand(B, -1, -1), x)
         lat = self.process(lat)
         out = self.decode(x[:, : self.grid ** 3], lat)            # (B, g^3, D)
         g = self.grid
         u = self.up(out.transpose(1, 2).reshape(B, -1, g, g, g))  # (B, C, V, V, V)
-        feats = torch.cat([d0, u], dim=1)
+        feats = self.final(torch.cat([d0, u], dim=1))
         q_trans = self.trans_head(feats).flatten(1)               # (B, V^3)
         pooled = torch.cat([out.amax(dim=1), lat.amax(dim=1)], dim=1)
         h = self.heads(pooled)

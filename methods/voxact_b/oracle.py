@@ -17,13 +17,15 @@ import h5py
 import numpy as np
 
 from methods.perception.voxel import PAPER_ALPHA, bounds_for, point_to_voxel_index, voxel_index_to_point
-from methods.voxact_b.data import rotation_bins, rotation_from_bins
+from methods.voxact_b.data import merge_repeated_keyframes as merge, rotation_bins, rotation_from_bins
 
 
 def replay_keyframes(path: str, voxel_size: int | None = 50, crop: bool = True, alpha: float | None = None,
-                     rotation_resolution: int | None = 5, episodes=None) -> list[dict]:
+                     rotation_resolution: int | None = 5, episodes=None,
+                     merge_repeated_keyframes: bool = False) -> list[dict]:
     """Replays the episodes of a demo file; ``voxel_size=None`` keeps the exact positions and
-    ``rotation_resolution=None`` the exact rotations. Returns one dict per episode."""
+    ``rotation_resolution=None`` the exact rotations; ``merge_repeated_keyframes`` replays the
+    keyframes a policy trained with that option learns. Returns one dict per episode."""
     from tasks.env import BimanualEnv
     from tasks.types import PoseAction
     out = []
@@ -41,6 +43,9 @@ def replay_keyframes(path: str, voxel_size: int | None = 50, crop: bool = True, 
                 env.reset()
                 b = bounds_for(alpha or PAPER_ALPHA[task], ep["object_position"][0]) if crop else bounds_for(1.0)
                 kfs = {a: [int(k) for k in ep[f"keyframes/{a}"][()]] for a in ("left", "right")}
+                if merge_repeated_keyframes:
+                    kfs = {a: merge(v, ep[f"arms/{a}/gripper_pose"][:, :3], ep[f"arms/{a}/gripper_open"][()])
+                           for a, v in kfs.items()}
                 for j in range(max(len(v) for v in kfs.values())):
                     for arm in (stab, acting):
                         if j >= len(kfs[arm]):

@@ -22,7 +22,7 @@ from methods.voxact_b.language import make_language_encoder
 from methods.voxact_b.model import VoxelPerceiver, losses
 
 ARCH_FIELDS = ("voxel_size", "stem_channels", "patch", "token_dim", "latents", "latent_dim", "layers", "heads",
-               "dropout", "text_encoder", "rotation_resolution")
+               "dropout", "text_encoder", "rotation_resolution", "final_conv", "step_embedding")
 
 
 class VoxelPolicy(nn.Module):
@@ -33,10 +33,11 @@ class VoxelPolicy(nn.Module):
         self.language = make_language_encoder(cfg.text_encoder, cfg.token_dim)
         self.net = VoxelPerceiver(cfg.voxel_size, cfg.stem_channels, cfg.patch, cfg.token_dim, cfg.latents,
                                   cfg.latent_dim, cfg.layers, cfg.heads, self.language.dim, self.language.length,
-                                  cfg.dropout, 360 // cfg.rotation_resolution)
+                                  cfg.dropout, 360 // cfg.rotation_resolution, cfg.final_conv,
+                                  cfg.step_embedding)
 
-    def forward(self, voxels, proprio, goals, arm_id):
-        return self.net(voxels, proprio, self.language(goals), arm_id)
+    def forward(self, voxels, proprio, goals, arm_id, step=None):
+        return self.net(voxels, proprio, self.language(goals), arm_id, step)
 
     def trainable_state(self) -> dict[str, torch.Tensor]:
         return {k: v for k, v in self.state_dict().items() if not k.startswith("language.model.")}
@@ -97,7 +98,7 @@ class VoxActBRunner(Runner):
                 for step in bar:
                     idx = rng.integers(0, len(data), cfg.batch_size)
                     b = data.batch(idx, rng, cfg.device)
-                    out = model(b["voxels"], b["proprio"], b["goals"], b["arm_id"])
+                    out = model(b["voxels"], b["proprio"], b["goals"], b["arm_id"], b["step"])
                     ls = losses(out, b["target"], cfg.arm_id_loss, cfg.trans_label_sigma)
                     opt.zero_grad(set_to_none=True)
                     ls["total"].backward()
@@ -130,19 +131,25 @@ class VoxActBRunner(Runner):
         if missing:
             raise ValueError(f"checkpoint: no checkpoint given for policy {missing[0]!r} of {self.name}")
         for pol in self.policies:
-            state, meta = load_checkpoint(checkpoints[pol], method=self.name, policy=pol)
-            arch = {k: meta["config"][k] for k in ARCH_FIELDS if k in meta["config"]}
-            cfg = self.config.replace(**arch)
-            model = VoxelPolicy(cfg).to(cfg.device)
-            res = model.load_state_dict(state, strict=False)
-            unexpected = list(res.unexpected_keys)
-            missing_keys = [k for k in res.missing_keys if not k.startswith("language.model.")]
-            if unexpected or missing_keys:
-                from methods.checkpoint import CheckpointError
-                raise CheckpointError(f"checkpoint {checkpoints[pol]!r} does not fit {self.name}'s model")
-            model.eval()
-            self.models[pol] = model
-            self.config = cfg
+            self.load_policy(pol, checkpoints[pol])
+
+    def load_policy(self, pol: str, path: str) -> None:
+        """Loads one policy's checkpoint (its architecture fields override the config's)."""
+        state, meta = load_checkpoint(path, method=self.name, policy=pol)
+        arch = {k: meta["config"][k] for k in ARCH_FIELDS if k in meta["config"]}
+        arch.setdefault("final_conv", False)         # checkpoints from before these options
+        arch.setdefault("step_embedding", False)
+        cfg = self.config.replace(**arch)
+        model = VoxelPolicy(cfg).to(cfg.device)
+        res = model.load_state_dict(state, strict=False)
+        unexpected = list(res.unexpected_keys)
+        missing_keys = [k for k in res.missing_keys if not k.startswith("language.model.")]
+        if unexpected or missing_keys:
+            from methods.checkpoint import CheckpointError
+            raise CheckpointError(f"checkpoint {path!r} does not fit {self.name}'s model")
+        model.eval()
+        self.models[pol] = model
+        self.config = cfg
 
     # ------------------------------------------------------------------ acting
     def reset(self, env, obs, info) -> None:
@@ -189,7 +196,7 @@ class VoxActBRunner(Runner):
                               self.count[arm], cfg.episode_length)
         model = self.models[self._policy_for(arm)]
         out = model(vox, torch.from_numpy(prop)[None].to(cfg.device), [self.goal],
-                    torch.tensor([ARM_INDEX[arm]], device=cfg.device))
+                    torch.tensor([ARM_INDEX[arm]], device=cfg.device), torch.tensor([self.count[arm]], device=cfg.device))
         V = cfg.voxel_size
         i = int(out["trans"][0].argmax())
         ijk = np.array([i // (V * V), (i // V) % V, i % V])

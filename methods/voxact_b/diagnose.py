@@ -1,0 +1,61 @@
+"""Held-out keyframe errors of a trained voxel policy: what it predicts for each keyframe sample
+of some demos (no augmentation), against the expert's target.
+
+Per sample: the distance from the predicted next-best voxel's centre to the expert's position, the
+rotation error (after the mirror-grasp canonicalisation the targets use), and whether the gripper
+open and collide flags match. Rollout success hides which of these fails; this does not.
+
+    python -m harness keyframe-error --method voxact_b --policy acting --checkpoint A.safetensors DEMOS.h5 [...]
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from scipy.spatial.transform import Rotation
+
+
+@dataclass
+class KeyframeErrors:
+    policy: str
+    samples: int
+    translation_cm: np.ndarray     # (N,) distance of the predicted voxel centre to the target
+    rotation_deg: np.ndarray       # (N,)
+    open_correct: np.ndarray       # (N,) bool
+    collide_correct: np.ndarray    # (N,) bool
+
+    def summary(self) -> dict:
+        t = self.translation_cm
+        return {"policy": self.policy, "samples": self.samples,
+                "translation_cm_mean": float(t.mean()), "translation_cm_median": float(np.median(t)),
+                "within_1cm": float((t < 1.0).mean()), "within_2cm": float((t < 2.0).mean()),
+                "rotation_deg_median": float(np.median(self.rotation_deg)),
+                "open_accuracy": float(self.open_correct.mean()),
+                "collide_accuracy": float(self.collide_correct.mean())}
+
+
+@torch.no_grad()
+def keyframe_errors(runner, policy: str, demo_paths: list[str], batch: int = 8) -> KeyframeErrors:
+    """``runner`` is a loaded voxel-policy runner (VoxAct-B, its ablations, Bimanual PerActs)."""
+    from methods.perception.voxel import voxel_index_to_point
+    from methods.voxact_b.data import KeyframeDataset, canonical_grasp, rotation_from_bins
+    cfg = runner.config
+    model = runner.models[policy]
+    data = KeyframeDataset(demo_paths, policy, cfg)
+    V = cfg.voxel_size
+    trans, rot, op, col = [], [], [], []
+    for i in range(0, len(data), batch):
+        idx = list(range(i, min(len(data), i + batch)))
+        b = data.batch(idx, None, cfg.device)
+        out = model(b["voxels"], b["proprio"], b["goals"], b["arm_id"], b["step"])
+        for j in range(len(idx)):
+            a = int(out["trans"][j].argmax())
+            p = voxel_index_to_point(np.array([a // (V * V), (a // V) % V, a % V]), b["bounds"][j], V)
+            trans.append(100 * float(np.linalg.norm(p - b["poses"][j][:3])))
+            q = rotation_from_bins(out["rot"][j].argmax(-1).cpu().numpy(), cfg.rotation_resolution)
+            target = Rotation.from_quat(canonical_grasp(b["poses"][j][3:]))
+            rot.append(float(np.degrees((Rotation.from_quat(q).inv() * target).magnitude())))
+            op.append(int(out["open"][j].argmax()) == int(b["target"]["open"][j]))
+            col.append(int(out["collide"][j].argmax()) == int(b["target"]["collide"][j]))
+    return KeyframeErrors(policy, len(data), np.array(trans), np.array(rot), np.array(op), np.array(col))
