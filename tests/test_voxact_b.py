@@ -145,7 +145,8 @@ def test_train_checkpoint_roundtrip_and_rejections(demos, tmp_path):
     assert summary["samples"] == len(data) and 0 <= summary["within_2cm"] <= 1
     bad_run = subprocess.run(cmd + [paths["stabilizing"]], capture_output=True, text=True)
     assert bad_run.returncode == 2 and bad_run.stdout == ""
-    assert len(bad_run.stderr.strip().splitlines()) == 1 and "--checkpoint" in bad_run.stderr
+    lines = [ln for ln in bad_run.stderr.splitlines() if ln.strip() and not ln.startswith("pybullet build time")]
+    assert len(lines) == 1 and lines[0].startswith("error: --checkpoint:"), bad_run.stderr
 
 
 @pytest.mark.parametrize("method", ["voxact_b", "voxact_b_wo_vlm", "voxact_b_wo_acting_stabilizing", "bimanual_peracts"])
