@@ -283,3 +283,12 @@ def test_multi_task_policy_trains_on_three_tasks_and_acts_on_each(tmp_path):
     for t in tasks:
         res = evaluate(runner, t, 1, image_size=SIZE, cameras=("front",), progress=False)
         assert res["episodes"] == 1 and runner.task == t
+
+
+@pytest.mark.parametrize("method", ["voxact_b", "bimanual_peracts"])
+def test_bench_train_runs_the_profiles_model(method):
+    """``harness bench train``'s voxel-policy rows: a few real optimiser steps of the profile's
+    model (here the smoke size, with the keyframe-index embedding)."""
+    from methods.voxact_b.bench import bench_train
+    r = bench_train(method, "smoke", iterations=2)
+    assert r["iterations_per_s"] > 0 and r["predict_latency_ms"] > 0 and r["parameters"] > 0

@@ -30,7 +30,7 @@ def bench_train(method: str = "voxact_b", profile: str = "cpu", iterations: int 
     prop = torch.rand(B, 7, device=device)
     goals = ["open the bottom drawer with the left arm while the right arm holds the cabinet top"] * B
     arm = torch.zeros(B, dtype=torch.long, device=device)
-    step = torch.zeros(B, dtype=torch.long, device=device)
+    kf_index = torch.zeros(B, dtype=torch.long, device=device)
     tgt = {"trans": torch.randint(0, V ** 3, (B,), device=device), "rot": torch.randint(0, 72, (B, 3), device=device),
            "open": torch.randint(0, 2, (B,), device=device), "collide": torch.randint(0, 2, (B,), device=device),
            "arm_id": arm}
@@ -39,7 +39,7 @@ def bench_train(method: str = "voxact_b", profile: str = "cpu", iterations: int 
         torch.cuda.reset_peak_memory_stats()
 
     def step():
-        ls = losses(model(vox, prop, goals, arm, step), tgt)
+        ls = losses(model(vox, prop, goals, arm, kf_index), tgt)
         opt.zero_grad(set_to_none=True)
         ls["total"].backward()
         opt.step()
@@ -55,7 +55,7 @@ def bench_train(method: str = "voxact_b", profile: str = "cpu", iterations: int 
     with torch.no_grad():
         t = time.perf_counter()
         for _ in range(3):
-            model(vox[:1], prop[:1], goals[:1], arm[:1], step[:1])
+            model(vox[:1], prop[:1], goals[:1], arm[:1], kf_index[:1])
         if cuda:
             torch.cuda.synchronize()
         lat = (time.perf_counter() - t) / 3
