@@ -132,8 +132,8 @@ def shards_text(plan) -> list[str]:
     ev = plan.spec.evaluation
     splits = [("test", ev.test_episodes)] + ([("validation", ev.val_episodes)]
                                              if any(c.policies for c in plan.runnable) else [])
-    parts = [f"each {name} evaluation ({n} episodes) runs as {len(shard_slices(n, ev.shard_episodes))} shards"
-             for name, n in splits if len(shard_slices(n, ev.shard_episodes)) > 1]
+    counts = [(name, n, len(shard_slices(n, ev.shard_episodes))) for name, n in splits]
+    parts = [f"each {name} evaluation ({n} episodes) runs as {k} shards" for name, n, k in counts if k > 1]
     if not parts:
         return []
     return [f"shards: at most {ev.shard_episodes} episodes a stage (evaluation.shard_episodes): "

@@ -285,15 +285,18 @@ class Sweep:
         return out
 
     # ------------------------------------------------------------------ one cell
+    def _split(self, split: str) -> tuple[int, int | None]:
+        """The split's episode count and seed."""
+        ev = self.spec.evaluation
+        return (ev.val_episodes, ev.val_seed) if split == "val" else (ev.test_episodes, ev.test_seed)
+
     def _kw_eval(self, cell: Cell, task: str, split: str, candidate: dict | None,
                  episode_range: list[int] | None = None) -> dict:
-        ev = self.spec.evaluation
         ck = {p: self.store.path(c["path"]) for p, c in candidate.items()} if candidate else None
+        episodes, seed = self._split(split)
         return dict(method=cell.method, profile=cell.profile, config=cell.config, checkpoints=ck, task=task,
-                    variation=cell.variation, split=split,
-                    episodes=ev.val_episodes if split == "val" else ev.test_episodes,
-                    seed=ev.val_seed if split == "val" else ev.test_seed, image_size=cell.image_size,
-                    max_steps=ev.max_steps, episode_range=episode_range)
+                    variation=cell.variation, split=split, episodes=episodes, seed=seed, image_size=cell.image_size,
+                    max_steps=self.spec.evaluation.max_steps, episode_range=episode_range)
 
     @staticmethod
     def _eval_record(split: str, candidate: dict | None, task: str, seed, extra: dict | None = None):
@@ -312,9 +315,8 @@ class Sweep:
     def _evaluation(self, sid: str, kind: str, cell: Cell, task: str, split: str, candidate: dict | None,
                     res_kind: str) -> Future:
         """Evaluation ``sid``'s record: one stage, or its shards' stages merged on the driver."""
-        ev = self.spec.evaluation
-        seed = ev.val_seed if split == "val" else ev.test_seed
-        parts = shards(sid, ev.val_episodes if split == "val" else ev.test_episodes, ev.shard_episodes)
+        episodes, seed = self._split(split)
+        parts = shards(sid, episodes, self.spec.evaluation.shard_episodes)
         if not parts:
             return self.stage(sid, kind, cell, "eval", self._kw_eval(cell, task, split, candidate),
                               self._eval_record(split, candidate, task, seed), res_kind)

@@ -38,24 +38,21 @@ class KeyframeErrors:
 @torch.no_grad()
 def keyframe_errors(runner, policy: str, demo_paths: list[str], batch: int = 8) -> KeyframeErrors:
     """``runner`` is a loaded voxel-policy runner (VoxAct-B, its ablations, Bimanual PerActs)."""
-    from methods.perception.voxel import voxel_index_to_point
-    from methods.voxact_b.data import KeyframeDataset, canonical_grasp, rotation_from_bins
+    from methods.voxact_b.data import KeyframeDataset, canonical_grasp
+    from methods.voxact_b.runner import decode_keyframe
     cfg = runner.config
     model = runner.models[policy]
     data = KeyframeDataset(demo_paths, policy, cfg)
-    V = cfg.voxel_size
     trans, rot, op, col = [], [], [], []
     for i in range(0, len(data), batch):
         idx = list(range(i, min(len(data), i + batch)))
         b = data.batch(idx, None, cfg.device)
         out = model(b["voxels"], b["proprio"], b["goals"], b["arm_id"], b["step"])
         for j in range(len(idx)):
-            a = int(out["trans"][j].argmax())
-            p = voxel_index_to_point(np.array([a // (V * V), (a // V) % V, a % V]), b["bounds"][j], V)
-            trans.append(100 * float(np.linalg.norm(p - b["poses"][j][:3])))
-            q = rotation_from_bins(out["rot"][j].argmax(-1).cpu().numpy(), cfg.rotation_resolution)
+            a = decode_keyframe(out, j, b["bounds"][j], cfg)
+            trans.append(100 * float(np.linalg.norm(a.position - b["poses"][j][:3])))
             target = Rotation.from_quat(canonical_grasp(b["poses"][j][3:]))
-            rot.append(float(np.degrees((Rotation.from_quat(q).inv() * target).magnitude())))
-            op.append(int(out["open"][j].argmax()) == int(b["target"]["open"][j]))
-            col.append(int(out["collide"][j].argmax()) == int(b["target"]["collide"][j]))
+            rot.append(float(np.degrees((Rotation.from_quat(a.quaternion).inv() * target).magnitude())))
+            op.append(int(a.gripper_open) == int(b["target"]["open"][j]))
+            col.append(int(a.collide) == int(b["target"]["collide"][j]))
     return KeyframeErrors(policy, len(data), np.array(trans), np.array(rot), np.array(op), np.array(col))

@@ -13,6 +13,7 @@ from the stem, a 3x3x3 conv block (``final_conv``) and a 1x1x1 translation head,
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -94,10 +95,17 @@ class VoxelPerceiver(nn.Module):
                 "collide": h[:, nb + 2:nb + 4], "arm_id": h[:, nb + 4:nb + 6]}
 
 
+def voxel_ijk(flat, V: int):
+    """(i, j, k) of flat indices ``i V^2 + j V + k`` into the translation Q-map (tensors -> (..., 3)
+    tensor, an int -> an array)."""
+    i, j, k = flat // (V * V), (flat // V) % V, flat % V
+    return torch.stack([i, j, k], -1) if torch.is_tensor(flat) else np.array([i, j, k])
+
+
 def soft_voxel_target(index: torch.Tensor, V: int, sigma: float) -> torch.Tensor:
     """(B, V^3) probabilities of a Gaussian (``sigma`` in voxels) around each target voxel."""
     ax = torch.arange(V, device=index.device, dtype=torch.float32)
-    ijk = torch.stack([index // (V * V), (index // V) % V, index % V], 1).float()      # (B, 3)
+    ijk = voxel_ijk(index, V).float()                                                   # (B, 3)
     d2 = [((ax[None, :] - ijk[:, k:k + 1]) ** 2) for k in range(3)]                     # 3 x (B, V)
     logp = -(d2[0][:, :, None, None] + d2[1][:, None, :, None] + d2[2][:, None, None, :]) / (2 * sigma ** 2)
     return torch.softmax(logp.flatten(1), dim=1)

@@ -19,7 +19,7 @@ from methods.voxact_b.data import (ARM_INDEX, KeyframeDataset, crop_bounds, prop
                                    rotation_from_bins)
 from methods.voxact_b.lamb import Lamb
 from methods.voxact_b.language import make_language_encoder
-from methods.voxact_b.model import VoxelPerceiver, losses
+from methods.voxact_b.model import VoxelPerceiver, losses, voxel_ijk
 
 ARCH_FIELDS = ("voxel_size", "stem_channels", "patch", "token_dim", "latents", "latent_dim", "layers", "heads",
                "dropout", "text_encoder", "rotation_resolution", "final_conv", "step_embedding")
@@ -41,6 +41,18 @@ class VoxelPolicy(nn.Module):
 
     def trainable_state(self) -> dict[str, torch.Tensor]:
         return {k: v for k, v in self.state_dict().items() if not k.startswith("language.model.")}
+
+
+def decode_keyframe(out: dict[str, torch.Tensor], j: int, bounds, cfg: VoxActBConfig):
+    """Sample ``j`` of a policy's output as a ``PoseAction``: the next-best voxel's centre, the
+    rotation of the best bins, the gripper-open and collide flags."""
+    from methods.perception import voxel_index_to_point
+    from tasks.types import PoseAction
+    V = cfg.voxel_size
+    pos = voxel_index_to_point(voxel_ijk(int(out["trans"][j].argmax()), V), bounds, V)
+    quat = rotation_from_bins(out["rot"][j].argmax(-1).cpu().numpy(), cfg.rotation_resolution)
+    return PoseAction(position=np.asarray(pos, float), quaternion=np.asarray(quat, float),
+                      gripper_open=bool(out["open"][j].argmax() == 1), collide=bool(out["collide"][j].argmax() == 1))
 
 
 def _optimizer(cfg: VoxActBConfig, params):
@@ -105,10 +117,7 @@ class VoxActBRunner(Runner):
                     opt.step()
                     with torch.no_grad():
                         V = cfg.voxel_size
-                        pred = out["trans"].argmax(1)
-                        pi = torch.stack([pred // (V * V), (pred // V) % V, pred % V], 1)
-                        t = b["target"]["trans"]
-                        ti = torch.stack([t // (V * V), (t // V) % V, t % V], 1)
+                        pi, ti = voxel_ijk(out["trans"].argmax(1), V), voxel_ijk(b["target"]["trans"], V)
                         err = (pi - ti).float().norm(dim=1).mean().item()
                     if step % 10 == 0 or step == cfg.steps:
                         log.writerow([step, *(f"{ls[x].item():.5f}" for x in ("total", "trans", "rot", "open", "collide", "arm_id")),
@@ -184,8 +193,7 @@ class VoxActBRunner(Runner):
     @torch.no_grad()
     def predict(self, obs, arm: str):
         """The keyframe action for one physical arm from the current observation."""
-        from methods.perception import fuse_cameras, voxel_index_to_point
-        from tasks.types import PoseAction
+        from methods.perception import fuse_cameras
         cfg = self.config
         cams = {c: obs.cameras[c] for c in cfg.cameras if c in obs.cameras}
         cloud = fuse_cameras(cams)
@@ -197,15 +205,7 @@ class VoxActBRunner(Runner):
         model = self.models[self._policy_for(arm)]
         out = model(vox, torch.from_numpy(prop)[None].to(cfg.device), [self.goal],
                     torch.tensor([ARM_INDEX[arm]], device=cfg.device), torch.tensor([self.count[arm]], device=cfg.device))
-        V = cfg.voxel_size
-        i = int(out["trans"][0].argmax())
-        ijk = np.array([i // (V * V), (i // V) % V, i % V])
-        pos = voxel_index_to_point(ijk, self.bounds, V)
-        bins = out["rot"][0].argmax(-1).cpu().numpy()
-        quat = rotation_from_bins(bins, cfg.rotation_resolution)
-        return PoseAction(position=np.asarray(pos, float), quaternion=np.asarray(quat, float),
-                          gripper_open=bool(out["open"][0].argmax() == 1),
-                          collide=bool(out["collide"][0].argmax() == 1))
+        return decode_keyframe(out, 0, self.bounds, cfg)
 
     def act(self, obs):
         arms = self.schedule[self.turn % len(self.schedule)]
