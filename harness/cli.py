@@ -214,7 +214,7 @@ def cmd_keyframe_error(args) -> int:
         raise InputError(f"--checkpoint: {e}") from None
     from methods.voxact_b.diagnose import keyframe_errors
     try:
-        s = keyframe_errors(runner, args.policy, args.demos).summary()
+        s = keyframe_errors(runner, args.policy, args.demos, progress=not args.json).summary()
     except (OSError, KeyError, ValueError) as e:
         raise InputError(f"demos: {e}") from None
     if args.json:

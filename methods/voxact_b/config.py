@@ -77,7 +77,7 @@ class VoxActBConfig(MethodConfig):
     episode_length: int = 25              # keyframe predictions per arm (official code: 25)
     execution: str = "alternate"          # "alternate" (stabilizing, then acting) or "concurrent"
     device: str = "cpu"
-    torch_threads: int = 1                # intra-op threads (1: the harness runs one worker per core)
+    num_threads: int = 1                  # torch intra-op threads, as ACT's (0: torch's default; 1: one worker a core)
 
     def __post_init__(self):
         from methods.config import ConfigError

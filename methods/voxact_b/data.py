@@ -13,6 +13,8 @@ translation and yaw about the crop centre) moves the point cloud and the target 
 from __future__ import annotations
 
 import json
+import os
+import sys
 from dataclasses import dataclass
 
 import h5py
@@ -145,13 +147,16 @@ class KeyframeDataset:
     def __init__(self, paths: list[str], policy: str, cfg, progress: bool = False):
         self.cfg = cfg
         self.samples: list[Sample] = []
+        from tqdm import tqdm
         for path in paths:
             with h5py.File(path, "r") as f:
                 task = f.attrs["task"]
                 cams = [c for c in cfg.cameras if c in json.loads(f.attrs["cameras"])]
                 if not cams:
                     raise ValueError(f"{path}: none of the cameras {cfg.cameras} were recorded")
-                for name in sorted(k for k in f if k.startswith("episode_")):
+                names = sorted(k for k in f if k.startswith("episode_"))
+                for name in tqdm(names, desc=f"keyframes {policy} {os.path.basename(path)}", unit="demo",
+                                 disable=not progress, file=sys.stderr, leave=False):
                     self._add_episode(f[name], task, cams, policy)
         if not self.samples:
             raise ValueError("no keyframe samples in the datasets")

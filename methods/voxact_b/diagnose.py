@@ -36,15 +36,22 @@ class KeyframeErrors:
 
 
 @torch.no_grad()
-def keyframe_errors(runner, policy: str, demo_paths: list[str], batch: int = 8) -> KeyframeErrors:
-    """``runner`` is a loaded voxel-policy runner (VoxAct-B, its ablations, Bimanual PerActs)."""
+def keyframe_errors(runner, policy: str, demo_paths: list[str], batch: int = 8,
+                    progress: bool = False) -> KeyframeErrors:
+    """``runner`` is a loaded voxel-policy runner (VoxAct-B, its ablations, Bimanual PerActs).
+    ``progress`` shows bars on stderr for building the samples and for scoring them."""
+    import sys
+
+    from tqdm import tqdm
+
     from methods.voxact_b.data import KeyframeDataset, canonical_grasp
     from methods.voxact_b.runner import decode_keyframe
     cfg = runner.config
     model = runner.models[policy]
-    data = KeyframeDataset(demo_paths, policy, cfg)
+    data = KeyframeDataset(demo_paths, policy, cfg, progress=progress)
     trans, rot, op, col = [], [], [], []
-    for i in range(0, len(data), batch):
+    for i in tqdm(range(0, len(data), batch), desc=f"score {policy}", unit="batch", disable=not progress,
+                  file=sys.stderr, leave=False):
         idx = list(range(i, min(len(data), i + batch)))
         b = data.batch(idx, None, cfg.device)
         out = model(b["voxels"], b["proprio"], b["goals"], b["arm_id"], b["step"])

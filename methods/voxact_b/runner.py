@@ -85,7 +85,8 @@ class VoxActBRunner(Runner):
     def train(self, datasets, out_dir, policy=None, progress=True) -> dict[str, list[Checkpoint]]:
         from tqdm import tqdm
         cfg = self.config
-        torch.set_num_threads(cfg.torch_threads)
+        if cfg.num_threads > 0:
+            torch.set_num_threads(cfg.num_threads)
         os.makedirs(out_dir, exist_ok=True)
         todo = self.policies if policy is None else (policy,)
         result: dict[str, list[Checkpoint]] = {}
@@ -135,7 +136,8 @@ class VoxActBRunner(Runner):
     def load(self, checkpoints: dict[str, str] | None) -> None:
         if not checkpoints:
             raise ValueError(f"{self.name} needs checkpoints for {', '.join(self.policies)}")
-        torch.set_num_threads(self.config.torch_threads)
+        if self.config.num_threads > 0:
+            torch.set_num_threads(self.config.num_threads)
         missing = [p for p in self.policies if p not in checkpoints]
         if missing:
             raise ValueError(f"checkpoint: no checkpoint given for policy {missing[0]!r} of {self.name}")
