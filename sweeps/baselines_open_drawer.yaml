@@ -11,13 +11,13 @@ table: sim-results
 profile: cpu
 grid:
   tasks: [open_drawer]
-  methods:                  # longest first: Ray starts the stages in the order they are asked
+  methods:
     - name: voxact_b
     - name: act
     - name: diffusion_policy
     - name: voxposer
     - name: noop
-  demos: [100, 10]
+  demos: [10, 100]
   seeds: [0]
 evaluation:
   val_episodes: 0
@@ -25,6 +25,6 @@ evaluation:
 selection:
   strategy: latest
 profiles:
-  smoke:                    # the same grid in seconds (the smoke profile of every method)
+  smoke:                    # the same grid at every method's smoke profile (~45 s on 2 cores)
     grid.demos: [2]
     evaluation: {test_episodes: 2, image_size: 96, max_steps: 40}
