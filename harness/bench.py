@@ -89,7 +89,7 @@ def _detection_rows(repeats: int) -> list[dict]:
     rows = []
     try:
         for name in ("ground_truth", "sim_mask", "sim_box"):
-            det = make_detector(name)
+            det = make_detector(name, stand_in=env.stand_in)
             det.detect(obs, TASK_QUERY["open_drawer"])
             t = time.perf_counter()
             for _ in range(repeats):

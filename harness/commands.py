@@ -1,4 +1,4 @@
-"""The sweep, status and train commands (and eval's checkpoint loading)."""
+"""The commands of ``python -m harness`` (the parser is harness/cli.py)."""
 from __future__ import annotations
 
 import json
@@ -6,6 +6,9 @@ import os
 import sys
 
 from harness.errors import InputError, method_class
+from harness.inputs import check_common, writable_dir
+from harness.schema import episode_outcome, failure_counts
+from harness.text import fmt_duration
 
 
 # ------------------------------------------------------------------ eval --checkpoint
@@ -48,9 +51,234 @@ def load_checkpoints(runner, items: list[str] | None) -> None:
         raise InputError(f"--checkpoint: {e}") from None
 
 
+# ------------------------------------------------------------------ demos, eval, show, keyframe-error, bench
+def cmd_demos(args) -> int:
+    from tasks.demos import DemoSpec, record_demos
+    cams = check_common(args)
+    if args.num <= 0:
+        raise InputError(f"--num must be positive, got {args.num}")
+    writable_dir(args.out, "--out")
+    spec = DemoSpec(task=args.task, split=args.split, num=args.num, seed=args.seed, fas=args.fas, nsv=args.nsv,
+                    appearance=args.appearance, spawn=args.spawn, cameras=cams, image_size=args.image_size)
+    path = record_demos(spec, args.out)
+    import h5py
+    with h5py.File(path, "r") as f:
+        print(f"wrote {path}: {f.attrs['episodes']} episodes, {f.attrs['retries']} expert retries")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    from harness.evaluate import evaluate
+    cams = check_common(args)
+    if args.episodes <= 0:
+        raise InputError(f"--episodes must be positive, got {args.episodes}")
+    cls = method_class(args.method)
+    config = {"skip": args.expert_skip} if args.expert_skip else {}
+    if args.expert_skip and cls.name != "expert":
+        raise InputError("--expert-skip: only the expert method has waypoints to skip")
+    from methods.config import ConfigError
+    try:
+        runner = cls(config, profile=args.profile)
+    except ConfigError as e:
+        raise InputError(f"--profile: {e}") from None
+    load_checkpoints(runner, args.checkpoint)
+    res = evaluate(runner, args.task, args.episodes, args.split, args.seed, fas=args.fas, nsv=args.nsv,
+                   appearance=args.appearance, spawn=args.spawn, cameras=cams, image_size=args.image_size,
+                   progress=not args.json)
+    if args.expert_skip:
+        res["method"] = f"{res['method']} (skip {args.expert_skip})"
+    res["failures"] = failure_counts(res["per_episode"])
+    res["tags"] = runner.tags()
+    if args.json:
+        print(json.dumps(res, default=str))
+    else:
+        print(f"{'episode':>7} {'seed':>10} {'acting':>6} {'success':>7} {'steps':>5}  outcome")
+        for i, p in enumerate(res["per_episode"]):
+            print(f"{i:>7} {p['seed']:>10} {p['acting_arm']:>6} {str(p['success']):>7} {p['steps']:>5}  "
+                  f"{episode_outcome(p)}")
+        print(f"{res['method']} on {res['task']} ({res['split']}): {res['success_rate'] * 100:.1f}% "
+              f"over {res['episodes']} episodes")
+        print("outcomes: " + ", ".join(f"{k} {n}" for k, n in res["failures"].items()))
+    return 0
+
+
+def cmd_show(args) -> int:
+    from methods.perception.detection import DETECTORS
+    from methods.perception.show import show
+    from tasks.registry import TASK_NAMES
+    if args.task not in TASK_NAMES:
+        raise InputError(f"--task: unknown task {args.task!r}; known: {', '.join(TASK_NAMES)}")
+    if args.detector not in DETECTORS:
+        raise InputError(f"--detector: unknown detector {args.detector!r}; known: {', '.join(DETECTORS)}")
+    if args.alpha is not None and not 0 < args.alpha <= 1:
+        raise InputError(f"--alpha must be in (0, 1], got {args.alpha}")
+    if args.voxel_size <= 0:
+        raise InputError(f"--voxel-size must be positive, got {args.voxel_size}")
+    writable_dir(args.out, "--out")
+    for p in show(args.task, args.seed, args.out, alpha=args.alpha, detector=args.detector, voxel_size=args.voxel_size):
+        print(p)
+    return 0
+
+
+def cmd_keyframe_error(args) -> int:
+    from harness.spec import parse_override
+    from methods.checkpoint import CheckpointError
+    from methods.config import ConfigError
+    cls = method_class(args.method)
+    if not hasattr(cls, "load_policy"):
+        raise InputError(f"--method: {cls.name} is not a voxel keyframe policy")
+    if args.policy not in cls.policies:
+        raise InputError(f"--policy: unknown policy {args.policy!r} for {cls.name}; known: {', '.join(cls.policies)}")
+    for d in args.demos:
+        if not os.path.isfile(d):
+            raise InputError(f"demos: no such file {d!r}")
+    try:
+        runner = cls(dict(parse_override(o) for o in args.option), profile=args.profile)
+        runner.load_policy(args.policy, args.checkpoint)
+    except ConfigError as e:
+        raise InputError(f"--option: {e}") from None
+    except CheckpointError as e:
+        raise InputError(f"--checkpoint: {e}") from None
+    from methods.voxact_b.diagnose import keyframe_errors
+    try:
+        s = keyframe_errors(runner, args.policy, args.demos, progress=not args.json).summary()
+    except (OSError, KeyError, ValueError) as e:
+        raise InputError(f"demos: {e}") from None
+    if args.json:
+        print(json.dumps(s))
+    else:
+        print(f"{cls.name}/{args.policy} on {s['samples']} keyframe samples: next-best voxel "
+              f"{s['translation_cm_mean']:.2f} cm mean, {s['translation_cm_median']:.2f} cm median from the expert's "
+              f"({s['within_1cm'] * 100:.0f}% within 1 cm, {s['within_2cm'] * 100:.0f}% within 2 cm); rotation "
+              f"{s['rotation_deg_median']:.1f} deg median; open {s['open_accuracy'] * 100:.0f}%, "
+              f"collide {s['collide_accuracy'] * 100:.0f}% right")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from harness import bench
+    if args.what == "detection":
+        return cmd_bench_detection(args)
+    for flag, value in (("--task", args.task), ("--seeds", args.seeds), ("--detector", args.detector)):
+        if value is not None:
+            raise InputError(f"{flag}: only bench detection takes it")
+    res = bench.run(args.what, quick=args.quick)
+    print(json.dumps(res) if args.json else bench.format_table(res))
+    return 0
+
+
+def cmd_bench_detection(args) -> int:
+    """The detector on the first observation of seeds 0..N-1: centroid error against the
+    simulator's object position and arm-role agreement with the task's label."""
+    from methods.perception.detection import DETECTORS
+    from tasks.registry import TASK_NAMES
+    if args.task is None:
+        raise InputError("--task: bench detection needs a task (--task TASK)")
+    if args.task not in TASK_NAMES:
+        raise InputError(f"--task: unknown task {args.task!r}; known: {', '.join(TASK_NAMES)}")
+    seeds = 40 if args.seeds is None else args.seeds
+    if seeds <= 0:
+        raise InputError(f"--seeds must be positive, got {seeds}")
+    detector = args.detector or "sim_mask"
+    if detector not in DETECTORS:
+        raise InputError(f"--detector: unknown detector {detector!r}; known: {', '.join(DETECTORS)}")
+    from methods.perception.detection import DetectorConfigError
+    from methods.perception.roles import measure
+    try:
+        m = measure(args.task, range(seeds), detector=detector)
+    except DetectorConfigError as e:
+        raise InputError(f"--detector: {e}") from None
+    import math
+
+    import numpy as np
+    yaw = [float(y) for y in m["yaw_errors"] if not math.isnan(float(y))]
+    res = {"task": args.task, "detector": detector, "seeds": seeds,
+           "centroid_error_cm_mean": m["mean_cm"], "centroid_error_cm_max": m["max_cm"],
+           "roles_agree": int(m["agree"].sum()), "role_agreement": m["agreement"],
+           "yaw_error_deg_mean": (sum(yaw) / len(yaw) * 180 / math.pi) if yaw else None,
+           "auto_alpha": {"mean": float(np.nanmean(m["alphas"])), "min": float(np.nanmin(m["alphas"])),
+                          "max": float(np.nanmax(m["alphas"])), "undetected": int(np.isnan(m["alphas"]).sum())},
+           "command": f"python -m harness bench detection --task {args.task} --seeds {seeds} --detector {detector}"}
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(f"{detector} on {args.task}, first observation of seeds 0..{seeds - 1}: centroid error "
+              f"{res['centroid_error_cm_mean']:.2f} cm mean / {res['centroid_error_cm_max']:.2f} cm max; "
+              f"roles {res['roles_agree']}/{seeds}"
+              + (f"; yaw {res['yaw_error_deg_mean']:.1f} deg mean" if res["yaw_error_deg_mean"] is not None else "")
+              + f"; auto-alpha {res['auto_alpha']['mean']:.3f} mean ({res['auto_alpha']['min']:.3f}.."
+                f"{res['auto_alpha']['max']:.3f})")
+    return 0
+
+
+# ------------------------------------------------------------------ layouts
+def cmd_layouts(args) -> int:
+    """What the spawn sampler drew for a split's episodes, beside the official ranges."""
+    from tasks.registry import TASK_NAMES
+    from tasks.stats import layout_stats
+    if args.task not in TASK_NAMES:
+        raise InputError(f"--task: unknown task {args.task!r}; known: {', '.join(TASK_NAMES)}")
+    if args.episodes <= 0:
+        raise InputError(f"--episodes must be positive, got {args.episodes}")
+    if args.picture:
+        writable_dir(os.path.dirname(os.path.abspath(args.picture)), "--picture")
+    res = layout_stats(args.task, args.episodes, args.split, args.spawn, picture=args.picture)
+    res["command"] = (f"python -m harness layouts --task {args.task} --episodes {args.episodes} --split {args.split}"
+                      + (f" --spawn {args.spawn}" if args.spawn != "official" else ""))
+    if args.json:
+        print(json.dumps(res))
+    else:
+        ax, ay = res["area_sampled_m"]
+        print(f"{args.task} ({args.split}, {args.episodes} episodes, spawn {args.spawn}): positions over "
+              f"{ax:.3f} x {ay:.3f} m (x {res['position_min'][0]:+.3f}..{res['position_max'][0]:+.3f}, "
+              f"y {res['position_min'][1]:+.3f}..{res['position_max'][1]:+.3f}); yaw {res['yaw_range'][0]:+.3f}.."
+              f"{res['yaw_range'][1]:+.3f}; scale {res['scale_range'][0]:.3f}..{res['scale_range'][1]:.3f}; "
+              f"{res['episodes_redrawn']:.0%} of episodes redrawn, {res['draws_rejected']:.0%} of draws rejected "
+              f"({', '.join(f'{k} {v}' for k, v in sorted(res['redrawn_by'].items())) or 'none'})")
+        print(f"official: {res['official']}")
+    return 0
+
+
+# ------------------------------------------------------------------ oracle
+#: --snap: (voxel_size, crop, rotation_resolution) of the keyframe-replay oracle
+SNAPS = {"none": (None, True, None), "crop50": (50, True, 5), "full50": (50, False, 5), "full100": (100, False, 5)}
+SNAP_TEXT = {"none": "exact keyframes", "crop50": "50^3 crop (VoxAct-B)", "full50": "50^3 full scene (w/o VLMs)",
+             "full100": "100^3 full scene (PerActs)"}
+
+
+def cmd_oracle(args) -> int:
+    """Records (or reuses) N training demos, then replays each demo's own keyframes snapped as a
+    perfect voxel policy would predict them (methods/voxact_b/oracle.py)."""
+    from tasks.demos import DemoSpec, record_demos
+    cams = check_common(args)
+    if args.demos <= 0:
+        raise InputError(f"--demos must be positive, got {args.demos}")
+    if args.alpha is not None and not 0 < args.alpha <= 1:
+        raise InputError(f"--alpha must be in (0, 1], got {args.alpha}")
+    writable_dir(args.out, "--out")
+    spec = DemoSpec(task=args.task, split=args.split, num=args.demos, seed=args.seed, fas=args.fas, nsv=args.nsv,
+                    appearance=args.appearance, spawn=args.spawn, cameras=cams, image_size=args.image_size)
+    path = record_demos(spec, args.out, progress=not args.json)
+    from methods.voxact_b.oracle import replay_keyframes
+    voxel_size, crop, rot = SNAPS[args.snap]
+    per = replay_keyframes(path, voxel_size=voxel_size, crop=crop, alpha=args.alpha, rotation_resolution=rot,
+                           merge_repeated_keyframes=args.merge_repeated_keyframes)
+    ok = sum(bool(p["success"]) for p in per)
+    res = {"task": args.task, "demos": args.demos, "split": args.split, "snap": args.snap,
+           "voxel_size": voxel_size, "crop": crop, "rotation_resolution": rot, "alpha": args.alpha,
+           "merge_repeated_keyframes": args.merge_repeated_keyframes, "dataset": path,
+           "successes": ok, "episodes": len(per), "success_rate": ok / len(per), "per_episode": per}
+    if args.json:
+        print(json.dumps(res, default=str))
+    else:
+        for p in per:
+            print(f"{p['episode']}  acting {p['acting_arm']:<5}  keyframes {p['keyframes']}  success {p['success']}")
+        print(f"keyframe-replay oracle on {args.task}, {SNAP_TEXT[args.snap]}: {ok}/{len(per)} demos succeed")
+    return 0
+
+
 # ------------------------------------------------------------------ train
 def cmd_train(args) -> int:
-    from harness.cli import _check_common
     from harness.spec import parse_override
     from methods.config import ConfigError
     from tasks.demos import DemoSpec, record_demos
@@ -75,13 +303,13 @@ def cmd_train(args) -> int:
     except ConfigError as e:
         raise InputError(f"--option {e}" if not str(e).startswith("profile") else f"--profile: {e}") from None
     args.image_size = args.image_size or getattr(runner.config, "image_size", None) or 128
-    cams = _check_common(args)
+    cams = check_common(args)
     out = args.out or os.path.join("runs", "train", f"{cls.name}_{'+'.join(tasks)}_d{args.demos}_s{args.seed}")
-    from harness.cli import _writable_dir
-    _writable_dir(out, "--out")
+    writable_dir(out, "--out")
     datasets = []
     for t in tasks:
         spec = DemoSpec(task=t, split="train", num=args.demos, fas=args.fas, nsv=args.nsv, appearance=args.appearance,
+                        spawn=args.spawn,
                         cameras=cams, image_size=args.image_size)
         datasets.append(record_demos(spec, os.path.join(out, "datasets"), progress=not args.json))
     got = runner.train(datasets, os.path.join(out, "checkpoints"), policy=args.policy, progress=not args.json)
@@ -152,8 +380,7 @@ def cmd_sweep(args) -> int:
         else:
             print(dry_run_text(plan, done, failed, run_dir))
         return 0
-    from harness.cli import _writable_dir
-    _writable_dir(run_dir, "output")
+    writable_dir(run_dir, "output")
     from harness.execute import run_sweep
     # stdout carries only the summary: what Ray prints there goes to stderr meanwhile
     sys.stdout.flush()
@@ -176,10 +403,9 @@ def cmd_sweep(args) -> int:
 
 
 def summary_text(s: dict) -> str:
-    from harness.execute import _dur
     c = s["cells"]
     lines = [f"sweep {s['name']}: {c['done']} cells done, {c['failed']} failed, {c['stopped']} not finished, "
-             f"{c['skipped']} skipped; {s['stages_run']} stages run, {s['stages_reused']} reused; {_dur(s['elapsed_s'])}"]
+             f"{c['skipped']} skipped; {s['stages_run']} stages run, {s['stages_reused']} reused; {fmt_duration(s['elapsed_s'])}"]
     if s["stopped"]:
         lines.append("stopped: rerun the same command to resume")
     for cid, err in s["failed_cells"].items():
@@ -196,7 +422,6 @@ def summary_text(s: dict) -> str:
 
 # ------------------------------------------------------------------ status
 def cmd_status(args) -> int:
-    from harness.execute import _dur
     from harness.store import Store
     store = Store(args.run_dir)
     pp = store.path("plan.json")
@@ -253,6 +478,7 @@ def cmd_status(args) -> int:
            "evaluation_shards_recorded": sum(1 for s in done if s.startswith("shard-eval-")),
            "eta_s": live.get("eta_s") if live else None, "running": live["running"] if live else [],
            "failed": {s: failures[s].get("error") for s in failed},
+           "stale": stale_records(store),
            "cell_status": dict(per)}
     if args.rebuild:
         if holder:
@@ -272,9 +498,35 @@ def cmd_status(args) -> int:
         print(f"  {k:<7} {v['done']}/{v['total']} done, {v['running']} running, {v['failed']} failed")
     print(f"  validation evaluations recorded: {out['evaluations_recorded']}"
           + (f" (+ {out['evaluation_shards_recorded']} shards)" if out["evaluation_shards_recorded"] else "")
-          + (f"; ETA {_dur(out['eta_s'])}" if out["eta_s"] else ""))
+          + (f"; ETA {fmt_duration(out['eta_s'])}" if out["eta_s"] else ""))
     for r in out["running"]:
         print(f"  running {r['id']} ({r['kind']}, {r['cell']}, attempt {r.get('attempt', 1)})")
     for s, e in out["failed"].items():
         print(f"  failed {s}: {e}")
+    if out["stale"]:
+        print(f"  stale: {len(out['stale'])} records made by other code versions than the current "
+              f"(a sweep redoes them under new ids):")
+        for s, why in out["stale"].items():
+            print(f"    stale {s}: {why}")
     return 0
+
+
+def stale_records(store) -> dict[str, str]:
+    """Record id -> why the current code would not reuse it (its recorded code versions differ
+    from the current ones, or it has none)."""
+    from harness.provenance import stale_reason
+    out = {}
+    cache: dict[str, str | None] = {}
+    for sid, r in store.all_records().items():
+        v = r.get("code_versions")
+        k = json.dumps(v, sort_keys=True)
+        if k not in cache:
+            cache[k] = stale_reason(v)
+        if cache[k]:
+            out[sid] = cache[k]
+    return out
+
+
+COMMANDS = {"demos": cmd_demos, "eval": cmd_eval, "train": cmd_train, "sweep": cmd_sweep, "status": cmd_status,
+            "show": cmd_show, "keyframe-error": cmd_keyframe_error, "bench": cmd_bench, "oracle": cmd_oracle,
+            "layouts": cmd_layouts}

@@ -7,8 +7,8 @@ from tasks.base import episode_arm, episode_seed
 
 
 def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | None = None, *,
-             fas: bool = False, nsv: bool = False, appearance: str | None = None, cameras=None,
-             image_size: int = 128, max_steps: int | None = None, progress: bool = True,
+             fas: bool = False, nsv: bool = False, appearance: str | None = None, spawn: str = "official",
+             cameras=None, image_size: int = 128, max_steps: int | None = None, progress: bool = True,
              episode_range: tuple[int, int] | None = None) -> dict:
     """Runs ``episodes`` episodes: the first half favour the left arm, the second half the right
     (FAS: all right). Episode i's seed is ``split_seed * 100000 + i``. ``episode_range`` (start,
@@ -18,7 +18,7 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
     from tasks.env import BimanualEnv
     from tasks.scene import CAMERA_NAMES
 
-    env = BimanualEnv(task, fas=fas, nsv=nsv, appearance=appearance, cameras=cameras or CAMERA_NAMES,
+    env = BimanualEnv(task, fas=fas, nsv=nsv, appearance=appearance, spawn=spawn, cameras=cameras or CAMERA_NAMES,
                       image_size=image_size)
     per = []
     start, stop = episode_range or (0, episodes)
@@ -35,4 +35,5 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
         env.close()
     return {"task": task, "method": runner.name, "split": split, "episodes": episodes,
             "success_rate": (sum(p["success"] for p in per) / len(per)) if per else 0.0,
-            "per_episode": [{k: p[k] for k in ("seed", "acting_arm", "success", "steps")} for p in per]}
+            "per_episode": [{k: p[k] for k in ("seed", "acting_arm", "success", "failure", "steps", "keyframes") if k in p}
+                            for p in per]}

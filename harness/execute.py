@@ -24,7 +24,10 @@ from concurrent.futures import wait as fwait
 
 from harness import select as selection
 from harness.plan import Cell, Plan, cell_status, eval_id, shards
-from harness.store import Store, atomic_write
+from harness.schema import failure_counts
+from tasks.atomic import atomic_write
+from harness.store import Store
+from harness.text import fmt_duration
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -202,7 +205,12 @@ class Sweep:
             body = to_record(out)
             body.update(stage=kind, cell=cell.id, cell_key=cell.key, session=self.session, attempts=attempts,
                         stage_s=time.time() - t, wall_s=out.get("wall_s", time.time() - t), config_hash=cell.config_hash,
-                        started_at=t, profile=cell.profile)
+                        started_at=t, profile=cell.profile, method=cell.method,
+                        code_versions=cell.stage_versions(kind, body.get("spec", {}).get("task")))
+            if kind != "demos":
+                # what the runner was: its full resolved config and its tags (detector, stand-ins,
+                # ...); an evaluation's worker may return the tags of the runner it ran
+                body.update(config=cell.config, tags=out.get("tags", cell.tags) if isinstance(out, dict) else cell.tags)
             rec = self.store.put(sid, body)
             with self.lock:
                 self.done.add(sid)
@@ -303,8 +311,11 @@ class Sweep:
         def to_record(out: dict) -> dict:
             per = out["episodes"]
             rec = {"split": split, "task": task, "checkpoints": candidate or {}, "episodes": per,
+                   "failures": failure_counts(per),
                    "success_rate": sum(p["success"] for p in per) / len(per), "split_seed": seed,
                    "seeds": {"episodes": [p["seed"] for p in per]}, **(extra or {})}
+            if "tags" in out:
+                rec["tags"] = out["tags"]
             if "shards" in out:
                 rec["shards"] = out["shards"]
             else:
@@ -327,8 +338,11 @@ class Sweep:
                                           self._eval_record(split, candidate, task, seed,
                                                             {"of": sid, "episode_range": p["episodes"]}), res_kind)
                                for p in parts])
-            return {"episodes": [e for r in recs for e in r["episodes"]], "shards": [r["id"] for r in recs],
-                    "wall_s": sum(r["wall_s"] for r in recs)}
+            out = {"episodes": [e for r in recs for e in r["episodes"]], "shards": [r["id"] for r in recs],
+                   "wall_s": sum(r["wall_s"] for r in recs)}
+            if recs and "tags" in recs[0]:
+                out["tags"] = recs[0]["tags"]
+            return out
         return self.stage(sid, kind, cell, None, None, self._eval_record(split, candidate, task, seed), res_kind,
                           compute=merge, merge=True)
 
@@ -338,7 +352,7 @@ class Sweep:
             chosen = None
             if cell.policies:
                 ds = self._wait([self.stage(d["id"], "demos", cell, "demos",
-                                            {"spec": d["spec"], "out_dir": self.store.path("datasets")},
+                                            {"spec": d["spec"], "out_dir": self.store.path(d["dir"])},
                                             lambda out, d=d: {"dataset": self.store.rel(out["path"]), "spec": d["spec"],
                                                               "demos_recorded": out["episodes"],
                                                               "expert_retries": out["retries"],
@@ -459,7 +473,7 @@ class Sweep:
         line = (f"[{self.spec.name}] cells {cl['done']} done, {cl['running']} running, {cl['failed']} failed, "
                 f"{cl['queued']} queued, {cl['skipped']} skipped | {stages}"
                 + (f" | evals in flight {c['evals_running']}" if c["evals_running"] else "")
-                + f" | {_dur(el)} elapsed" + (f", ETA {_dur(eta)}" if eta is not None and not final else ""))
+                + f" | {fmt_duration(el)} elapsed" + (f", ETA {fmt_duration(eta)}" if eta is not None and not final else ""))
         status = {"name": self.spec.name, "pid": os.getpid(), "session": self.session, "updated": time.time(),
                   "started": self.t0, "elapsed_s": el, "eta_s": eta, "final": final, **c,
                   "running": [{"id": s, **{k: v for k, v in r.items() if k != "ref"}} for s, r in list(self.running.items())],
@@ -550,13 +564,6 @@ class Sweep:
                 "failed_cells": failed_cells,
                 "failed_stages": {sid: f.get("error") for sid, f in failures.items() if sid not in self.done},
                 "skipped": reasons, "selection_cost": cost, "elapsed_s": time.time() - self.t0}
-
-
-def _dur(s: float | None) -> str:
-    if s is None:
-        return "?"
-    s = int(s)
-    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else (f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s")
 
 
 def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus: int | None = None,

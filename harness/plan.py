@@ -14,8 +14,10 @@ episode indices (an episode's seed and arm depend on its index and the total onl
 slicing); a driver-side merge writes the one record, under the evaluation's own id, with the
 per-episode results in episode order. A shard's id is its evaluation's id plus its slice.
 
-Every stage id is a hash of everything its result depends on (content addressing): a rerun finds
-what is done by id, and two cells that need the same work share it.
+Every stage id is a hash of everything its result depends on (content addressing), the code's
+versions included (each task's ``version``, the demo schema, the runner's ``version``:
+harness/provenance.py): a rerun finds what is done by id, two cells that need the same work share
+it, and a bumped version gives new ids, so the affected stages run again.
 """
 from __future__ import annotations
 
@@ -24,6 +26,8 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
+from harness.provenance import stage_versions
+from harness.resolve import resolve_config
 from harness.spec import Spec, Variation, method_status, option_combos
 
 
@@ -70,6 +74,11 @@ class Cell:
     eval_context: dict = field(default_factory=dict)
     image_size: int = 128
     tags: dict = field(default_factory=dict)   # the runner's tags() (detector, ...)
+    versions: dict = field(default_factory=dict)   # code versions of its stages (stage_versions), by kind
+
+    def stage_versions(self, kind: str, task: str | None = None) -> dict:
+        """The code versions stage ``kind`` of this cell depends on (``task``: a demos stage's)."""
+        return self.versions["demos"][task] if kind == "demos" else self.versions["run"]
 
     @property
     def config_hash(self) -> str:
@@ -160,7 +169,8 @@ def build_plan(spec: Spec) -> Plan:
                                 variant=variant, table=m.table or var.table or spec.table, variation=variation,
                                 options=opts, config=config, profile=spec.profile, strategy=strategy,
                                 policies=policies, available=status == "available", reason=reason,
-                                n_seeds_asked=len(g.seeds), image_size=image_size, tags=tags)
+                                n_seeds_asked=len(g.seeds), image_size=image_size, tags=tags,
+                                versions=_versions(m.name if cls is not None else None, tasks, bool(policies)))
                             _stages(cell, ev)
                             if cell.id in seen:
                                 continue
@@ -169,33 +179,16 @@ def build_plan(spec: Spec) -> Plan:
     return Plan(spec=spec, cells=cells)
 
 
-def resolve_config(cls, profile: str, options: dict, seed: int, variation: dict, image_size: int | None):
-    """The runner's resolved config for a cell -> (config dict, policies, tags, image size).
-
-    The harness fills the fields a cell decides when the config has them and the options do not
-    set them: ``seed``, ``cameras`` (the variation's), ``image_size`` (evaluation.image_size);
-    ``alpha: auto`` becomes ``auto_alpha: true`` for configs with that field. Raises ConfigError."""
-    from dataclasses import fields
-    names = {f.name for f in fields(cls.config_cls)}
-    kw = dict(options)
-    if kw.get("alpha") == "predefined":
-        kw["alpha"] = None
-    if kw.get("alpha") == "auto" and "auto_alpha" in names:
-        kw["alpha"] = None
-        kw["auto_alpha"] = True
-    kw.setdefault("seed", seed)
-    if "cameras" in names:
-        kw.setdefault("cameras", tuple(variation["cameras"]))
-    runner = cls(kw, profile=profile)
-    config = runner.config.to_dict()
-    size = config.get("image_size") or image_size or 128
-    tags = runner.tags() if hasattr(runner, "tags") else {}
-    return config, tuple(runner.policies), dict(tags), int(size)
+def _versions(method: str | None, tasks: tuple[str, ...], trains: bool) -> dict:
+    return {"demos": {t: stage_versions("demos", (t,)) for t in tasks} if trains else {},
+            "run": stage_versions("train", tasks, method, trains=trains)}
 
 
 def _stages(c: Cell, ev) -> None:
+    # the code versions are part of every key: a bumped task, demo schema or runner version
+    # gives new stage ids, so a sweep redoes what it affects instead of reusing old records
     c.eval_context = {"method": c.method, "config": c.config, "variation": c.variation,
-                      "image_size": c.image_size}
+                      "image_size": c.image_size, "versions": c.versions["run"]}
     trains = bool(c.policies)
     c.key = digest({"ctx": c.eval_context, "tasks": c.tasks, "demos": c.demos if trains else None,
                     "strategy": c.strategy if trains else None,
@@ -208,12 +201,17 @@ def _stages(c: Cell, ev) -> None:
                         cameras=tuple(c.variation["cameras"]), image_size=c.image_size)
             from tasks.demos import DemoSpec
             fname = DemoSpec(**spec).filename()
-            sid = "demos-" + fname[:-3]
-            c.demo_stages.append({"id": sid, "spec": spec, "filename": fname})
+            dv = c.versions["demos"][t]
+            # the file's name holds the schema; the task's version names its folder, so that a new
+            # version records new demos instead of finding the old file
+            sid = f"demos-{fname[:-3]}-t{dv['tasks'][t]}s{dv['demo_schema']}"
+            c.demo_stages.append({"id": sid, "spec": spec, "filename": fname,
+                                  "dir": f"datasets/{t}-v{dv['tasks'][t]}"})
             ds_ids.append(sid)
         for p in c.policies:
             c.train_stages.append({"id": "train-" + digest({"method": c.method, "config": c.config,
-                                                           "datasets": ds_ids, "policy": p}),
+                                                           "datasets": ds_ids, "policy": p,
+                                                           "versions": c.versions["run"]}),
                                    "policy": p})
         c.select_stage = {"id": "select-" + digest({"ctx": c.eval_context, "train": [s["id"] for s in c.train_stages],
                                                    "tasks": c.tasks, "strategy": c.strategy,
@@ -259,7 +257,7 @@ def plan_json(plan: Plan, done: set[str], failed: set[str]) -> dict:
             "demos": c.demos, "seed": c.seed, "variant": c.variant, "table": c.table,
             "variation": c.variation, "options": c.options, "strategy": c.strategy if c.policies else None,
             "policies": list(c.policies), "available": c.available, "reason": c.reason,
-            "config_hash": c.config_hash,
+            "config_hash": c.config_hash, "versions": c.versions,
             "stages": [{"id": s, "kind": stages[s]["kind"], "done": s in done, "failed": s in failed}
                        for s in ids],
             "status": cell_status(c, done, failed),

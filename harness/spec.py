@@ -26,6 +26,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from harness.errors import InputError
+from harness.schema import TABLE_IDS  # noqa: F401  (the report tables a results row may feed)
 
 PROFILES = ("smoke", "cpu", "paper")
 # The paper's methods (Table 1 and the ablations): a sweep may list them before their package
@@ -41,9 +42,6 @@ PAPER_METHODS: dict[str, str] = {
     "voxact_b_wo_acting_stabilizing": "methods/voxact_b",
     "voxact_b_wo_arm_id": "methods/voxact_b",
 }
-# The report tables a results row may feed (reports/data.py TABLE_IDS; the results schema).
-TABLE_IDS = ("sim-results", "abl-results", "multi-task-results", "ablation_act_diffusion", "auto-alpha",
-             "new-appearances", "single-camera")
 STRATEGIES = ("auto", "coordinate", "latest", "full_grid", "best")
 NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
@@ -420,7 +418,7 @@ def check_meaning(spec: Spec) -> None:
                 raise InputError(f"{where}.sweep.{k}: also set in options; pick one")
         if cls is None:
             continue
-        from harness.plan import resolve_config
+        from harness.resolve import resolve_config
         policies: tuple = ()
         for combo in option_combos(m):
             for v in g.variations:

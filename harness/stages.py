@@ -60,7 +60,8 @@ def run_eval(method: str, profile: str, config: dict, checkpoints: dict[str, str
     res = evaluate(runner, task, episodes, split, seed, fas=variation["fas"], nsv=variation["nsv"],
                    appearance=variation["appearance"], cameras=tuple(variation["cameras"]), image_size=image_size,
                    max_steps=max_steps, progress=False, episode_range=tuple(episode_range) if episode_range else None)
-    return {"episodes": res["per_episode"], "success_rate": res["success_rate"], "wall_s": time.perf_counter() - t0}
+    return {"episodes": res["per_episode"], "success_rate": res["success_rate"], "tags": runner.tags(),
+            "wall_s": time.perf_counter() - t0}
 
 
 FUNCTIONS = {"demos": run_demos, "train": run_train, "eval": run_eval}

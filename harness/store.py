@@ -8,7 +8,7 @@
                                   a sharded evaluation's shards too (``shard-<evaluation id>-<start>-<stop>``,
                                   ``stage: shard``), beside the merged record under the evaluation's id
     RUN/failures/<stage id>.json  the last failure of a stage (removed when it later succeeds)
-    RUN/datasets/                 demos (HDF5), shared by the cells
+    RUN/datasets/<task>-v<N>/     demos (HDF5) of task version N, shared by the cells
     RUN/checkpoints/<train id>/   checkpoints of one train stage
     RUN/results/results.parquet   test rows in the reports' schema (rebuilt from the records)
     RUN/results/checkpoints.parquet   validation success per checkpoint (the selection curves)
@@ -18,86 +18,24 @@
 
 A record exists only complete; a stage is done exactly when its record exists. Records are
 written by the driver only, so a worker that outlives a killed driver cannot add or change one.
+Each carries its provenance: the code versions its id was made from (``code_versions``), the
+runner's resolved ``config`` and ``tags()``, the git commit and whether the tree was dirty
+(``git_dirty``), package versions. The results tables' schema is harness/schema.py.
 """
 from __future__ import annotations
 
 import fcntl
+import io
 import json
 import os
-import platform
 import sys
-import tempfile
 import time
 from typing import Any
 
-SCHEMA_VERSION = 1       # of the reports' results.parquet
-RECORD_VERSION = 1
-_VERSIONS_OF = ("numpy", "torch", "pybullet", "ray", "pydantic", "h5py", "gymnasium", "voxactb-bench")
-
-
-def atomic_write(path: str, data: bytes | str) -> None:
-    d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=d)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data.encode() if isinstance(data, str) else data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
-def git_commit(root: str | None = None) -> str:
-    """HEAD's commit, read from .git (no git process)."""
-    root = root or os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    g = os.path.join(root, ".git")
-    try:
-        if os.path.isfile(g):   # a worktree: "gitdir: ..."
-            with open(g) as f:
-                g = f.read().split(":", 1)[1].strip()
-        with open(os.path.join(g, "HEAD")) as f:
-            head = f.read().strip()
-        if not head.startswith("ref:"):
-            return head
-        ref = head.split(None, 1)[1]
-        p = os.path.join(g, ref)
-        if os.path.isfile(p):
-            with open(p) as f:
-                return f.read().strip()
-        common = os.path.join(g, "commondir")
-        dirs = [g] + ([os.path.join(g, open(common).read().strip())] if os.path.isfile(common) else [])
-        for d in dirs:
-            if os.path.isfile(os.path.join(d, ref)):
-                return open(os.path.join(d, ref)).read().strip()
-            packed = os.path.join(d, "packed-refs")
-            if os.path.isfile(packed):
-                for line in open(packed):
-                    if line.strip().endswith(ref):
-                        return line.split()[0]
-    except (OSError, IndexError):
-        pass
-    return "unknown"
-
-
-_PROV: dict | None = None
-
-
-def provenance() -> dict:
-    global _PROV
-    if _PROV is None:
-        from importlib.metadata import PackageNotFoundError, version
-        v = {"python": platform.python_version()}
-        for p in _VERSIONS_OF:
-            try:
-                v[p] = version(p)
-            except PackageNotFoundError:
-                pass
-        _PROV = {"git_commit": git_commit(), "versions": v, "host": platform.node()}
-    return _PROV
+from tasks.atomic import TMP_PREFIX, atomic_write
+from harness.provenance import provenance
+from harness.schema import (CHECKPOINT_COLUMNS, EVALUATION_COLUMNS, RECORD_VERSION, RESULTS_COLUMNS, SCHEMA_VERSION,
+                            failures_json)
 
 
 class Store:
@@ -161,7 +99,7 @@ class Store:
             if "ray_tmp" in d:
                 continue
             for f in files:
-                if f.startswith((".tmp-", ".partial_", ".ckpt_")):
+                if f.startswith((TMP_PREFIX, ".partial_", ".ckpt_")):
                     try:
                         os.remove(os.path.join(d, f))
                         n += 1
@@ -206,10 +144,16 @@ class Store:
         if os.path.isdir(self.failures_dir):
             for f in sorted(os.listdir(self.failures_dir)):
                 if f.endswith(".json") and not f.startswith("."):
+                    sid = f[:-5]
                     try:
-                        out[f[:-5]] = json.load(open(os.path.join(self.failures_dir, f)))
-                    except (OSError, ValueError):
-                        pass
+                        with open(os.path.join(self.failures_dir, f)) as fh:
+                            rec = json.load(fh)
+                        if not isinstance(rec, dict):
+                            raise ValueError(f"a JSON {type(rec).__name__}, not an object")
+                    except (OSError, ValueError) as e:   # a failure never vanishes
+                        rec = {"id": sid, "error": f"unreadable failure record: {self.rel(os.path.join(self.failures_dir, f))}: "
+                                                   f"{type(e).__name__}: {e}", "unreadable": True}
+                    out[sid] = rec
         return out
 
     def all_records(self) -> dict[str, dict]:
@@ -221,28 +165,58 @@ class Store:
         return out
 
     # ------------------------------------------------------------ results tables
+    def cell_record_ids(self, cell) -> list[str]:
+        """Every record a cell's results come from: its stages, its shards, its selection's
+        validation evaluations (and their shards)."""
+        ids = list(cell.stage_ids())
+        if cell.select_stage:
+            sel = self.get(cell.select_stage["id"])
+            for e in (sel or {}).get("evaluations", []):
+                for rid in e.get("records", []):
+                    ids.append(rid)
+                    ids.extend((self.get(rid) or {}).get("shards", []))
+        return list(dict.fromkeys(ids))
+
+    def cell_provenance(self, cell) -> dict:
+        """The commits of a cell's records and whether any came from a tree with uncommitted changes."""
+        commits, dirty = set(), False
+        for rid in self.cell_record_ids(cell):
+            r = self.get(rid)
+            if r is None:
+                continue
+            commits.add(str(r.get("git_commit") or "unknown"))
+            dirty = dirty or bool(r.get("git_dirty"))
+        return {"git_commits": ",".join(sorted(commits)), "git_dirty": dirty}
+
+    # ------------------------------------------------------------ results tables
     def rebuild(self, plan) -> dict[str, int]:
-        """results.parquet (+ checkpoints.parquet, evaluations.parquet) from the records and the plan."""
+        """results.parquet (+ checkpoints.parquet, evaluations.parquet) from the records and the plan
+        (columns: harness/schema.py)."""
         import pandas as pd
         rows, curves, evals = [], [], []
         for c in plan.runnable:
+            prov = None
             for t in c.test_stages:
                 r = self.get(t["id"])
                 if r is None:
                     continue
                 per = r["episodes"]
                 sel = self.get(c.select_stage["id"]) if c.select_stage else None
+                prov = prov or self.cell_provenance(c)
+                tags = r.get("tags", c.tags) or {}
                 rows.append({
                     "schema_version": SCHEMA_VERSION, "table": c.table, "method": c.label, "task": t["task"],
                     "demos": int(c.demos), "variant": c.variant, "seed": int(c.seed),
                     "success": 100.0 * sum(p["success"] for p in per) / len(per),
-                    "detector": str(c.tags.get("detector", "") or ""), "n_seeds_asked": int(c.n_seeds_asked),
+                    "detector": str(tags.get("detector", "") or ""), "n_seeds_asked": int(c.n_seeds_asked),
                     "split": "test", "cell": c.id, "runner": c.method, "episodes": len(per),
                     "tasks_trained": "+".join(c.tasks), "profile": c.profile, "config_hash": c.config_hash,
                     "strategy": c.strategy if c.policies else "", "record": t["id"],
                     "checkpoints": json.dumps(r.get("checkpoints") or {}, sort_keys=True),
                     "selection_evaluations": int(sel["evaluations_requested"]) if sel else 0,
-                    "git_commit": r.get("git_commit", ""),
+                    "git_commit": str(r.get("git_commit", "") or ""), **prov,
+                    "tags": json.dumps(tags, sort_keys=True, default=str),
+                    "failures": failures_json(per),
                 })
             if c.select_stage:
                 sel = self.get(c.select_stage["id"])
@@ -266,17 +240,15 @@ class Store:
                                            "success": 100.0 * e["score"], "strategy": c.strategy,
                                            "method": c.label, "demos": c.demos, "seed": c.seed})
         os.makedirs(self.path("results"), exist_ok=True)
-        cols = ["schema_version", "table", "method", "task", "demos", "variant", "seed", "success", "detector",
-                "n_seeds_asked", "split"]
-        for name, data, c0 in (("results", rows, cols), ("checkpoints", curves, ["cell", "policy", "checkpoint_step", "success"]),
-                               ("evaluations", evals, ["cell", "candidate", "success"])):
+        for name, data, c0 in (("results", rows, list(RESULTS_COLUMNS) + ["split"]),
+                               ("checkpoints", curves, list(CHECKPOINT_COLUMNS)),
+                               ("evaluations", evals, list(EVALUATION_COLUMNS))):
             df = pd.DataFrame(data) if data else pd.DataFrame(columns=c0)
             if name == "checkpoints" and df.empty:
                 df = df.astype({"checkpoint_step": "int64", "success": "float64"})
             if name == "results" and df.empty:
                 df = df.astype({"schema_version": "int64", "demos": "int64", "seed": "int64", "success": "float64",
                                 "n_seeds_asked": "int64"})
-            import io
             buf = io.BytesIO()
             df.to_parquet(buf, index=False)
             atomic_write(self.path("results", f"{name}.parquet"), buf.getvalue())

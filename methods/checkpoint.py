@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass
 
 import torch
@@ -28,18 +27,11 @@ class Checkpoint:
 def save_checkpoint(path: str, state: dict[str, torch.Tensor], *, method: str, policy: str, step: int,
                     config: dict) -> Checkpoint:
     """Atomic write (temporary file, then rename)."""
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    from tasks.atomic import atomic_path
     meta = {"format": FORMAT, "method": method, "policy": policy, "step": str(step),
             "config": json.dumps(config, sort_keys=True, default=str)}
-    fd, tmp = tempfile.mkstemp(prefix=".ckpt_", suffix=".safetensors", dir=os.path.dirname(os.path.abspath(path)))
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=".safetensors") as tmp:
         save_file({k: v.detach().contiguous().cpu() for k, v in state.items()}, tmp, metadata=meta)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return Checkpoint(policy=policy, step=step, path=path)
 
 

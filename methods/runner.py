@@ -10,6 +10,9 @@ A method subclasses ``Runner``, registers a name with ``@register``, and impleme
 - ``load({policy: path})`` -> ready to act;
 - ``reset(env, obs, info)`` at an episode's start and ``act(obs)`` -> an action dict
   ``{"left": PoseAction | JointAction | None, "right": ...}`` or ``None`` to end the episode.
+  ``env`` is a ``tasks.env.PolicyView`` (the task's name and language goals, the cameras, the
+  keyframe budget, the stand-in channel for simulator detectors), ``obs`` a ``tasks.types.
+  Observation`` (cameras and proprioception), ``info`` empty: no ground truth reaches a policy.
 
 ``run_episode(env, seed)`` is the evaluation loop (Diffusion Policy's env-runner idea); a runner
 may override it (the scripted expert does). An external method is named in a sweep as
@@ -71,6 +74,15 @@ class Runner(ABC):
     name: ClassVar[str] = "runner"
     config_cls: ClassVar[type[MethodConfig]] = MethodConfig
     policies: ClassVar[tuple[str, ...]] = ()
+    #: bumped when the runner's behaviour changes (training, rollout): part of every stage's cache key
+    version: ClassVar[int] = 1
+
+    def __init_subclass__(cls, **kw):
+        """A runner that can neither act nor run an episode itself is an error where it is defined
+        (not an empty episode at evaluation time)."""
+        super().__init_subclass__(**kw)
+        if cls.act is Runner.act and cls.run_episode is Runner.run_episode:
+            raise TypeError(f"{cls.__name__}: a Runner must implement act(obs) (or run_episode)")
 
     def __init__(self, config: MethodConfig | dict[str, Any] | None = None, profile: str = "smoke"):
         if isinstance(config, MethodConfig):
@@ -100,23 +112,27 @@ class Runner(ABC):
         return None
 
     def act(self, obs) -> dict | None:
-        return None
+        """The next action dict, or None to end the episode (every acting runner implements it)."""
+        raise NotImplementedError
 
     def run_episode(self, env, seed: int, acting_arm: str | None = None, max_steps: int | None = None) -> dict:
+        """One evaluation episode. The result's ``failure`` is ``"success"``, a motion failure that
+        ended the episode (``ik_failed``, ``plan_failed``, ``invalid_action``), or the task's
+        first unmet success condition when the budget ran out or the policy stopped."""
         t0 = time.perf_counter()
-        obs, info = env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
-        self.reset(env, obs, info)
-        success, steps = False, 0
+        obs, _ = env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
+        self.reset(env.policy_view(), obs, {})     # no ground truth reaches a policy
+        steps = 0
         limit = max_steps or env.task.max_control_steps
         while steps < limit:
             action = self.act(obs)
             if action is None:
                 break
-            obs, _, terminated, truncated, step_info = env.step(action)
+            obs, _, terminated, truncated, _ = env.step(action)
             steps += 1
-            success = bool(step_info["success"])
             if terminated or truncated:
                 break
-        success = success or env.task.success()
-        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": bool(success),
-                "steps": int(env.scene.timestep), "wall_s": time.perf_counter() - t0}
+        failure = env.failure or env.task.unmet() or "success"
+        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": failure == "success", "failure": failure,
+                "steps": int(env.scene.timestep), "keyframes": int(env.keyframe_steps),
+                "wall_s": time.perf_counter() - t0}

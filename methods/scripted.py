@@ -24,15 +24,16 @@ class ExpertRunner(Runner):
     """Runs the task's scripted expert. ``config["skip"] = "stabilizing"`` drops that arm's
     waypoints (the check that the success predicates need both arms)."""
     name = "expert"
+    version = 2          # sequential arms, official task definitions
     config_cls = ExpertConfig
 
     def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> dict:
         from tasks.env import run_expert
         t0 = time.perf_counter()
         env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
-        ok = run_expert(env, skip=self.config.skip)
-        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": bool(ok), "steps": int(env.scene.timestep),
-                "wall_s": time.perf_counter() - t0}
+        outcome = run_expert(env, skip=self.config.skip)
+        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": outcome == "success", "failure": outcome,
+                "steps": int(env.scene.timestep), "wall_s": time.perf_counter() - t0}
 
 
 @register
@@ -46,5 +47,6 @@ class NoopRunner(Runner):
         env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
         for _ in range(self.config.steps):
             env.scene.step_control()
-        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": bool(env.task.success()),
+        outcome = env.task.unmet() or "success"
+        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": outcome == "success", "failure": outcome,
                 "steps": int(env.scene.timestep), "wall_s": time.perf_counter() - t0}

@@ -24,7 +24,9 @@ from typing import Any
 
 import pandas as pd
 
-from .data import ReportInputError, aggregate, load_paper
+from tasks.atomic import atomic_write
+
+from .data import ReportInputError, aggregate, load_paper, provenance_warnings
 from .figures import plot_checkpoint_curves, plot_success_vs_alpha, plot_success_vs_demos
 from .tables import (
     HPARAM_TABLE_ID,
@@ -56,10 +58,7 @@ class ReportBuildError(RuntimeError):
 
 
 def write_atomic(path: Path, text: str) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    atomic_write(path, text)
     return path
 
 
@@ -212,4 +211,5 @@ def build_report(
         "pages": pages,
         "pdf": pdf,
         "unplaced": unplaced_cells(agg),
+        "provenance_warnings": provenance_warnings(agg),
     }

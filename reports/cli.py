@@ -126,5 +126,7 @@ def main(argv: Sequence[str] | None = None,
         shown = "; ".join("/".join(str(v) for v in key) for key in result["unplaced"][:5])
         more = f" (+{len(result['unplaced']) - 5} more)" if len(result["unplaced"]) > 5 else ""
         print(f"note: {len(result['unplaced'])} result cells fit no table cell: {shown}{more}")
+    for line in result.get("provenance_warnings", []):
+        print(f"warning: {line} (marked \u00a7 in the tables)", file=sys.stderr)
     return 0
 

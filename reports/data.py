@@ -40,6 +40,14 @@ by :func:`load_results`. Its columns (more are allowed and ignored):
 ``n_seeds_asked``   how many seeds the sweep asked for that cell; a cell with fewer finished
                     seeds is marked.
 ``split``           optional; ``"val"`` or ``"test"``. When present only ``"test"`` rows count.
+``git_commits``     optional; the distinct commits (comma-separated) of the records the row comes
+                    from (its demos, training, selection and test); ``git_commit`` (the test
+                    record's) when it is absent.
+``git_dirty``       optional; whether any of them was made from a tree with uncommitted changes.
+                    A cell whose records come from more than one commit or a dirty tree is marked
+                    in the tables (and named in a warning by ``python -m harness report``).
+
+The schema (columns, table ids, version) is defined once, in ``harness/schema.py``.
 
 Optionally ``RUN_DIR/results/checkpoints.parquet`` (:func:`load_checkpoints`) holds the
 checkpoint search: columns ``cell, policy (acting|stabilizing), checkpoint_step, success``.
@@ -55,27 +63,19 @@ import numpy as np
 import pandas as pd
 import yaml
 
-REPORT_SCHEMA_VERSION = 1
-
-TABLE_IDS: tuple[str, ...] = (
-    "sim-results",
-    "abl-results",
-    "multi-task-results",
-    "ablation_act_diffusion",
-    "auto-alpha",
-    "new-appearances",
-    "single-camera",
+from harness.schema import (  # the results schema, shared with the harness's store
+    CHECKPOINT_COLUMNS,
+    RESULTS_COLUMNS,
+    TABLE_IDS,
 )
+from harness.schema import SCHEMA_VERSION as REPORT_SCHEMA_VERSION
 
 KEY_COLUMNS: tuple[str, ...] = ("table", "method", "task", "demos", "variant")
-LONG_COLUMNS: tuple[str, ...] = (*KEY_COLUMNS, "seed", "success", "n_seeds", "detector", "n_seeds_asked")
-RESULTS_COLUMNS: tuple[str, ...] = (
-    "schema_version", "table", "method", "task", "demos", "variant", "seed", "success",
-    "detector", "n_seeds_asked",
-)
-CHECKPOINT_COLUMNS: tuple[str, ...] = ("cell", "policy", "checkpoint_step", "success")
+LONG_COLUMNS: tuple[str, ...] = (*KEY_COLUMNS, "seed", "success", "n_seeds", "detector", "n_seeds_asked",
+                                 "git_commits", "git_dirty")
 AGG_COLUMNS: tuple[str, ...] = (
     *KEY_COLUMNS, "mean", "std", "ci_lo", "ci_hi", "n_seeds", "n_seeds_asked", "detector", "stand_in",
+    "git_commits", "git_dirty", "mixed_provenance",
 )
 
 # Methods that do not train: their results do not depend on the number of demonstrations, and
@@ -239,6 +239,14 @@ def load_results(run_dir: Path | str) -> pd.DataFrame:
         out[column] = out[column].astype(str)
     out["variant"] = out["variant"].fillna("").astype(str)
     out["detector"] = out["detector"].fillna("").astype(str)
+    if "git_commits" in df.columns:
+        out["git_commits"] = df["git_commits"].fillna("").astype(str)
+    elif "git_commit" in df.columns:
+        out["git_commits"] = df["git_commit"].fillna("").astype(str)
+    else:
+        out["git_commits"] = ""
+    out["git_dirty"] = ([bool(v) if pd.notna(v) else False for v in df["git_dirty"]]
+                        if "git_dirty" in df.columns else False)
     out["n_seeds"] = np.nan
     out = fill_training_free(out)
     return out[list(LONG_COLUMNS)].reset_index(drop=True)
@@ -284,6 +292,23 @@ def load_checkpoints(run_dir: Path | str) -> pd.DataFrame | None:
     if missing:
         raise ReportInputError(f"{path} lacks required columns: {', '.join(missing)}")
     return df
+
+
+def provenance_warnings(agg: pd.DataFrame) -> list[str]:
+    """One line per aggregated cell whose records come from several commits or a dirty tree."""
+    out = []
+    if agg.empty or "mixed_provenance" not in agg.columns:
+        return out
+    for _, r in agg[agg["mixed_provenance"].fillna(False).astype(bool)].iterrows():
+        why = []
+        commits = [c for c in str(r["git_commits"] or "").split(",") if c]
+        if len(commits) > 1:
+            why.append(f"{len(commits)} commits ({', '.join(c[:10] for c in commits)})")
+        if bool(r["git_dirty"]):
+            why.append("a tree with uncommitted changes")
+        out.append(f"{r['table']}/{r['method']}/{r['task']}/d{int(r['demos'])}"
+                   + (f"/{r['variant']}" if r["variant"] else "") + ": records from " + " and ".join(why))
+    return out
 
 
 def is_stand_in_detector(detector: object) -> bool:
@@ -338,5 +363,11 @@ def aggregate(df: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.Data
         rec["n_seeds_asked"] = int(asked_col.max()) if len(asked_col) else rec["n_seeds"]
         rec["detector"] = ",".join(detectors)
         rec["stand_in"] = any(is_stand_in_detector(d) for d in detectors)
+        commits = sorted({c for v in group.get("git_commits", pd.Series(dtype=object)).dropna()
+                          for c in str(v).split(",") if c})
+        dirty = any(bool(v) for v in group.get("git_dirty", pd.Series(dtype=object)).dropna())
+        rec["git_commits"] = ",".join(commits)
+        rec["git_dirty"] = dirty
+        rec["mixed_provenance"] = dirty or len(commits) > 1
         records.append(rec)
     return pd.DataFrame.from_records(records, columns=list(AGG_COLUMNS))

@@ -12,7 +12,6 @@ Each returns the files it wrote, or an empty list when the data it needs is abse
 from __future__ import annotations
 
 import math
-import os
 import re
 from pathlib import Path
 
@@ -20,6 +19,8 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+
+from tasks.atomic import atomic_path
 
 from .data import CHECKPOINT_COLUMNS
 from .tables import METHOD_LABELS, TASK_NAMES
@@ -34,9 +35,8 @@ def _save(fig: Figure, stem: Path) -> list[Path]:
     written = []
     for ext in ("png", "pdf"):
         final = stem.with_suffix(f".{ext}")
-        tmp = final.with_name(f".{final.name}.tmp{os.getpid()}")
-        fig.savefig(tmp, format=ext, dpi=120, bbox_inches="tight")
-        os.replace(tmp, final)
+        with atomic_path(final, suffix=f".{ext}") as tmp:
+            fig.savefig(tmp, format=ext, dpi=120, bbox_inches="tight")
         written.append(final)
     return written
 

@@ -34,6 +34,9 @@ STAND_IN_NOTE = (
     "paper's OWL-ViT and Segment Anything."
 )
 FEW_SEEDS_NOTE = "fewer training seeds finished than the sweep asked for."
+PROVENANCE_MARK = r"\S"
+PROVENANCE_NOTE = ("its records come from more than one commit of the code, or from a tree with "
+                   "uncommitted changes: not traceable to one commit.")
 
 TASK_HEADERS: dict[str, tuple[str, str]] = {
     "open_jar": ("Open", "Jar"),
@@ -266,6 +269,8 @@ def _marks(rec: pd.Series) -> list[str]:
         marks.append(STAND_IN_MARK)
     if int(rec["n_seeds"]) < int(rec["n_seeds_asked"]):
         marks.append(FEW_SEEDS_MARK)
+    if bool(rec.get("mixed_provenance", False)):
+        marks.append(PROVENANCE_MARK)
     return marks
 
 
@@ -399,6 +404,8 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
         notes.append(f"$^{{{STAND_IN_MARK}}}$ {STAND_IN_NOTE}")
     if FEW_SEEDS_MARK in used_marks:
         notes.append(f"$^{{{FEW_SEEDS_MARK}}}$ {FEW_SEEDS_NOTE}")
+    if PROVENANCE_MARK in used_marks:
+        notes.append(f"$^{{{PROVENANCE_MARK}}}$ {PROVENANCE_NOTE}")
 
     demos = sorted({c.demos for c in columns})
     caption = spec.caption.replace("{demos}", " or ".join(str(d) for d in demos))

@@ -1,5 +1,13 @@
 """What every task shares: variations, episode seeds and arm roles, the language goals, the expert
-loop and the success predicate's interface."""
+loop and the success predicate's interface.
+
+Layouts follow the official sampler (``RB/backend/spawn_boundary.py``, ``scene_two_robots.py``
+``_place_task``): the object's bounding box, turned by its sampled yaw, must lie inside the task's
+spawn boundary, and x, y are uniform in what remains; a layout whose expert waypoints the arms
+cannot reach (IK from HOME), or that breaks the task's nearest-arm rule, is drawn again, up to
+MAX_PLACEMENT_DRAWS times (the official 100 samples per placement). ``Variation.draws`` counts
+the draws an episode took. ``spawn="reduced"`` shrinks every boundary by the task's
+REDUCED_AREA factor (this project's earlier simplification, kept as a named switch)."""
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
@@ -14,7 +22,27 @@ from tasks.scene import BimanualScene
 from tasks.types import ARMS, Arm, PoseAction, other_arm
 
 SPLIT_SEEDS = {"train": 0, "val": 43, "test": 88}
-SCALE_RANGE = (0.9, 1.0)
+SCALE_RANGE = (0.9, 1.01)     # official resize_object_of_interest: U(0.9, 1.01)
+MAX_PLACEMENT_DRAWS = 100     # official: 100 samples per placement
+SPAWN_MODES = ("official", "reduced")
+
+
+class PlacementError(RuntimeError):
+    """No feasible layout in MAX_PLACEMENT_DRAWS draws."""
+
+
+def sample_in_boundary(rng: np.random.Generator, centre, size, half_extent, yaw: float) -> np.ndarray | None:
+    """A uniform (x, y) such that a box of ``half_extent`` (hx, hy) turned by ``yaw`` about its
+    centre lies inside the axis-aligned boundary of ``size`` around ``centre``; None when it
+    cannot fit. Two uniform draws are taken either way (one seed, one stream)."""
+    c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
+    ex = c * half_extent[0] + s * half_extent[1]
+    ey = s * half_extent[0] + c * half_extent[1]
+    mx, my = size[0] / 2 - ex, size[1] / 2 - ey
+    u = rng.uniform(-1.0, 1.0, 2)
+    if mx < 0 or my < 0:
+        return None
+    return np.asarray(centre, float)[:2] + u * [mx, my]
 
 
 @dataclass
@@ -28,6 +56,8 @@ class Variation:
     appearance: str = ""
     fas: bool = False           # fixed roles: right acting, left stabilizing
     nsv: bool = False           # no size variation (scale 1)
+    spawn: str = "official"     # "official" boundaries, or "reduced" (see module doc)
+    draws: int = 1              # layouts drawn until a feasible one (1 = the first was)
     extra: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -74,10 +104,14 @@ Phase = dict  # arm -> PoseAction | None
 class Task(ABC):
     name: ClassVar[str]
     query: ClassVar[str]                  # the VLM text query for the object of interest
-    l_as: ClassVar[str]                   # language goal: left acting, right stabilizing
-    l_sa: ClassVar[str]                   # language goal: right acting, left stabilizing
+    goal_template: ClassVar[str]          # the official sentence, {S} stabilizing and {A} acting arm
     appearances: ClassVar[tuple[str, ...]]
+    reduced_area: ClassVar[float] = 1.0   # the boundary's scale under spawn="reduced"
+    causes: ClassVar[tuple[str, ...]] = ()  # what ``unmet`` may return, in the order it checks
     max_keyframes: ClassVar[int] = 25     # episode length for keyframe policies (official code: 25)
+    #: bumped when the task's behaviour changes (layout, physics, expert, success): part of the
+    #: demos' and every stage's cache key
+    version: ClassVar[int] = 1
     max_control_steps: ClassVar[int] = 600
 
     def __init__(self, scene: BimanualScene, variation: Variation):
@@ -87,26 +121,60 @@ class Task(ABC):
 
     # ---------------------------------------------------------------- variations
     @classmethod
-    def sample_variation(cls, seed: int, acting_arm: Arm | None = None, *, fas: bool = False, nsv: bool = False,
-                         appearance: str | None = None) -> Variation:
+    def sample_variation(cls, seed: int, acting_arm: Arm | None = None, **kw) -> Variation:
+        """The first feasible layout of ``seed`` (see ``layouts``)."""
+        for v in cls.layouts(seed, acting_arm, **kw):
+            return v
+        raise PlacementError(f"{cls.name}: no feasible layout in {MAX_PLACEMENT_DRAWS} draws (seed {seed})")
+
+    @classmethod
+    def layouts(cls, seed: int, acting_arm: Arm | None = None, *, fas: bool = False, nsv: bool = False,
+                appearance: str | None = None, spawn: str = "official") -> Iterator[Variation]:
+        """The feasible layouts of ``seed``, in draw order, up to MAX_PLACEMENT_DRAWS draws in all:
+        the env takes the first whose objects clear the arms at rest (official retry causes)."""
+        if spawn not in SPAWN_MODES:
+            raise ValueError(f"spawn: unknown mode {spawn!r}; known: {', '.join(SPAWN_MODES)}")
         rng = np.random.default_rng(seed)
         # every draw happens whatever the arguments, so one seed gives one layout
-        u_arm, u_scale, i_app = rng.random(), float(rng.uniform(*SCALE_RANGE)), int(rng.integers(len(cls.appearances)))
+        u_arm, i_app = rng.random(), int(rng.integers(len(cls.appearances)))
         arm: Arm = "right" if fas else (acting_arm or ("left" if u_arm < 0.5 else "right"))
-        scale = 1.0 if nsv else u_scale
         app = appearance or cls.appearances[0]
         if app == "random":
             app = cls.appearances[i_app]
         if app not in cls.appearances:
             raise ValueError(f"unknown appearance {app!r} for {cls.name}; known: {', '.join(cls.appearances)}, random")
-        v = Variation(seed=seed, acting_arm=arm, scale=scale, appearance=app, fas=fas, nsv=nsv)
-        cls._sample_layout(v, rng)
-        return v
+        area = 1.0 if spawn == "official" else cls.reduced_area
+        redrawn: dict[str, int] = {}
+        for draw in range(1, MAX_PLACEMENT_DRAWS + 1):
+            u_scale = float(rng.uniform(*SCALE_RANGE))   # officially redrawn with every attempt
+            v = Variation(seed=seed, acting_arm=arm, scale=1.0 if (nsv or not cls.scaled) else u_scale,
+                          appearance=app, fas=fas, nsv=nsv, spawn=spawn, draws=draw)
+            why = cls._sample_layout(v, rng, area) or (None if cls.feasible(v) else "reach")
+            if why is None:
+                v.extra["redrawn"] = dict(redrawn)   # the earlier draws' reasons, by reason
+                yield v
+                why = "collision"                    # the env took the next one: the arms touched it
+            redrawn[why] = redrawn.get(why, 0) + 1
+
+    scaled: ClassVar[bool] = True          # whether the official task resizes its object
 
     @classmethod
     @abstractmethod
-    def _sample_layout(cls, v: Variation, rng: np.random.Generator) -> None:
-        """Set position / yaw so that the layout favours ``v.acting_arm`` (paper appendix)."""
+    def _sample_layout(cls, v: Variation, rng: np.random.Generator, area: float) -> str | None:
+        """Draw position / yaw into ``v`` inside the task's boundary (its size times ``area``);
+        the reason it is redrawn ("boundary": the object cannot fit, "nearest_arm": the task's
+        nearest-arm rule is broken), or None."""
+
+    @classmethod
+    def reach_targets(cls, v: Variation) -> list[tuple[str, np.ndarray, list]]:
+        """(arm, position, candidate quaternions) the expert must reach in layout ``v``, computed
+        from the variation alone (no simulator): the feasibility test of the redraw."""
+        return []
+
+    @classmethod
+    def feasible(cls, v: Variation) -> bool:
+        from tasks.robot import reach
+        return all(reach(arm, p, quats)[0] is not None for arm, p, quats in cls.reach_targets(v))
 
     # ---------------------------------------------------------------- episode
     @property
@@ -119,11 +187,12 @@ class Task(ABC):
 
     @property
     def goal(self) -> str:
-        return self.l_as if self.acting_arm == "left" else self.l_sa
+        return self.goal_for(self.acting_arm)
 
     @classmethod
     def goal_for(cls, acting_arm: Arm) -> str:
-        return cls.l_as if acting_arm == "left" else cls.l_sa
+        """The official language goal (both policies get the whole sentence)."""
+        return cls.goal_template.format(A=acting_arm, S=other_arm(acting_arm))
 
     @abstractmethod
     def build(self) -> None:
@@ -142,30 +211,42 @@ class Task(ABC):
         A generator, so later waypoints can be computed from the state the earlier ones made."""
 
     @abstractmethod
+    def unmet(self) -> str | None:
+        """The first of the success conditions the physical state does not meet (its failure
+        cause, e.g. ``drawer_not_open``), or None when all hold. Never the expert's progress."""
+
     def success(self) -> bool:
-        """Checks the physical state (never the expert's progress)."""
+        return self.unmet() is None
+
+    def start_noise(self, rng: np.random.Generator) -> dict[str, np.ndarray]:
+        """Per arm, the offset of the demo's unrecorded first move from the HOME tip position
+        (official ``*_noises_starting_states_*``; x and y share one draw). None: no noise."""
+        return {}
 
     def object_extent_points(self) -> np.ndarray:
         """Corner points of the object of interest's bounding box (checks for the alpha crop)."""
-        import pybullet as pb
         pts = []
         for b in self.object_ids().values():
-            lo, hi = pb.getAABB(b, -1, physicsClientId=self.sim.client)
-            pts += [lo, hi]
-            for j in range(pb.getNumJoints(b, physicsClientId=self.sim.client)):
-                lo, hi = pb.getAABB(b, j, physicsClientId=self.sim.client)
-                pts += [lo, hi]
+            for j in range(-1, self.sim.num_joints(b)):
+                pts += list(self.sim.aabb(b, j))
         return np.asarray(pts)
 
     # helpers -------------------------------------------------------------
-    def arm_base(self, arm: str) -> np.ndarray:
-        from tasks.scene import BASES
+    @staticmethod
+    def arm_base(arm: str) -> np.ndarray:
+        from tasks.layout import BASES
         return np.asarray(BASES[arm], float)
 
     @staticmethod
     def pose(p, q, open_: bool, collide: bool = False) -> PoseAction:
         return PoseAction(position=np.asarray(p, float), quaternion=np.asarray(q, float), gripper_open=open_,
                           collide=collide)
+
+    @staticmethod
+    def noise(rng: np.random.Generator, xy: float, z: tuple[float, float]) -> np.ndarray:
+        """The official starting-state offset: one U(-xy, xy) draw for both x and y, z in ``z``."""
+        d = float(rng.uniform(-xy, xy))
+        return np.array([d, d, float(rng.uniform(*z))])
 
     def best_quat(self, arm: str, position, quats, tol_pos: float = 3e-3, tol_rot: float = 3e-2) -> np.ndarray:
         """Of several equivalent grasp orientations, the first the arm's IK reaches from HOME (so the
@@ -188,4 +269,4 @@ class Task(ABC):
 
 
 __all__ = ["Task", "Variation", "Phase", "episode_arm", "episode_seed", "gripper_quat", "down_quat", "yaw_quat",
-           "SPLIT_SEEDS", "ARMS"]
+           "SPLIT_SEEDS", "ARMS", "sample_in_boundary", "PlacementError", "MAX_PLACEMENT_DRAWS", "SPAWN_MODES"]

@@ -1,55 +1,73 @@
-"""The cabinet shared by ``open_drawer`` and ``put_item_in_drawer``: loading, sampling, handle
-grasps, drawer state."""
+"""The cabinet shared by ``open_drawer`` and ``put_item_in_drawer``: its spawn boundary, handle
+grasps, drawer state and the official sensors.
+
+Placement (official: ``RB/tasks/open_drawer.py`` / ``put_item_in_drawer.py`` and the spawn
+boundary): the cabinet's footprint box, turned by the sampled yaw, lies inside a boundary of
+PAPER_CABINET_AREA (the paper's 0.65 x 0.91 m; the official scene's ``workspace`` object is in a
+binary scene file that is not recoverable). The footprint is the official one, x +-0.19 and
+y -0.19 .. +0.44 about the cabinet's root in the official task frame (its drawers' travel in front
+of it included), scaled with the cabinet. The boundary's centre is our choice (CABINET_BOUNDARY_
+CENTRE: the drawer handles inside the acting arm's reach for most draws; the rest are redrawn).
+"""
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from tasks.assets import CABINET_APPEARANCES, CabinetGeometry, cabinet_urdf
-from tasks.base import Variation, gripper_quat
-from tasks.robot import FINGER_LINKS, HAND_LINK
+from tasks.base import Variation, gripper_quat, sample_in_boundary
 from tasks.scene import BimanualScene
 
-# The paper's spawn area for the cabinet is 0.65 x 0.91 m (RLBench's). Two Pandas standing 0.64 m
-# apart share a smaller reach at drawer-handle height, so positions are drawn from that area
-# scaled by CABINET_AREA_SCALE (measured: the expert's success falls where the handle leaves the
-# acting arm's reach).
-PAPER_CABINET_AREA = (0.65, 0.91)
-CABINET_AREA_SCALE = 0.2
-CABINET_CENTRE = np.array([0.20, 0.0])
+PAPER_CABINET_AREA = (0.91, 0.65)          # metres along world x, y (the paper's 0.65 x 0.91, official axes)
+CABINET_BOUNDARY_CENTRE = np.array([-0.075, 0.0])
+# the official footprint about the root, in our axes: x from -0.44 (front, towards the camera) to
+# +0.19 (back), y +-0.19
+FOOTPRINT_HALF = np.array([0.315, 0.19])
+FOOTPRINT_OFFSET = np.array([-0.125, 0.0])  # footprint box centre relative to the root (unturned)
 MAX_ROTATION = np.pi / 8
-PROXIMITY_RANGE = 0.02   # metres above the top plate the stabilizing sensor sees a hand
+REDUCED_AREA = 0.2                          # spawn="reduced": this project's earlier 0.18 x 0.13 m
 DRAWERS = {"bottom": 0, "middle": 1, "top": 2}
+# The official hold sensor (open_drawer): a cylinder of radius 0.05 on the chest top's axis,
+# 0.438-0.488 m above the root with the top at ~0.473 m: from 0.035 m below our top plate to
+# 0.015 m above it, scaled with the cabinet.
+HOLD_RADIUS = 0.05
+HOLD_BELOW, HOLD_ABOVE = 0.035, 0.015
 
 
-def sample_cabinet(v: Variation, rng: np.random.Generator) -> None:
-    """Rotation delta in [-pi/8, pi/8] (cabinet yaw = pi + delta, its front towards the robots):
-    delta < 0 turns the front towards the LEFT arm (+y), which then acts (paper appendix)."""
-    ax, ay = (a * CABINET_AREA_SCALE for a in PAPER_CABINET_AREA)
-    x = CABINET_CENTRE[0] + rng.uniform(-ax / 2, ax / 2)
-    y = CABINET_CENTRE[1] + rng.uniform(-ay / 2, ay / 2)
-    mag = rng.uniform(0.0, MAX_ROTATION)
-    v.position = (float(x), float(y))
-    v.yaw = float(-mag if v.acting_arm == "left" else mag)
+def yaw_range(task: str, acting_arm: str) -> tuple[float, float]:
+    """Official base_rotation_bounds. The cabinet's front faces the camera (world -x) at yaw 0; a
+    negative yaw turns it towards the LEFT arm (+y). Open Drawer: the arm it faces acts (left acts:
+    U(-pi/8, 0)); Put Item in Drawer: the arm it faces opens the top drawer, i.e. stabilizes (left
+    acts: U(0, pi/8))."""
+    towards_left = (-MAX_ROTATION, 0.0)
+    towards_right = (0.0, MAX_ROTATION)
+    faces = acting_arm if task == "open_drawer" else ("right" if acting_arm == "left" else "left")
+    return towards_left if faces == "left" else towards_right
 
 
-class Cabinet:
-    def __init__(self, scene: BimanualScene, v: Variation):
-        self.scene, self.sim = scene, scene.sim
-        app = v.appearance if v.appearance in CABINET_APPEARANCES else "oak"
-        path, self.g = cabinet_urdf(v.scale, app)
-        self.yaw = np.pi + v.yaw
+def sample_cabinet(task: str, v: Variation, rng: np.random.Generator, area: float) -> str | None:
+    v.yaw = float(rng.uniform(*yaw_range(task, v.acting_arm)))
+    rot = Rotation.from_euler("z", v.yaw)
+    off = rot.apply([*(FOOTPRINT_OFFSET * v.scale), 0.0])[:2]
+    size = np.asarray(PAPER_CABINET_AREA) * area
+    # spawn="reduced" is this project's earlier simplification: the footprint's centre anywhere in a
+    # 0.18 x 0.13 m box (the whole footprint cannot fit a box that small)
+    half = FOOTPRINT_HALF * v.scale if area >= 1.0 else np.zeros(2)
+    c = sample_in_boundary(rng, CABINET_BOUNDARY_CENTRE, size, half, v.yaw)
+    if c is None:
+        return "boundary"
+    v.position = (float(c[0] - off[0]), float(c[1] - off[1]))
+    return None
+
+
+class CabinetFrame:
+    """The cabinet's pose and geometry without a simulator (samplers, reach checks)."""
+
+    def __init__(self, v: Variation):
+        self.g = CabinetGeometry(scale=round(v.scale, 4))
+        self.yaw = np.pi + v.yaw      # the URDF's front is its +x; yaw pi turns it to world -x
         self.rot = Rotation.from_euler("z", self.yaw)
         self.origin = np.array([v.position[0], v.position[1], 0.0])
-        self.body = self.sim.load_urdf(path, self.origin, self.rot.as_quat(), fixed=True)
-        for j in range(3):
-            self.sim.disable_motor(self.body, j, friction_force=3.0)
-        for i in range(3):
-            scene.graspable.add((self.body, i))   # the drawer links (handles)
-
-    @property
-    def g_(self) -> CabinetGeometry:
-        return self.g
 
     def to_world(self, p_local) -> np.ndarray:
         return self.origin + self.rot.apply(np.asarray(p_local, float))
@@ -59,13 +77,8 @@ class Cabinet:
         """Unit vector out of the cabinet's front (the direction the drawers open)."""
         return self.rot.apply([1.0, 0.0, 0.0])
 
-    def opening(self, drawer: str) -> float:
-        return float(self.sim.joint_states(self.body, [DRAWERS[drawer]])[0][0])
-
-    def handle(self, drawer: str) -> np.ndarray:
-        local = np.array(self.g.handle_local(DRAWERS[drawer]))
-        local[0] += self.opening(drawer)
-        return self.to_world(local)
+    def closed_handle(self, drawer: str) -> np.ndarray:
+        return self.to_world(self.g.handle_local(DRAWERS[drawer]))
 
     def handle_quats(self) -> tuple[np.ndarray, np.ndarray]:
         """The two mirror horizontal grasps of the vertical handle bar: gripper z into the front,
@@ -77,27 +90,34 @@ class Cabinet:
     def top_centre(self) -> np.ndarray:
         return self.to_world([0.0, 0.0, self.g.height])
 
-    def stabilize_point(self, arm_base: np.ndarray) -> np.ndarray:
-        """Where a stabilizing hand presses on the top plate: towards the front, on the side of
-        the top nearer that arm."""
-        g = self.g
-        side = np.sign(self.rot.inv().apply(arm_base - self.origin)[1]) or 1.0
-        return self.to_world([g.s(g.depth / 2 - 0.07), side * g.s(g.width / 2 - 0.07), g.height])
+    def in_hold_sensor(self, point) -> bool:
+        """The official hold sensor: ``point`` (a gripper tip) within HOLD_RADIUS of the top's
+        vertical axis and between HOLD_BELOW under and HOLD_ABOVE over the top plate."""
+        local = self.rot.inv().apply(np.asarray(point, float) - self.origin)
+        s = self.g.scale
+        return bool(np.hypot(local[0], local[1]) <= HOLD_RADIUS * s
+                    and self.g.height - HOLD_BELOW * s <= local[2] <= self.g.height + HOLD_ABOVE * s)
 
-    def top_contact(self, scene: BimanualScene, arm: str) -> bool:
-        """The paper's proximity sensor on the cabinet top: some link of the arm's hand (hand,
-        fingers) is within PROXIMITY_RANGE of the top plate, from above. A sensor, not a contact
-        test: a keyframe policy's voxel-centre targets land up to half a voxel (0.8 cm at the
-        paper's crop) above the expert's press point, and a hand hovering there still holds the
-        top for the task's purpose (measured: with a contact test, replaying the demos' own
-        keyframes snapped to the 50^3 crop's voxel centres succeeded on 4 of 10 open_drawer
-        demos, every failure a hand hovering above the top)."""
-        z_top = self.g.height
-        a = scene.arms[arm]
-        for hl in (HAND_LINK, *FINGER_LINKS, 7):
-            for c in scene.sim.closest(a.body, self.body, PROXIMITY_RANGE, link_a=hl, link_b=-1):
-                local = self.rot.inv().apply(np.asarray(c[5]) - self.origin)
-                over = abs(local[0]) <= self.g.s(self.g.depth / 2) and abs(local[1]) <= self.g.s(self.g.width / 2)
-                if over and c[6][2] >= z_top - 0.01 and c[5][2] >= z_top - 0.005:
-                    return True
-        return False
+
+class Cabinet(CabinetFrame):
+    def __init__(self, scene: BimanualScene, v: Variation):
+        super().__init__(v)
+        self.scene, self.sim = scene, scene.sim
+        app = v.appearance if v.appearance in CABINET_APPEARANCES else "oak"
+        path, self.g = cabinet_urdf(v.scale, app)
+        self.body = self.sim.load_urdf(path, self.origin, self.rot.as_quat(), fixed=True)
+        for j in range(3):
+            self.sim.disable_motor(self.body, j, friction_force=3.0)
+            self.sim.set_dynamics(self.body, j, lateralFriction=1.0)   # the handles: held by friction
+
+    def opening(self, drawer: str) -> float:
+        return float(self.sim.joint_states(self.body, [DRAWERS[drawer]])[0][0])
+
+    def handle(self, drawer: str) -> np.ndarray:
+        local = np.array(self.g.handle_local(DRAWERS[drawer]))
+        local[0] += self.opening(drawer)
+        return self.to_world(local)
+
+    def held(self, scene: BimanualScene) -> bool:
+        """Either arm's tip (its grasp frame) in the hold sensor (official: either arm)."""
+        return any(self.in_hold_sensor(scene.grasp_pose(a)[0]) for a in ("left", "right"))

@@ -1,6 +1,7 @@
 """Demonstrations: run the scripted expert, record every control step, write one HDF5 file.
 
-Layout (``SCHEMA_VERSION`` 2; 2: joint velocities are control-step averages)::
+Layout (``SCHEMA_VERSION`` 3; 2: joint velocities are control-step averages; 3: the official task
+definitions, sequential arms, starting-state noise)::
 
     /                       attrs: schema_version, task, split, num, seed, variations (json),
                                    cameras, control_hz, image_size, retries, episodes
@@ -22,6 +23,13 @@ Layout (``SCHEMA_VERSION`` 2; 2: joint velocities are control-step averages)::
 
 Frame t is the observation before action t. Episodes the expert fails are not stored; the number
 of retries (fresh seeds drawn for a failed episode) is. The same arguments write identical arrays.
+
+As officially (``RB/backend/task_two_robots.py``): the arms run their waypoints one after the
+other (all the stabilizing arm's, then the acting arm's: the task's ``expert``), and before the
+first recorded frame each arm makes an unrecorded move from HOME to HOME plus the task's
+starting-state offset (``Task.start_noise``, drawn from the episode's seed). Keyframes use the
+official stopped buffers (acting 4, stabilizing 12; Hand Over Item 15 for both). Readers call
+``check_schema`` and refuse files of another schema with one line.
 """
 from __future__ import annotations
 
@@ -29,7 +37,6 @@ import hashlib
 import json
 import os
 import sys
-import tempfile
 from dataclasses import dataclass
 
 import h5py
@@ -41,8 +48,22 @@ from tasks.keyframes import ACTING_BUFFER, STABILIZING_BUFFER, keyframes
 from tasks.scene import CAMERA_NAMES, CONTROL_HZ
 from tasks.types import ARMS, Observation
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 MAX_RETRIES_PER_EPISODE = 10
+HAND_OVER_BUFFER = 15      # official: hand_over_item uses 15 for both arms
+
+
+class SchemaError(ValueError):
+    """A demo file written by another schema version."""
+
+
+def check_schema(f: h5py.File, path: str = "") -> None:
+    """Raises SchemaError (one line naming the file and both versions) unless ``f`` is of
+    SCHEMA_VERSION."""
+    got = int(f.attrs.get("schema_version", -1))
+    if got != SCHEMA_VERSION:
+        raise SchemaError(f"{path or f.filename}: demo schema {got}, this code reads schema {SCHEMA_VERSION}; "
+                          f"record the demos again")
 
 
 @dataclass
@@ -56,11 +77,13 @@ class DemoSpec:
     appearance: str | None = None
     cameras: tuple[str, ...] = CAMERA_NAMES
     image_size: int = 128
+    spawn: str = "official"
 
     def key(self) -> str:
+        from tasks.registry import get_task
         d = dict(task=self.task, split=self.split, num=self.num, seed=self.seed, fas=self.fas, nsv=self.nsv,
                  appearance=self.appearance, cameras=list(self.cameras), image_size=self.image_size,
-                 schema=SCHEMA_VERSION)
+                 schema=SCHEMA_VERSION, task_version=get_task(self.task).version, spawn=self.spawn)
         return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:10]
 
     def filename(self) -> str:
@@ -71,14 +94,19 @@ class _Recorder:
     def __init__(self, env: BimanualEnv):
         self.env = env
         self.frames: list[Observation] = []
+        self.object_positions: list[np.ndarray] = []    # privileged: the demos' ground truth
         self.actions: list[dict] = []
 
-    def first(self) -> None:
+    def _frame(self) -> None:
         self.frames.append(self.env.observe())
+        self.object_positions.append(self.env.privileged().object_position)
+
+    def first(self) -> None:
+        self._frame()
 
     def __call__(self, scene, targets) -> None:
         self.actions.append({a: self._action(scene, a) for a in ARMS})
-        self.frames.append(self.env.observe())
+        self._frame()
 
     @staticmethod
     def _action(scene, a):
@@ -112,12 +140,13 @@ def _write_episode(grp: h5py.Group, rec: _Recorder, env: BimanualEnv, seed: int)
         act.create_dataset("joint_positions", data=np.stack([x[a][0] for x in rec.actions]))
         act.create_dataset("gripper_open", data=np.array([x[a][1] for x in rec.actions], dtype=np.float64))
         act.create_dataset("collide", data=np.array([x[a][2] for x in rec.actions], dtype=bool))
-        buf = ACTING_BUFFER if a == t.acting_arm else STABILIZING_BUFFER
+        buf = (HAND_OVER_BUFFER if t.name == "hand_over_item" else
+               ACTING_BUFFER if a == t.acting_arm else STABILIZING_BUFFER)
         kf = keyframes(ag["gripper_open"][()], ag["joint_velocities"][()], buf)
         grp.create_dataset(f"keyframes/{a}", data=np.asarray(kf, dtype=np.int64))
-    grp.create_dataset("object_position", data=np.stack([f.object_position for f in frames]))
+    grp.create_dataset("object_position", data=np.stack(rec.object_positions))
     og = grp.create_group("object_ids")
-    og.attrs.update({k: int(v) for k, v in frames[0].object_ids.items()})
+    og.attrs.update({k: int(v) for k, v in env.privileged().object_ids.items()})
 
 
 def record_demos(spec: DemoSpec, out_dir: str, progress: bool = True) -> str:
@@ -130,14 +159,14 @@ def record_demos(spec: DemoSpec, out_dir: str, progress: bool = True) -> str:
     if os.path.exists(final):
         return final
     from tqdm import tqdm
-    fd, tmp = tempfile.mkstemp(prefix=".partial_", suffix=".h5", dir=out_dir)
-    os.close(fd)
+
+    from tasks.atomic import atomic_path
     retries = 0
-    try:
+    with atomic_path(final, suffix=".h5") as tmp:
         with h5py.File(tmp, "w", track_order=True) as f:
             f.attrs.update(schema_version=SCHEMA_VERSION, task=spec.task, split=spec.split, num=spec.num,
                            seed=-1 if spec.seed is None else spec.seed,
-                           variations=json.dumps(dict(fas=spec.fas, nsv=spec.nsv, appearance=spec.appearance)),
+                           variations=json.dumps(dict(fas=spec.fas, nsv=spec.nsv, appearance=spec.appearance, spawn=spec.spawn)),
                            cameras=json.dumps(list(spec.cameras)), control_hz=CONTROL_HZ, image_size=spec.image_size)
             bar = tqdm(range(spec.num), desc=f"demos {spec.task}/{spec.split}", unit="demo", disable=not progress,
                        file=sys.stderr)
@@ -147,11 +176,18 @@ def record_demos(spec: DemoSpec, out_dir: str, progress: bool = True) -> str:
                 for attempt in range(MAX_RETRIES_PER_EPISODE + 1):
                     seed = base + attempt * 1_000_000_007 % (2**31)
                     env = BimanualEnv(spec.task, seed=seed, acting_arm=arm, fas=spec.fas, nsv=spec.nsv,
-                                      appearance=spec.appearance, cameras=spec.cameras, image_size=spec.image_size)
+                                      appearance=spec.appearance, spawn=spec.spawn, cameras=spec.cameras,
+                                      image_size=spec.image_size)
                     env.reset()
+                    try:
+                        env.move_to_start(env.task.start_noise(np.random.default_rng([seed, 7])))
+                    except RuntimeError:
+                        env.close()
+                        retries += 1
+                        continue
                     rec = _Recorder(env)
                     rec.first()
-                    ok = run_expert(env, on_step=rec)
+                    ok = run_expert(env, on_step=rec) == "success"
                     if ok:
                         rec.finish()
                         _write_episode(f.create_group(f"episode_{i:03d}"), rec, env, seed)
@@ -164,11 +200,6 @@ def record_demos(spec: DemoSpec, out_dir: str, progress: bool = True) -> str:
                 bar.set_postfix(retries=retries)
             f.attrs["retries"] = retries
             f.attrs["episodes"] = spec.num
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, final)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
     return final
 
 
@@ -182,4 +213,5 @@ def load_episode(path: str, index: int) -> dict:
             out["attrs"] = dict(g.attrs)
         return out
     with h5py.File(path, "r") as f:
+        check_schema(f, path)
         return read(f[f"episode_{index:03d}"])

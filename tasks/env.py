@@ -3,6 +3,14 @@
 ``tasks.make("open_drawer", seed=3, acting_arm="left", nsv=True)`` returns a ``BimanualEnv``.
 An action is a dict ``{"left": PoseAction | JointAction | None, "right": ...}``: pose actions run
 a whole keyframe motion (then the gripper), joint actions one control step.
+
+Episode end (the official rollout, ``peract/helpers/custom_rlbench_env_two_robots.py``):
+``terminated`` on success (checked after every control step of a motion) and on a failed motion
+(``info["failure"]`` is ``ik_failed``, ``plan_failed`` or ``invalid_action``: the episode is a
+failure); ``truncated`` after ``max_keyframes`` keyframe actions in all (official: 25, one arm's
+action each, alternating stabilizing and acting) or ``max_control_steps`` control steps.
+``info["failure"]`` is otherwise the task's first unmet success condition (``Task.unmet``), or
+``"success"``.
 """
 from __future__ import annotations
 
@@ -11,22 +19,22 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from tasks.base import Task, Variation
+from tasks.base import MAX_PLACEMENT_DRAWS, PlacementError, Task
 from tasks.executor import Executor
 from tasks.registry import get_task
 from tasks.scene import CAMERA_NAMES, BimanualScene
-from tasks.types import ARMS, JointAction, Observation, PoseAction
+from tasks.types import ARMS, JointAction, Observation, PoseAction, Privileged, StandIn
 
 
 class BimanualEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, task: str, seed: int = 0, acting_arm: str | None = None, *, fas: bool = False,
-                 nsv: bool = False, appearance: str | None = None, cameras=CAMERA_NAMES, image_size: int = 128,
-                 detailed_visuals: bool = False):
+                 nsv: bool = False, appearance: str | None = None, spawn: str = "official", cameras=CAMERA_NAMES,
+                 image_size: int = 128, detailed_visuals: bool = False):
         self.task_cls: type[Task] = get_task(task)
         self.task_name = task
-        self.cfg = dict(acting_arm=acting_arm, fas=fas, nsv=nsv, appearance=appearance)
+        self.cfg = dict(acting_arm=acting_arm, fas=fas, nsv=nsv, appearance=appearance, spawn=spawn)
         self.cameras = tuple(cameras)
         self.image_size = image_size
         self.detailed_visuals = detailed_visuals
@@ -36,7 +44,9 @@ class BimanualEnv(gym.Env):
         self.task: Task | None = None
         self.executor: Executor | None = None
         self.keyframe_steps = 0
-        self.max_keyframes: int | None = None   # keyframe steps before truncation (default: the task's)
+        self.failure: str | None = None          # the motion failure that ended the episode, if any
+        self.stand_in = StandIn(self._ground_truth)     # counts its own reads
+        self.privileged_reads = 0
 
     # ---------------------------------------------------------------- gymnasium API
     @property
@@ -51,40 +61,106 @@ class BimanualEnv(gym.Env):
         if options:
             cfg.update({k: v for k, v in options.items() if k in cfg})
         self.close()
-        v: Variation = self.task_cls.sample_variation(self._seed, cfg["acting_arm"], fas=cfg["fas"], nsv=cfg["nsv"],
-                                                      appearance=cfg["appearance"])
-        self.scene = BimanualScene(self.cameras, self.image_size, self.detailed_visuals)
-        self.task = self.task_cls(self.scene, v)
-        self.task.build()
+        for v in self.task_cls.layouts(self._seed, cfg["acting_arm"], fas=cfg["fas"], nsv=cfg["nsv"],
+                                       appearance=cfg["appearance"], spawn=cfg["spawn"]):
+            self.scene = BimanualScene(self.cameras, self.image_size, self.detailed_visuals)
+            self.task = self.task_cls(self.scene, v)
+            self.task.build()
+            if not self._arms_touch_objects():
+                break
+            self.close()          # an arm at rest inside the layout's objects: draw again (official)
+        else:
+            raise PlacementError(f"{self.task_name}: no feasible layout in {MAX_PLACEMENT_DRAWS} draws "
+                                 f"(seed {self._seed})")
         self.executor = Executor(self.scene, seed=self._seed)
-        for _ in range(3):   # let objects settle
+        for _ in range(10):   # let objects settle (official: 10 steps)
             self.scene.step_control()
         self.scene.timestep = 0
         self.keyframe_steps = 0
+        self.failure = None
         return self.observe(), {"variation": v.to_dict(), "goal": self.task.goal}
 
+    def _arms_touch_objects(self, margin: float = 0.01) -> bool:
+        sim = self.scene.sim
+        return any(sim.closest(a.body, b, margin) for a in self.scene.arms.values()
+                   for b in self.task.object_ids().values())
+
+    def move_to_start(self, offsets: dict[str, np.ndarray]) -> None:
+        """The demos' unrecorded first move: each arm's tip from HOME to HOME + offset, orientation
+        kept (official starting-state noise)."""
+        for arm, d in offsets.items():
+            p, q = self.scene.grasp_pose(arm)
+            rep = self.executor.execute_keyframe({arm: PoseAction(p + np.asarray(d, float), q, True)})
+            if rep.failure:
+                raise RuntimeError(f"start noise: {arm} arm cannot reach its offset start ({rep.failure})")
+        self.scene.timestep = 0
+
     def observe(self, cameras=None) -> Observation:
+        return self.scene.observe(cameras)
+
+    def privileged(self) -> Privileged:
+        """Ground truth of the current state (the expert, the oracles, the evaluation)."""
+        self.privileged_reads += 1
+        return self._ground_truth()
+
+    def _ground_truth(self) -> Privileged:
         t = self.task
-        return self.scene.observe(t.object_position(), t.object_ids(), t.goal, t.acting_arm, cameras)
+        return Privileged(object_position=np.asarray(t.object_position(), float), object_ids=dict(t.object_ids()),
+                          acting_arm=t.acting_arm, goal=t.goal)
+
+    def policy_view(self) -> "PolicyView":
+        return PolicyView(self)
+
+    @property
+    def max_keyframes(self) -> int:
+        """Keyframe actions per episode, both arms together (official: 25)."""
+        return self.task.max_keyframes
 
     def step(self, action: dict[str, Any]) -> tuple[Observation, float, bool, bool, dict]:
         assert self.task is not None, "call reset() first"
         pose = {a: x for a, x in action.items() if isinstance(x, PoseAction)}
         joint = {a: x for a, x in action.items() if isinstance(x, JointAction)}
         if pose:
-            self.executor.execute_keyframe({a: pose.get(a) for a in ARMS})
+            rep = self.executor.execute_keyframe({a: pose.get(a) for a in ARMS}, until=self.task.success)
             self.keyframe_steps += 1
+            self.failure = rep.failure
         if joint:
             self.executor.execute_joint(joint)
-        success = self.task.success()
+        if self.failure:
+            return self.observe(), 0.0, True, False, {"success": False, "failure": self.failure}
+        unmet = self.task.unmet()
+        success = unmet is None
         truncated = (self.scene.timestep >= self.task.max_control_steps or
-                     (bool(pose) and self.keyframe_steps >= (self.max_keyframes or self.task.max_keyframes)))
-        return self.observe(), float(success), success, truncated, {"success": success}
+                     (bool(pose) and self.keyframe_steps >= self.max_keyframes))
+        return (self.observe(), float(success), success, truncated and not success,
+                {"success": success, "failure": unmet or "success"})
 
     def close(self) -> None:
         if self.scene is not None:
             self.scene.close()
         self.scene = self.task = self.executor = None
+
+
+class PolicyView:
+    """What a runner's ``reset`` gets of the environment: the task's name and language templates
+    (public: a VLM picks between them), the episode's seed (for a policy's own sampling noise), the
+    cameras, the keyframe budget, and the stand-in channel. No simulator, no task object, no ground
+    truth."""
+
+    __slots__ = ("task_name", "episode_seed", "cameras", "image_size", "max_keyframes", "stand_in", "_goal_for")
+
+    def __init__(self, env: BimanualEnv):
+        self.task_name = env.task_name
+        self.episode_seed = env.episode_seed     # for a policy's own sampling noise (Diffusion Policy)
+        self.cameras = env.cameras
+        self.image_size = env.image_size
+        self.max_keyframes = env.max_keyframes
+        self.stand_in = env.stand_in
+        self._goal_for = env.task_cls.goal_for
+
+    def goal_for(self, acting_arm: str) -> str:
+        """The task's language goal for an episode in which ``acting_arm`` acts."""
+        return self._goal_for(acting_arm)
 
 
 def _spaces(cameras, size: int) -> tuple[gym.spaces.Space, gym.spaces.Space]:
@@ -106,7 +182,7 @@ def _spaces(cameras, size: int) -> tuple[gym.spaces.Space, gym.spaces.Space]:
                        "gripper_open": spaces.Box(0, 1, ()), "gripper_pose": spaces.Box(-inf, inf, (7,)),
                        "finger_positions": spaces.Box(0, 0.04, (2,))})
     obs = spaces.Dict({"cameras": spaces.Dict({c: cam for c in cameras}), "arms": spaces.Dict({a: arm for a in ARMS}),
-                       "object_position": spaces.Box(-inf, inf, (3,))})
+                       "timestep": spaces.Discrete(2**31 - 1)})
     return action, obs
 
 
@@ -114,16 +190,22 @@ def make(task: str, seed: int = 0, acting_arm: str | None = None, **variations) 
     return BimanualEnv(task, seed=seed, acting_arm=acting_arm, **variations)
 
 
-def run_expert(env: BimanualEnv, skip: str | None = None, on_step=None) -> bool:
-    """Runs the task's scripted expert on a reset env. ``skip="stabilizing"`` (or "acting")
-    drops that arm's waypoints. ``on_step(scene, targets)`` is called after every control step."""
+def run_expert(env: BimanualEnv, skip: str | None = None, on_step=None) -> str:
+    """Runs the task's scripted expert on a reset env and returns ``"success"`` or the failure
+    cause (a motion failure ends it, as in a rollout). ``skip="stabilizing"`` (or "acting") drops
+    that arm's waypoints. ``on_step(scene, targets)`` is called after every control step."""
     t = env.task
     skip_arm = {"stabilizing": t.stabilizing_arm, "acting": t.acting_arm}.get(skip) if skip else None
     for phase in t.expert():
         actions = {a: phase.get(a) for a in ARMS}
         if skip_arm:
             actions[skip_arm] = None
-        env.executor.execute_keyframe(actions, on_step=on_step)
+        if all(x is None for x in actions.values()):
+            continue
+        rep = env.executor.execute_keyframe(actions, on_step=on_step)
+        if rep.failure:
+            env.failure = rep.failure
+            return rep.failure
         if env.scene.timestep >= t.max_control_steps:
             break
-    return t.success()
+    return t.unmet() or "success"

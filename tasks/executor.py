@@ -8,6 +8,14 @@
 - ``JointAction`` (ACT, Diffusion Policy): joint position targets and a gripper command for one
   control step.
 Both arms move concurrently; a keyframe step ends when both arms have arrived.
+
+Failures are the official benchmark's (its ``IKError``, ``ConfigurationPathError`` and
+``InvalidActionError``, each of which ends an episode as a failure): ``MotionReport.failure`` is
+``invalid_action`` (a target outside ``tasks.layout.ACTION_BOUNDS``, a non-unit quaternion, a NaN),
+``ik_failed`` (no IK solution within ``tasks.robot.POS_TOL`` / ``ROT_TOL`` of the target) or
+``plan_failed`` (a straight line the arm cannot follow). Nothing moves after a failed plan. A
+collision-checked plan (``collide=True``) that RRT-Connect cannot find is retried ignoring
+collisions, as officially (a straight joint-space path to the IK goal).
 """
 from __future__ import annotations
 
@@ -16,8 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from tasks.layout import ACTION_BOUNDS
 from tasks.planner import rrt_connect
-from tasks.robot import ARM_JOINTS, FINGER_LINKS, GRASP_LINK, HAND_LINK, LOWER, UPPER
+from tasks.robot import ARM_JOINTS, FINGER_LINKS, GRASP_LINK, HAND_LINK, LOWER, POS_TOL, ROT_TOL, UPPER
 from tasks.scene import CONTROL_HZ, BimanualScene
 from tasks.types import ARMS, JointAction, PoseAction
 
@@ -25,14 +34,31 @@ LINEAR_SPEED = 0.30      # m/s along Cartesian lines
 ANGULAR_SPEED = 1.2      # rad/s
 JOINT_SPEED = 1.2        # rad/s along planned joint paths
 GRIPPER_STEPS = 6        # control steps to open or close the gripper
-SETTLE_STEPS = 2         # control steps holding the final target after a motion
+SETTLE_STEPS = 4          # control steps holding the final target after a motion (its end is a keyframe)
+LINE_TOL = 0.02          # a Cartesian line whose IK strays farther than this from it is no path (m)
+MOTION_FAILURES = ("invalid_action", "ik_failed", "plan_failed")
 
 
 @dataclass
 class MotionReport:
     steps: int
     ik_error: dict      # arm -> final (position error m, rotation error rad) of the plan
-    planned: dict       # arm -> "line" | "rrt" | "direct" | "failed" | "hold"
+    planned: dict       # arm -> "line" | "rrt" | "direct" | "unchecked" | "hold" | a failure
+    failure: str | None = None     # None, or one of MOTION_FAILURES (then nothing moved)
+    failed_arm: str | None = None
+    stopped: bool = False          # the ``until`` condition ended the motion early
+
+
+def invalid(action: PoseAction) -> bool:
+    """The official InvalidActionError's tests: a position outside the action bounds, a
+    quaternion that is not unit length (within 1e-2), anything not finite."""
+    p, q = np.asarray(action.position, float), np.asarray(action.quaternion, float)
+    if p.shape != (3,) or q.shape != (4,) or not (np.isfinite(p).all() and np.isfinite(q).all()):
+        return True
+    if abs(float(np.linalg.norm(q)) - 1.0) > 1e-2:
+        return True
+    lo, hi = ACTION_BOUNDS
+    return bool(np.any(p < lo) or np.any(p > hi))
 
 
 class Executor:
@@ -53,12 +79,14 @@ class Executor:
         slerp = Slerp([0.0, 1.0], rots)
         q = s.arm_q(arm)
         traj, err = [], (0.0, 0.0)
+        self._line_dev = 0.0
         for t in np.linspace(0.0, 1.0, n + 1)[1:]:
             pos = p0 + (p1 - p0) * t
             quat = slerp([t]).as_quat()[0]
             q, ep, er = s.arms[arm].kin.ik(pos, quat, q)
             traj.append(q)
             err = (ep, er)
+            self._line_dev = max(self._line_dev, ep)
         return traj, err
 
     def _collision_free_fn(self, arm: str):
@@ -84,23 +112,37 @@ class Executor:
         return [pb.getBodyUniqueId(i, physicsClientId=c) for i in range(pb.getNumBodies(physicsClientId=c))]
 
     def plan(self, arm: str, action: PoseAction) -> tuple[list[np.ndarray], tuple[float, float], str]:
+        """(joint trajectory, final IK error, how): ``how`` is a failure name when there is none."""
         s = self.scene
+        if invalid(action):
+            return [], (np.inf, np.inf), "invalid_action"
         if not action.collide:
             traj, err = self.line(arm, action)
+            if err[0] > POS_TOL or err[1] > ROT_TOL:
+                return [], err, "ik_failed"
+            if self._line_dev > LINE_TOL:
+                return [], err, "plan_failed"
             return traj, err, "line"
         q_start = s.arm_q(arm)
         q_goal, ep, er = s.arms[arm].kin.ik(action.position, action.quaternion, q_start)
+        if ep > POS_TOL or er > ROT_TOL:
+            return [], (ep, er), "ik_failed"
         state = s.sim.save_state()
         try:
-            path = rrt_connect(q_start, q_goal, self._collision_free_fn(arm), self.rng)
+            free = self._collision_free_fn(arm)
+            if not free(q_goal):   # another IK solution may clear the obstacles
+                for q, ep2, er2 in s.arms[arm].kin.ik_solutions(action.position, action.quaternion, q_start):
+                    if free(q):
+                        q_goal, ep, er = q, ep2, er2
+                        break
+            path = rrt_connect(q_start, q_goal, free, self.rng)
         finally:
             s.sim.restore_state(state)
             s.sim.remove_state(state)
         how = "rrt"
-        if path is None:        # no collision-free path: fall back to the straight line
-            traj, err = self.line(arm, action)
-            return traj, err, "failed"
-        if len(path) == 2:
+        if path is None:        # officially retried ignoring collisions: the straight joint path
+            path, how = [q_start, q_goal], "unchecked"
+        elif len(path) == 2:
             how = "direct"
         traj = []
         for a, b in zip(path[:-1], path[1:]):
@@ -110,9 +152,11 @@ class Executor:
 
     # ----------------------------------------------------------------------------- execution
     def execute_keyframe(self, actions: dict[str, PoseAction | None], on_step=None,
-                         max_steps: int = 400) -> MotionReport:
+                         max_steps: int = 400, until=None) -> MotionReport:
         """Move each arm that has an action to its pose (both at once), then set its gripper.
-        ``on_step(scene, targets)`` is called after every control step (recording)."""
+        ``on_step(scene, targets)`` is called after every control step (recording); ``until()``
+        after every control step too, and a true answer ends the motion there (the official
+        rollout checks success during motion). A failed plan moves nothing."""
         s = self.scene
         trajs, errs, how = {}, {}, {}
         for arm in ARMS:
@@ -121,20 +165,28 @@ class Executor:
                 trajs[arm], how[arm] = [], "hold"
                 continue
             trajs[arm], errs[arm], how[arm] = self.plan(arm, a)
-            s.arms[arm].motion_collide = bool(a.collide)
+            if how[arm] in MOTION_FAILURES:
+                return MotionReport(steps=0, ik_error=errs, planned=how, failure=how[arm], failed_arm=arm)
+        for arm in ARMS:
+            if actions.get(arm) is not None:
+                s.arms[arm].motion_collide = bool(actions[arm].collide)
         n = min(max([len(t) for t in trajs.values()] + [0]), max_steps)
         steps = 0
-        for i in range(n):
-            targets = {arm: trajs[arm][min(i, len(trajs[arm]) - 1)] for arm in ARMS if trajs[arm]}
+
+        def tick(targets) -> bool:
+            nonlocal steps
             s.step_control(targets)
             steps += 1
             if on_step:
                 on_step(s, targets)
+            return bool(until is not None and until())
+
+        for i in range(n):
+            if tick({arm: trajs[arm][min(i, len(trajs[arm]) - 1)] for arm in ARMS if trajs[arm]}):
+                return MotionReport(steps=steps, ik_error=errs, planned=how, stopped=True)
         for _ in range(SETTLE_STEPS):
-            s.step_control()
-            steps += 1
-            if on_step:
-                on_step(s, {})
+            if tick({}):
+                return MotionReport(steps=steps, ik_error=errs, planned=how, stopped=True)
         changed = {arm: float(a.gripper_open) for arm, a in actions.items()
                    if a is not None and (float(a.gripper_open) >= 0.5) != (s.arms[arm].gripper_cmd >= 0.5)}
         if changed:
@@ -143,6 +195,8 @@ class Executor:
                 steps += 1
                 if on_step:
                     on_step(s, {})
+                if until is not None and until():
+                    return MotionReport(steps=steps, ik_error=errs, planned=how, stopped=True)
         return MotionReport(steps=steps, ik_error=errs, planned=how)
 
     def execute_joint(self, actions: dict[str, JointAction]) -> None:

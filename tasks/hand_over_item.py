@@ -1,87 +1,147 @@
-"""Hand Over Item: the acting arm picks the block up from above and holds it out at the hand-over
-point; the stabilizing arm takes it with a side grasp on its lower half; the acting arm lets go.
-Success: the block held by the receiving gripper only (the giver touches it no more), above the
-table."""
+"""Hand Over Item (official ``RB/tasks/hand_over_item.py``): the stabilizing arm picks the cube up
+from above and lifts it to the hand-over point; then the acting arm grasps its lower half from
+the side, the stabilizing arm lets go, and the acting arm carries the cube horizontally to its own
+start point.
+
+Official facts used (``../shared/paper/official_tasks.md``): a 6 cm cube, no scale variation, yaw
+0, placed in a 0.43 x 0.48 m boundary and nearer the STABILIZING arm's base; the stabilizer grasps
+0.013 m above the cube's centre after a pre-grasp 0.13 m above, lifts it 0.25 m; the acting arm
+moves horizontally along the official task x (our y) at z 0.2716 between its start and the grasp;
+nothing is attached (both grippers hold the cube by friction). The official start / grasp points
+(task x 0 / +0.169 when the right arm acts, +0.05 / -0.11 when the left does) are mirror images
+about task x = 0.03, the middle of that scene's arms; ours are the same about our middle, y = 0:
+the hand-over point HANDOVER_Y towards the stabilizing arm, the start SENSOR_Y towards the acting
+arm. Success (official ``success`` sensor): part of the cube inside a cylinder of radius 0.04 m,
+0.04 m tall, centred 0.2916 m up over the acting arm's start point. Ours adds one condition: the
+stabilizing gripper no longer holds the cube (with the sensor alone, a stabilizing arm carrying
+the cube through the acting arm's start point would count as a hand-over).
+"""
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from tasks.assets import block_urdf
-from tasks.base import Task, Variation, down_quat, gripper_quat, yaw_quat
-from tasks.scene import WORKSPACE_CENTRE
+from tasks.base import Task, Variation, down_quat, gripper_quat, sample_in_boundary
+from tasks.layout import nearer_arm, official_to_world
 
-PAPER_AREA = (0.43, 0.48)
-AREA_SCALE = 0.65
-BLOCK = (0.045, 0.045, 0.09)
-HANDOVER_POINT = np.array([0.0, 0.0, 0.32])   # block centre during the hand-over
-LIFTED = 0.10                                  # success: block bottom this high above the table
+CUBE = 0.06                       # official: a 6 cm cube
+BOUNDARY_SIZE = (0.48, 0.43)      # official 0.43 x 0.48 m (official axes), world x, y
+BOUNDARY_CENTRE = official_to_world(0.0, -0.089)   # as Open Jar's (the official boundary's place)
+REDUCED_AREA = 0.65
+PRE_GRASP = 0.13                  # official: 0.13 m above, then down
+GRASP_ABOVE_CENTRE = 0.013
+LIFT = 0.25                       # official: lifted 0.25 m
+CENTRE_Z = 0.2916                 # official: the sensor centre, the cube centre once lifted 0.25 m
+ACTING_Z = 0.2716                 # official: the acting arm's horizontal line
+HANDOVER_Y = 0.14                 # the hand-over point, towards the stabilizing arm
+SENSOR_Y = 0.025                  # the acting arm's start (and the sensor), towards the acting arm
+SENSOR_R, SENSOR_H = 0.04, 0.04
+ACTING_STANDOFF = 0.12            # the acting arm's pre-grasp, back along its approach
 BLOCK_COLOURS = {"red": "0.85 0.2 0.2 1", "blue": "0.2 0.35 0.85 1", "yellow": "0.9 0.8 0.15 1"}
+
+
+def side(arm: str) -> float:
+    return 1.0 if arm == "left" else -1.0
 
 
 class HandOverItem(Task):
     name = "hand_over_item"
+    version = 2
+    causes = ("not_picked", "dropped", "not_handed_over", "not_at_start")
     query = "cube"
-    l_as = "pick up the block with the left arm and hand it over to the right arm"
-    l_sa = "pick up the block with the right arm and hand it over to the left arm"
+    goal_template = "grasp the block with {S} hand and hand it over to the {A} hand"
     appearances = tuple(BLOCK_COLOURS)
+    reduced_area = REDUCED_AREA
+    scaled = False
 
     @classmethod
-    def _sample_layout(cls, v: Variation, rng) -> None:
-        ax, ay = (a * AREA_SCALE for a in PAPER_AREA)
-        x = WORKSPACE_CENTRE[0] + rng.uniform(-ax / 2, ax / 2)
-        y = rng.uniform(0.02, ay / 2)
-        v.position = (float(x), float(y if v.acting_arm == "left" else -y))
-        v.yaw = float(rng.uniform(-np.pi / 4, np.pi / 4))
+    def _sample_layout(cls, v: Variation, rng, area: float) -> str | None:
+        v.yaw = 0.0
+        c = sample_in_boundary(rng, BOUNDARY_CENTRE, np.asarray(BOUNDARY_SIZE) * area, (CUBE / 2, CUBE / 2), 0.0)
+        if c is None:
+            return "boundary"
+        v.position = (float(c[0]), float(c[1]))
+        stab = "right" if v.acting_arm == "left" else "left"
+        return None if nearer_arm(c) == stab else "nearest_arm"
 
-    @property
-    def size(self) -> np.ndarray:
-        """The block's size at this episode's scale (the paper's 90-100% variation)."""
-        return np.asarray(BLOCK) * self.v.scale
+    @staticmethod
+    def points(acting: str) -> dict[str, np.ndarray]:
+        """The hand-over point (cube centre), the acting arm's grasp and start points."""
+        s = side(acting)
+        handover = np.array([0.0, -s * HANDOVER_Y, CENTRE_Z])
+        return {"handover": handover, "grasp": np.array([0.0, -s * HANDOVER_Y, ACTING_Z]),
+                "start": np.array([0.0, s * SENSOR_Y, ACTING_Z]),
+                "sensor": np.array([0.0, s * SENSOR_Y, CENTRE_Z])}
+
+    @staticmethod
+    def stab_quat() -> np.ndarray:
+        return down_quat(0.0)            # top-down, fingers closing along x (on the cube's x faces)
+
+    @staticmethod
+    def acting_quats(acting: str) -> list[np.ndarray]:
+        approach = np.array([1.0, 0.0, 0.0])     # horizontal, away from the camera; fingers on the y faces
+        return [gripper_quat(approach, (0, 1, 0)), gripper_quat(approach, (0, -1, 0))]
+
+    @classmethod
+    def reach_targets(cls, v: Variation):
+        A = v.acting_arm
+        S = "right" if A == "left" else "left"
+        top = np.array([v.position[0], v.position[1], CUBE / 2 + GRASP_ABOVE_CENTRE])
+        pts, qa = cls.points(A), cls.acting_quats(A)
+        hold = pts["handover"] + [0, 0, GRASP_ABOVE_CENTRE]
+        return [(S, top + [0, 0, PRE_GRASP], [cls.stab_quat()]), (S, top, [cls.stab_quat()]),
+                (S, hold, [cls.stab_quat()]), (A, pts["grasp"], qa), (A, pts["start"], qa)]
 
     def build(self) -> None:
-        size = self.size
-        self.block = self.sim.load_urdf(block_urdf(tuple(size), BLOCK_COLOURS[self.v.appearance]),
-                                        (self.v.position[0], self.v.position[1], size[2] / 2 + 0.001),
-                                        yaw_quat(self.v.yaw))
-        self.sim.set_dynamics(self.block, -1, lateralFriction=1.0)
-        self.scene.graspable.add((self.block, -1))
+        self.cube = self.sim.load_urdf(block_urdf((CUBE,) * 3, BLOCK_COLOURS[self.v.appearance], name="cube"),
+                                       (self.v.position[0], self.v.position[1], CUBE / 2 + 0.001), (0, 0, 0, 1))
+        self.sim.set_dynamics(self.cube, -1, lateralFriction=1.0)
+        self.block = self.cube
+        self.lifted = False
 
     def object_position(self) -> np.ndarray:
-        return self.sim.get_pose(self.block)[0]
+        return self.sim.get_pose(self.cube)[0]
 
     def object_ids(self) -> dict[str, int]:
-        return {"block": self.block}
+        return {"block": self.cube}
 
     def expert(self):
+        """Official order: the stabilizing arm picks and lifts the cube, then the acting arm takes it."""
         A, S = self.acting_arm, self.stabilizing_arm
-        bp, bq = self.sim.get_pose(self.block)
-        yaw = Rotation.from_quat(bq).as_euler("xyz")[2]
-        H = self.size[2]
-        top = bp + [0, 0, H / 2 - 0.02]
-        qa = self.best_quat(A, top, [down_quat(yaw), down_quat(yaw + np.pi / 2), down_quat(yaw + np.pi),
-                                     down_quat(yaw - np.pi / 2)])
-        side = 1.0 if S == "left" else -1.0            # the receiver stands at +y (left) or -y (right)
-        approach = np.array([0.0, -side, 0.0])         # the receiver reaches towards the centre
-        low = HANDOVER_POINT - [0, 0, H / 2 - 0.022]
-        qs = self.best_quat(S, low, [gripper_quat(approach, (1, 0, 0)), gripper_quat(approach, (-1, 0, 0))])
-        hand_top = HANDOVER_POINT + [0, 0, H / 2 - 0.02]
-        qa_h = self.best_quat(A, hand_top, [down_quat(np.pi / 2), down_quat(-np.pi / 2)])
-        yield {A: self.pose(top + [0, 0, 0.10], qa, True, collide=True),
-               S: self.pose(low - approach * 0.16, qs, True, collide=True)}
-        yield {A: self.pose(top, qa, True)}
-        yield {A: self.pose(top, qa, False)}
-        yield {A: self.pose(top + [0, 0, 0.12], qa, False)}
-        yield {A: self.pose(hand_top, qa_h, False)}
-        yield {S: self.pose(low, qs, True)}
-        yield {S: self.pose(low, qs, False)}
-        yield {A: self.pose(hand_top, qa_h, True)}
-        yield {A: self.pose(hand_top + [0, 0, 0.10], qa_h, True)}
+        cp, _ = self.sim.get_pose(self.cube)
+        top, qs = cp + [0, 0, GRASP_ABOVE_CENTRE], self.stab_quat()
+        pts = self.points(A)
+        yield {S: self.pose(top + [0, 0, PRE_GRASP], qs, True, collide=True)}
+        yield {S: self.pose(top, qs, True)}
+        yield {S: self.pose(top, qs, False)}
+        yield {S: self.pose(top + [0, 0, LIFT], qs, False)}
+        yield {S: self.pose(pts["handover"] + [0, 0, GRASP_ABOVE_CENTRE], qs, False)}
+        cp, _ = self.sim.get_pose(self.cube)
+        grasp = np.array([cp[0], cp[1], cp[2] - (CENTRE_Z - ACTING_Z)])
+        qa = self.best_quat(A, grasp, self.acting_quats(A))
+        yield {A: self.pose(grasp - [ACTING_STANDOFF, 0, 0], qa, True, collide=True)}
+        yield {A: self.pose(grasp, qa, True)}
+        yield {A: self.pose(grasp, qa, False)}
+        yield {S: self.current(S, open_=True)}                 # official: the code opens the stabilizer
+        p, q = self.scene.grasp_pose(S)
+        yield {S: self.pose(p + [0, 0, 0.08], q, True)}
+        yield {A: self.pose(pts["start"], qa, False)}
 
-    def success(self) -> bool:
-        S, A = self.stabilizing_arm, self.acting_arm
-        bp, _ = self.sim.get_pose(self.block)
-        l, r = self.scene.finger_contacts(S, self.block)
-        held = (l and r) or self.scene.holding(S) == (self.block, -1)
-        giver_free = self.scene.holding(A) is None and not self.scene.touching(A, self.block)
-        return bool(held and giver_free and bp[2] - self.size[2] / 2 > LIFTED)
+    def in_sensor(self) -> bool:
+        """Part of the cube (its bounding box) inside the sensor cylinder."""
+        lo, hi = self.sim.aabb(self.cube)
+        c = self.points(self.acting_arm)["sensor"]
+        nearest = np.clip(c[:2], lo[:2], hi[:2])
+        return bool(np.linalg.norm(nearest - c[:2]) <= SENSOR_R and lo[2] <= c[2] + SENSOR_H / 2
+                    and hi[2] >= c[2] - SENSOR_H / 2)
+
+    def unmet(self) -> str | None:
+        cp, _ = self.sim.get_pose(self.cube)
+        if cp[2] < CUBE:
+            return "dropped" if self.lifted or cp[2] < CUBE / 2 - 0.01 else "not_picked"
+        self.lifted = True
+        if self.scene.grasping(self.stabilizing_arm, self.cube):
+            return "not_handed_over"
+        if not self.in_sensor():
+            return "dropped" if cp[2] < CUBE else "not_at_start"
+        return None

@@ -1,5 +1,6 @@
-"""Open Jar: the stabilizing arm grasps the jar; the acting arm unscrews the lid anticlockwise
-until it comes off, then lifts it away.
+"""Open Jar (official ``RB/tasks/open_jar.py``): the stabilizing arm grasps the jar's body from
+the side; then the acting arm grasps the lid from above, unscrews it anticlockwise until
+it comes off, and lifts it away.
 
 The screw: the lid sits on the jar under a constraint that lets it turn only while a gripper
 holds it; each substep the lid's angle follows the acting gripper's turn about the jar's axis,
@@ -8,20 +9,34 @@ lid rises with the thread's pitch. Only when the jar itself is held by the OTHER
 lid turn relative to the jar; a free-standing jar simply turns with the lid. After RELEASE_ANGLE
 of anticlockwise turning the constraint is removed and the lid can be lifted off.
 
-Success (the paper's): lid released and more than 5 cm from the jar's rim, AND the jar held by the
-other gripper with both fingers on it and the gripper's opening between 0.5 and 0.93 of fully open.
+Placement (official): the jar inside a 0.433 x 0.485 m boundary (official axes; centred 0.089 m
+beyond the arms' line, away from the camera), nearer the acting arm's base, any yaw; jar and lid
+scaled U(0.9, 1.01). The lid is attached on grasp; the jar body is held by friction.
+
+Success (official, all at once): the lid off (the screw released) and in the ``success`` region,
+AND a grasp of either arm on the jar (official ``DetectedGrasped`` on ``success_bottle``: the
+gripper's grasp point inside a 0.10 x 0.10 m box around the jar's axis over the body's height,
+and its smaller finger's opening fraction in [0.5, 0.93)). The ``success`` region's size is in a
+binary model that is stale in the official snapshot; ours: the lid's centre more than
+LID_CLEAR from the rim's centre.
 """
 from __future__ import annotations
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from tasks.assets import JAR_APPEARANCES, jar_urdf
-from tasks.base import Task, Variation, down_quat, gripper_quat, yaw_quat
-from tasks.scene import WORKSPACE_CENTRE
+from tasks.assets import JAR_APPEARANCES, JarGeometry, jar_urdf
+from tasks.base import Task, Variation, down_quat, gripper_quat, sample_in_boundary, yaw_quat
+from tasks.layout import nearer_arm, official_to_world
 
-PAPER_AREA = (0.43, 0.48)
-AREA_SCALE = 0.65          # the part of the paper's area both arms reach (see README.md, 'Spawn areas')
+# official spawn_boundary: 0.433 (official x) x 0.485 m (official y) centred (0, -0.089)
+BOUNDARY_SIZE = (0.485, 0.433)                       # along world x, y
+BOUNDARY_CENTRE = official_to_world(0.0, -0.089)
+REDUCED_AREA = 0.65        # spawn="reduced": this project's earlier 0.28 x 0.31 m
+STAB_PRE_GRASP = 0.15      # metres back from the jar along the stabilizing gripper's approach
+LID_ABOVE = 0.10           # official: 0.10 m above the lid
+LID_CLEAR = 0.05
+BOTTLE_BOX = 0.10          # official success_bottle: 0.10 x 0.10 m
 RELEASE_ANGLE = np.deg2rad(120.0)
 THREAD_PITCH = 0.004       # metres of rise per full turn
 TWIST = np.deg2rad(140.0)
@@ -30,19 +45,54 @@ GRIP_RANGE = (0.5, 0.93)
 
 class OpenJar(Task):
     name = "open_jar"
+    version = 2
+    causes = ("lid_on", "jar_not_held")
     query = "jar"
-    l_as = "unscrew the jar's lid with the left arm while the right arm holds the jar"
-    l_sa = "unscrew the jar's lid with the right arm while the left arm holds the jar"
+    goal_template = ("grasp the jar with {S} hand and grasp the lid of the jar with {A} hand to unscrew it in an "
+                     "anti_clockwise direction until it is removed from the jar")
     appearances = tuple(JAR_APPEARANCES)
+    reduced_area = REDUCED_AREA
 
     @classmethod
-    def _sample_layout(cls, v: Variation, rng) -> None:
-        """A jar nearer the left arm (y > 0) makes the left arm act (paper appendix)."""
-        ax, ay = (a * AREA_SCALE for a in PAPER_AREA)
-        x = WORKSPACE_CENTRE[0] + rng.uniform(-ax / 2, ax / 2)
-        y = rng.uniform(0.02, ay / 2)
-        v.position = (float(x), float(y if v.acting_arm == "left" else -y))
+    def _sample_layout(cls, v: Variation, rng, area: float) -> str | None:
+        """Anywhere in the boundary, any yaw; the jar must be nearer the acting arm (official)."""
         v.yaw = float(rng.uniform(-np.pi, np.pi))
+        r = JarGeometry(scale=round(v.scale, 4)).lid_r
+        c = sample_in_boundary(rng, BOUNDARY_CENTRE, np.asarray(BOUNDARY_SIZE) * area, (r, r), 0.0)
+        if c is None:
+            return "boundary"
+        v.position = (float(c[0]), float(c[1]))
+        return None if nearer_arm(c) == v.acting_arm else "nearest_arm"
+
+    @classmethod
+    def _grasps(cls, v: Variation):
+        """(stabilizing grasp point, its quaternions, lid centre, acting quaternions) at layout ``v``."""
+        g = JarGeometry(scale=round(v.scale, 4), shape=JAR_APPEARANCES[v.appearance][0])
+        base = np.array([v.position[0], v.position[1], 0.0])
+        grasp_s = base + [0, 0, g.h - 0.025]     # official: just under the lid
+        # a horizontal side grasp along the line from the stabilizing arm's base to the jar (the
+        # official approach from the camera's side, gripper pointing away from it, leaves the far
+        # side of the boundary out of the stabilizing arm's reach in our scene)
+        S = "right" if v.acting_arm == "left" else "left"
+        d = base[:2] - cls.arm_base(S)[:2]
+        approach = np.array([d[0], d[1], 0.0]) / np.linalg.norm(d)
+        closing = np.array([-approach[1], approach[0], 0.0])
+        qs = [gripper_quat(approach, closing), gripper_quat(approach, -closing)]
+        lid_c = base + [0, 0, g.h + g.lid_h * 0.5]
+        qa = [down_quat(-TWIST / 2 + k * np.pi / 2) for k in range(4)]
+        return grasp_s, qs, lid_c, qa
+
+    @staticmethod
+    def _pre_grasp(grasp, q) -> np.ndarray:
+        """STAB_PRE_GRASP back along the gripper's approach axis."""
+        return grasp - Rotation.from_quat(q).apply([0, 0, STAB_PRE_GRASP])
+
+    @classmethod
+    def reach_targets(cls, v: Variation):
+        S = "right" if v.acting_arm == "left" else "left"
+        grasp_s, qs, lid_c, qa = cls._grasps(v)
+        return [(S, cls._pre_grasp(grasp_s, qs[0]), qs), (S, grasp_s, qs),
+                (v.acting_arm, lid_c + [0, 0, LID_ABOVE], qa), (v.acting_arm, lid_c, qa)]
 
     def build(self) -> None:
         jar_path, lid_path, self.g = jar_urdf(self.v.scale, self.v.appearance)
@@ -56,7 +106,7 @@ class OpenJar(Task):
         self.screw = self.sim.fixed_constraint(self.jar, self.lid, (0, 0, 0), (0, 0, 0, 1), max_force=2000)
         self._set_screw(0.0)
         self._last_yaw: float | None = None
-        self.scene.graspable |= {(self.jar, -1), (self.lid, -1)}
+        self.scene.attachable.add((self.lid, -1))     # the jar body is held by friction
         self.scene.substep_hooks.append(self._screw_hook)
 
     # ---------------------------------------------------------------- the screw
@@ -72,7 +122,8 @@ class OpenJar(Task):
         return float(np.arctan2(R[1, 1], R[0, 1]))   # direction of the closing (y) axis
 
     def jar_held_by(self, arm: str) -> bool:
-        return self.scene.holding(arm) == (self.jar, -1)
+        """The arm's gripper closed on the jar's body, both fingers on it (a friction grasp)."""
+        return self.scene.grasping(arm, self.jar)
 
     def _screw_hook(self) -> None:
         if self.screw is None:
@@ -105,38 +156,45 @@ class OpenJar(Task):
     def object_ids(self) -> dict[str, int]:
         return {"jar": self.jar, "lid": self.lid}
 
+    def start_noise(self, rng):
+        # official open_jar: both arms xy U(+-0.05), z U(-0.03, 0.01)
+        return {a: self.noise(rng, 0.05, (-0.03, 0.01)) for a in ("left", "right")}
+
     def expert(self):
-        A, S, g = self.acting_arm, self.stabilizing_arm, self.g
-        jp = self.jar_base()
-        # stabilizing: a horizontal side grasp at mid height, approaching from the arm's side
-        d = jp[:2] - self.arm_base(S)[:2]
-        d = np.array([d[0], d[1], 0.0]) / np.linalg.norm(d)
-        closing = np.array([-d[1], d[0], 0.0])
-        grasp_s = jp + [0, 0, min(g.h * 0.5, 0.05)]
-        qs = self.best_quat(S, grasp_s, [gripper_quat(d, closing), gripper_quat(d, -closing)])
-        # acting: top-down on the lid, turned so that the anticlockwise twist stays in joint range
-        lid_c = jp + [0, 0, g.h + g.lid_h * 0.5]
-        start_yaw = -TWIST / 2 + (np.pi / 2 if A == "left" else -np.pi / 2) * 0.0
-        qa0 = self.best_quat(A, lid_c, [down_quat(start_yaw + k * np.pi / 2) for k in range(4)])
-        yaw0 = float(np.arctan2(Rotation.from_quat(qa0).as_matrix()[1, 1], Rotation.from_quat(qa0).as_matrix()[0, 1]))
-        qa1 = down_quat(yaw0 + TWIST)
-        yield {S: self.pose(grasp_s - d * 0.10, qs, True, collide=True),
-               A: self.pose(lid_c + [0, 0, 0.12], qa0, True, collide=True)}
+        """Official order: the stabilizing arm grasps the jar, then the acting arm unscrews the lid."""
+        A, S = self.acting_arm, self.stabilizing_arm
+        v = Variation(**{**self.v.to_dict(), "position": tuple(self.jar_base()[:2])})
+        grasp_s, qss, lid_c, qas = self._grasps(v)
+        qs = self.best_quat(S, grasp_s, qss)
+        yield {S: self.pose(self._pre_grasp(grasp_s, qs), qs, True, collide=True)}
         yield {S: self.pose(grasp_s, qs, True)}
-        yield {S: self.pose(grasp_s, qs, False), A: self.pose(lid_c, qa0, True)}
+        yield {S: self.pose(grasp_s, qs, False)}
+        qa0 = self.best_quat(A, lid_c, qas)
+        R = Rotation.from_quat(qa0).as_matrix()
+        yaw0 = float(np.arctan2(R[1, 1], R[0, 1]))
+        qa1 = down_quat(yaw0 + TWIST)
+        yield {A: self.pose(lid_c + [0, 0, LID_ABOVE], qa0, True, collide=True)}
+        yield {A: self.pose(lid_c, qa0, True)}
         yield {A: self.pose(lid_c, qa0, False)}
         yield {A: self.pose(lid_c + [0, 0, 0.004], qa1, False)}
-        away = -np.sign(jp[1] - self.arm_base(A)[1]) * 0.0
-        yield {A: self.pose(lid_c + [0, away, 0.15], qa1, False)}
+        yield {A: self.pose(lid_c + [0, 0, 0.15], qa1, False)}
 
-    def success(self) -> bool:
+    def grasp_on_jar(self, arm: str) -> bool:
+        """Official DetectedGrasped on success_bottle: the grasp point inside the box around the
+        jar's axis over its body's height, the smaller finger's opening fraction in [0.5, 0.93)."""
+        p, _ = self.scene.grasp_pose(arm)
+        jp, jq = self.sim.get_pose(self.jar)
+        local = Rotation.from_quat(jq).inv().apply(p - self.jar_base())
+        inside = abs(local[0]) <= BOTTLE_BOX / 2 and abs(local[1]) <= BOTTLE_BOX / 2 and 0.0 <= local[2] <= self.g.h
+        frac = float(np.min(self.scene.finger_positions(arm))) / 0.04
+        return bool(inside and GRIP_RANGE[0] <= frac < GRIP_RANGE[1])
+
+    def unmet(self) -> str | None:
         if self.screw is not None:
-            return False
+            return "lid_on"
         lp, _ = self.sim.get_pose(self.lid)
-        rim = self.jar_base() + [0, 0, self.g.h]
-        if np.linalg.norm(lp - rim) < 0.05:
-            return False
-        S = self.stabilizing_arm
-        l, r = self.scene.finger_contacts(S, self.jar)
-        held = (l and r) or self.jar_held_by(S)
-        return bool(held and GRIP_RANGE[0] <= self.scene.gripper_opening(S) <= GRIP_RANGE[1])
+        if np.linalg.norm(lp - (self.jar_base() + [0, 0, self.g.h])) < LID_CLEAR:
+            return "lid_on"
+        if not any(self.grasp_on_jar(a) for a in ("left", "right")):
+            return "jar_not_held"
+        return None

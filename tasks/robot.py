@@ -19,7 +19,7 @@ LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]
 UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
 FORCES = [87.0] * 4 + [12.0] * 3
 FINGER_OPEN = 0.04
-HOME = np.array([0.0, -0.6, 0.0, -2.3, 0.0, 1.75, 0.785])
+HOME = np.array([0.0, -0.8, 0.0, -2.0, 0.0, 1.2, 0.785])   # tip 0.25 m in front of the base, 0.62 m up, pointing down
 
 
 def quat_angle(q1, q2) -> float:
@@ -29,13 +29,26 @@ def quat_angle(q1, q2) -> float:
 
 class Kinematics:
     """IK and FK for one arm at a fixed base pose, on its own PyBullet DIRECT client so that
-    solving never disturbs the simulation."""
+    solving never disturbs the simulation. ``Kinematics.shared(arm)`` is one per arm and process
+    (the scene's arms and the layout samplers' reach checks use it)."""
+
+    _shared: dict = {}
+
+    @classmethod
+    def shared(cls, arm: str) -> "Kinematics":
+        from tasks.layout import BASES, base_quat
+        k = cls._shared.get(arm)
+        if k is None or k.client is None or not pb.isConnected(k.client):
+            k = cls._shared[arm] = cls(BASES[arm], base_quat(arm))
+        return k
 
     def __init__(self, base_position, base_orientation):
         self.client = pb.connect(pb.DIRECT)
         self.robot = pb.loadURDF(panda_urdf(), list(base_position), list(base_orientation), useFixedBase=True,
                                  physicsClientId=self.client)
         self.base = np.asarray(base_position, dtype=np.float64)
+        q = np.asarray(base_orientation, dtype=np.float64)
+        self.base_yaw = float(np.arctan2(2 * (q[3] * q[2] + q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2)))
         self.ll = list(LOWER) + [0.0, 0.0]
         self.ul = list(UPPER) + [FINGER_OPEN, FINGER_OPEN]
         self.jr = [u - l for u, l in zip(self.ul, self.ll)]
@@ -54,23 +67,43 @@ class Kinematics:
         s = pb.getLinkState(self.robot, GRASP_LINK, computeForwardKinematics=True, physicsClientId=self.client)
         return np.asarray(s[4]), np.asarray(s[5])
 
+    def restart_seeds(self, position) -> list[np.ndarray]:
+        """HOME turned towards ``position`` about joint 1, with wrist variants."""
+        d = np.asarray(position, float)[:2] - self.base[:2]
+        turn = (np.arctan2(d[1], d[0]) - self.base_yaw + np.pi) % (2 * np.pi) - np.pi   # in the base's frame
+        out = []
+        for dq2, dq6, dq7 in ((0.0, 0.0, 0.0), (0.0, -0.8, 0.0), (0.0, 0.0, 1.5), (0.0, 0.0, -1.5), (0.0, -0.8, 1.5),
+                              (0.0, -0.8, -1.5), (-0.6, 0.6, 0.0), (-0.6, 0.6, 1.5), (-0.6, 0.6, -1.5)):
+            seed = HOME.copy()
+            seed[0] = float(np.clip(turn, LOWER[0], UPPER[0]))
+            seed[1] += dq2
+            seed[5] += dq6
+            seed[6] += dq7
+            out.append(seed)
+        return out
+
     def ik(self, position, quaternion, seed, rest=None, tries: int = 6, tol_pos: float = 2e-3,
            tol_rot: float = 2e-2, restart: bool = True) -> tuple[np.ndarray, float, float]:
         """Like ``ik_from``; when the seeded solve misses, retries from HOME turned towards the target."""
         best = self.ik_from(position, quaternion, seed, rest, tries, tol_pos, tol_rot)
         if restart and not (best[1] < tol_pos and best[2] < tol_rot):
-            d = np.asarray(position, float)[:2] - self.base[:2]
-            for dq6, dq7 in ((0.0, 0.0), (-0.8, 0.0), (0.0, 1.5), (0.0, -1.5), (-0.8, 1.5), (-0.8, -1.5)):
-                seed2 = HOME.copy()
-                seed2[0] = float(np.clip(np.arctan2(d[1], d[0]), LOWER[0], UPPER[0]))
-                seed2[5] += dq6
-                seed2[6] += dq7
+            for seed2 in self.restart_seeds(position):
                 alt = self.ik_from(position, quaternion, seed2, None, tries, tol_pos, tol_rot)
                 if alt[1] + 0.1 * alt[2] < best[1] + 0.1 * best[2]:
                     best = alt
                 if best[1] < tol_pos and best[2] < tol_rot:
                     break
         return best
+
+    def ik_solutions(self, position, quaternion, seed, tol_pos: float = 1e-2, tol_rot: float = 0.1):
+        """Distinct IK solutions: from ``seed`` first, then from each restart seed (a planner takes
+        the first collision-free one)."""
+        seen: list[np.ndarray] = []
+        for s in [np.asarray(seed, float), *self.restart_seeds(position)]:
+            q, ep, er = self.ik_from(position, quaternion, s, None, 6, tol_pos, tol_rot)
+            if ep < tol_pos and er < tol_rot and not any(np.allclose(q, x, atol=0.05) for x in seen):
+                seen.append(q)
+                yield q, ep, er
 
     def ik_from(self, position, quaternion, seed, rest=None, tries: int = 6, tol_pos: float = 2e-3,
                 tol_rot: float = 2e-2) -> tuple[np.ndarray, float, float]:
@@ -94,3 +127,18 @@ class Kinematics:
             if ep < tol_pos and er < tol_rot:
                 break
         return best
+
+
+POS_TOL = 0.01    # an IK solution farther than this from the target position is a failure (m)
+ROT_TOL = 0.10    # ... or than this from its orientation (rad)
+
+
+def reach(arm: str, position, quats, seed=None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(joint solution, quaternion) of the first of ``quats`` the arm's IK reaches within
+    POS_TOL / ROT_TOL from ``seed`` (HOME by default), else (None, None)."""
+    kin = Kinematics.shared(arm)
+    for q in quats:
+        sol, ep, er = kin.ik(position, q, HOME if seed is None else seed)
+        if ep < POS_TOL and er < ROT_TOL:
+            return sol, np.asarray(q, float)
+    return None, None

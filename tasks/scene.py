@@ -1,11 +1,10 @@
 """The bimanual tabletop: a table, two Franka Pandas, three cameras, and RLBench-style grasping.
 
-Layout (world frame, metres, z up; the table top is z = 0):
-- The arms stand side by side behind the workspace, facing +x: the LEFT arm's base at
-  (-0.5, +0.32, 0) and the RIGHT arm's base at (-0.5, -0.32, 0) (left/right as seen by the robots).
-- The task workspace is centred at WORKSPACE_CENTRE = (-0.02, 0, 0).
-- ``front`` camera: high behind the robots, between them, at (-0.95, 0, 1.15), looking over the
-  arms at the workspace (it sees the cabinet's front with its handles).
+Layout (world frame, metres, z up; the table top is z = 0; ``tasks.layout`` has the numbers):
+- The arms face each other across the workspace, 1.07 m apart: the LEFT arm's base at
+  (0, +0.535, 0) facing -y, the RIGHT arm's base at (0, -0.535, 0) facing +y.
+- ``front`` camera: on the -x side, high, looking at the workspace between the arms (it sees the
+  cabinet's front with its handles, as the official front camera does).
   ``left_wrist`` / ``right_wrist``: on each hand, looking along the gripper between the fingers.
 - The full voxel scene cube for perception is 2 m a side centred at SCENE_CENTRE.
 
@@ -13,11 +12,13 @@ Control: CONTROL_HZ = 20 control steps per second over 240 Hz physics (12 physic
 Each arm tracks joint position targets with PyBullet's position motors (physical).
 
 What is physical and what is attached: arms, fingers, drawers (prismatic joints with friction),
-the jar, lid and blocks are simulated rigid bodies. A grasp is RLBench's: when a gripper closes
-and BOTH fingers touch a graspable body (or drawer handle link), that body is attached to the
-hand with a fixed constraint; opening the gripper removes the constraint. The jar's lid is held
-to the jar by a screw constraint (see ``tasks.open_jar``). The cabinet's carcass is fixed to the
-table.
+the jar, lid and blocks are simulated rigid bodies. Grasps are the official benchmark's: the
+fingers close with FINGER_FORCE and hold what they squeeze by friction (the drawer handles, the
+jar body, the hand-over cube); only the bodies a task registers in ``attachable`` (the jar's lid,
+the drawer item) are also attached to the hand with a fixed constraint when a closing gripper
+touches them with both fingers, as RLBench attaches registered objects; opening the gripper
+removes the constraint. The jar's lid is held to the jar by a screw constraint (see
+``tasks.open_jar``). The cabinet's carcass is fixed to the table.
 """
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ import numpy as np
 import pybullet as pb
 
 from tasks.assets import panda_urdf, table_urdf
+from tasks.layout import BASES, TABLE_SIZE, base_quat
 from tasks.robot import (ARM_JOINTS, FINGER_JOINTS, FINGER_LINKS, FINGER_OPEN, FORCES, GRASP_LINK, HAND_LINK, HOME,
                          Kinematics)
 from tasks.sim import make_sim
@@ -34,14 +36,12 @@ from tasks.types import ARMS, ArmObs, CameraObs, Observation
 
 TABLE_Z = 0.0
 CONTROL_HZ = 20
-BASES = {"left": (-0.5, 0.32, 0.0), "right": (-0.5, -0.32, 0.0)}
-BASE_ORIENTATION = (0.0, 0.0, 0.0, 1.0)
-WORKSPACE_CENTRE = np.array([-0.02, 0.0, 0.0])
 SCENE_CENTRE = np.array([0.0, 0.0, 0.75])   # centre of the 2 m perception cube (z from -0.25 to 1.75)
 SCENE_SIZE = 2.0
 CAMERA_NAMES = ("front", "left_wrist", "right_wrist")
-FRONT_EYE = np.array([-0.95, 0.0, 1.15])
-FRONT_TARGET = np.array([0.25, 0.0, 0.0])
+FRONT_EYE = np.array([-1.25, 0.0, 1.05])
+FRONT_TARGET = np.array([0.0, 0.0, 0.15])
+FINGER_FORCE = 40.0      # newtons each finger squeezes with (friction grasps)
 FRONT_FOV = 50.0
 WRIST_FOV = 75.0
 NEAR, FAR = 0.02, 3.5
@@ -111,17 +111,20 @@ class BimanualScene:
         self.image_size = int(image_size)
         self.sim = make_sim(backend)
         self.substeps = self.sim.physics_hz // CONTROL_HZ
-        self.table = self.sim.load_urdf(table_urdf(), (0.0, 0.0, 0.0), fixed=True)
+        self.table = self.sim.load_urdf(table_urdf((*TABLE_SIZE, 0.05)), (0.0, 0.0, 0.0), fixed=True)
         self.sim.set_dynamics(self.table, -1, lateralFriction=0.8)
         self.arms: dict[str, ArmState] = {}
         for arm in ARMS:
-            body = self.sim.load_urdf(panda_urdf(detailed_visuals), BASES[arm], BASE_ORIENTATION, fixed=True)
+            body = self.sim.load_urdf(panda_urdf(detailed_visuals), BASES[arm], base_quat(arm), fixed=True)
             self.sim.reset_joints(body, ARM_JOINTS, HOME)
             self.sim.reset_joints(body, FINGER_JOINTS, [FINGER_OPEN, FINGER_OPEN])
             for link in FINGER_LINKS:
                 self.sim.set_dynamics(body, link, lateralFriction=1.5)
-            self.arms[arm] = ArmState(body=body, kin=Kinematics(BASES[arm], BASE_ORIENTATION))
-        self.graspable: set[tuple[int, int]] = set()   # (body, link) pairs a gripper may attach
+            # the Panda's fingers mimic each other (one motor): what they squeeze stays centred
+            self.sim.couple_joints(body, FINGER_JOINTS[0], FINGER_JOINTS[1], ratio=-1.0)
+            self.arms[arm] = ArmState(body=body, kin=Kinematics.shared(arm))
+        self.attachable: set[tuple[int, int]] = set()   # (body, link) pairs a closing gripper attaches
+        self.finger_force = FINGER_FORCE
         self.substep_hooks: list = []
         self.timestep = 0
         self._front_view, self._front_ext = look_at(FRONT_EYE, FRONT_TARGET, (0, 0, 1))
@@ -130,8 +133,6 @@ class BimanualScene:
         self._K = {c: intrinsics(s, s, FRONT_FOV if c == "front" else WRIST_FOV) for c in CAMERA_NAMES}
 
     def close(self) -> None:
-        for a in self.arms.values():
-            a.kin.close()
         self.sim.close()
 
     # ----------------------------------------------------------------------------- state
@@ -165,8 +166,20 @@ class BimanualScene:
         return cps
 
     def holding(self, arm: str) -> tuple[int, int] | None:
+        """The (body, link) attached to the arm's hand, if any (attachable bodies only)."""
         g = self.arms[arm].grasp
         return None if g is None else (g.body, g.link)
+
+    def grasping(self, arm: str, body: int, link: int | None = None) -> bool:
+        """A grasp as the physics has it: the gripper commanded closed and both fingers touching
+        ``body`` (``link`` of it, when given), or ``body`` attached to the hand."""
+        a = self.arms[arm]
+        if a.gripper_cmd >= 0.5:
+            return False
+        if a.grasp is not None and a.grasp.body == body and (link is None or a.grasp.link == link):
+            return True
+        left, right = self.finger_contacts(arm, body, link)
+        return left and right
 
     def gripper_opening(self, arm: str) -> float:
         """Fraction of fully open (0 closed, 1 open) from the two finger joints."""
@@ -174,6 +187,8 @@ class BimanualScene:
 
     # ----------------------------------------------------------------------------- control
     def set_gripper(self, arm: str, open_: float) -> None:
+        """Open or close: closing drives the fingers towards 0 with ``finger_force`` (they stop on
+        whatever they squeeze), opening releases an attached body first."""
         a = self.arms[arm]
         if open_ >= 0.5 and a.gripper_cmd < 0.5:
             self.release(arm)
@@ -190,13 +205,11 @@ class BimanualScene:
         a = self.arms[arm]
         if a.gripper_cmd >= 0.5 or a.grasp is not None:
             return
-        for body, link in self.graspable:
+        for body, link in self.attachable:
             l, r = self.finger_contacts(arm, body, link)
             if l and r:
                 cid = self.sim.attach(a.body, GRASP_LINK, body, link, max_force=800.0)
                 a.grasp = Grasp(body, link, cid)
-                # hold the fingers where they are (on the object's surface)
-                a.finger_target = float(np.mean(self.finger_positions(arm)))
                 return
 
     def step_control(self, joint_targets: dict[str, np.ndarray] | None = None,
@@ -210,7 +223,7 @@ class BimanualScene:
             if gripper and arm in gripper and gripper[arm] is not None:
                 self.set_gripper(arm, gripper[arm])
             self.sim.position_control(a.body, ARM_JOINTS, a.target_q, FORCES, gains=[0.3] * 7)
-            self.sim.position_control(a.body, FINGER_JOINTS, [a.finger_target] * 2, [40.0, 40.0])
+            self.sim.position_control(a.body, FINGER_JOINTS, [a.finger_target] * 2, [self.finger_force] * 2)
         q_before = {arm: self.sim.joint_states(self.arms[arm].body, ARM_JOINTS)[0] for arm in ARMS}
         for _ in range(self.substeps):
             self.sim.step(1)
@@ -247,9 +260,7 @@ class BimanualScene:
         return ArmObs(joint_positions=q, joint_velocities=a.velocity.copy(), gripper_open=float(a.gripper_cmd),
                       gripper_pose=np.concatenate([p, quat]), finger_positions=self.finger_positions(arm))
 
-    def observe(self, object_position, object_ids, goal: str = "", acting_arm: str = "left",
-                cameras=None) -> Observation:
+    def observe(self, cameras=None) -> Observation:
         names = self.camera_names if cameras is None else cameras
         return Observation(cameras={c: self.render(c) for c in names}, arms={a: self.arm_obs(a) for a in ARMS},
-                           timestep=self.timestep, object_position=np.asarray(object_position, dtype=np.float64),
-                           object_ids=dict(object_ids), goal=goal, acting_arm=acting_arm)
+                           timestep=self.timestep)

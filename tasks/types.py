@@ -9,12 +9,19 @@ Conventions (fixed; every room relies on them):
   ``intrinsics`` K maps a camera-frame point p to pixel (u, v) = (K @ p)[:2] / p[2], with u the
   column and v the row of the image arrays. ``extrinsics`` is the 4x4 camera-to-world transform.
 - Depth is metric distance along the camera's z axis (linearised, not the z-buffer).
-- Segmentation holds the PyBullet body unique id of what each pixel sees (-1 for background);
-  ``Observation.object_ids`` names the task's bodies.
+- Segmentation holds the PyBullet body unique id of what each pixel sees (-1 for background), as
+  RLBench's masks do; which id is which object is privileged (``Privileged.object_ids``).
+
+What a policy sees is an ``Observation``: cameras, proprioception, the control step. What only
+the scripted expert, the oracles, the success check and the evaluation see is ``Privileged``
+(``BimanualEnv.privileged()``): the object's true position, the body ids, the task's role label
+and the language goal it implies. The simulator stand-ins for the VLMs (``sim_mask``, ``sim_box``,
+``ground_truth`` detectors) read ground truth through ``StandIn`` only, which counts every read
+so that results can name the stand-in.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -47,13 +54,41 @@ class ArmObs:
 
 @dataclass
 class Observation:
+    """What a robot sees: no ground truth (see the module doc)."""
     cameras: dict[str, CameraObs]
     arms: dict[str, ArmObs]             # keys "left", "right"
     timestep: int                        # control steps since reset
-    object_position: np.ndarray          # (3,) world position of the object of interest (ground truth)
-    object_ids: dict[str, int] = field(default_factory=dict)  # body name -> seg id
-    goal: str = ""                       # the language goal of this episode (l_as or l_sa)
-    acting_arm: str = "left"             # the task's own label (methods must not read it at test time)
+
+
+@dataclass
+class Privileged:
+    """Simulator ground truth of the current state: for the expert, oracles and evaluation only."""
+    object_position: np.ndarray          # (3,) world position of the object of interest
+    object_ids: dict[str, int]           # body name -> seg id
+    acting_arm: str                      # the task's role label
+    goal: str                            # the language goal that label implies (l_as or l_sa)
+
+
+class StandIn:
+    """The ground-truth channel of the simulator stand-ins for VLM detection (the renderer's
+    instance mask in place of SAM, its box in place of OWL-ViT, the true position). ``reads``
+    counts what was read, by field."""
+
+    def __init__(self, privileged):
+        self._privileged = privileged      # a callable returning the current Privileged
+        self.reads: dict[str, int] = {}
+
+    def _read(self, name: str):
+        self.reads[name] = self.reads.get(name, 0) + 1
+        return getattr(self._privileged(), name)
+
+    @property
+    def object_ids(self) -> dict[str, int]:
+        return self._read("object_ids")
+
+    @property
+    def object_position(self) -> np.ndarray:
+        return self._read("object_position")
 
 
 @dataclass

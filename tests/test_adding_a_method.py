@@ -38,4 +38,15 @@ def test_readme_example_trains_saves_loads_and_evaluates(tmp_path, monkeypatch):
     runner.load({"policy": ck["policy"][0].path})
     res = evaluate(runner, "hand_over_item", 2, image_size=96, progress=False)
     assert res["episodes"] == 2 and len(res["per_episode"]) == 2
-    assert all(p["steps"] > 0 for p in res["per_episode"])
+    # the toy policy's mean poses need not be reachable: every episode ends with a recorded outcome
+    from harness.schema import FAILURE_CAUSES
+    assert all(p["failure"] in FAILURE_CAUSES for p in res["per_episode"]), res["per_episode"]
+
+
+def test_a_runner_that_cannot_act_fails_where_it_is_defined():
+    import pytest
+
+    from methods.runner import Runner
+    with pytest.raises(TypeError, match="must implement act"):
+        class Silent(Runner):       # noqa: F841 - defining it is the test
+            name = "silent"

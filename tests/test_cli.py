@@ -35,6 +35,14 @@ def test_help_lists_subcommands():
     (("demos", "--task", "open_jar", "--num", "1", "--out", "/proc/forbidden/demos"), "--out"),
     (("eval", "--task", "open_jar", "--method", "noop", "--cameras", "top"), "--cameras"),
     (("demos", "--task", "open_jar"), "--num"),
+    (("oracle", "--task", "open_drawer", "--demos", "0"), "--demos"),
+    (("oracle", "--task", "open_drawr", "--demos", "1"), "--task"),
+    (("oracle", "--task", "open_drawer", "--demos", "1", "--snap", "full"), "--snap"),
+    (("oracle", "--task", "open_drawer", "--demos", "1", "--out", "/proc/forbidden/o"), "--out"),
+    (("bench", "detection", "--seeds", "2"), "--task"),
+    (("bench", "detection", "--task", "open_drawer", "--seeds", "0"), "--seeds"),
+    (("bench", "detection", "--task", "open_drawer", "--detector", "yolo"), "--detector"),
+    (("bench", "sim", "--task", "open_drawer"), "--task"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, needle):
     r = harness(*args)
@@ -53,7 +61,37 @@ def test_eval_json_is_exactly_one_object():
     assert d["task"] == "hand_over_item" and d["method"] == "noop" and d["episodes"] == 2
     assert d["success_rate"] == 0.0
     assert [p["acting_arm"] for p in d["per_episode"]] == ["left", "right"]
-    assert set(d["per_episode"][0]) == {"seed", "acting_arm", "success", "steps"}
+    assert {"seed", "acting_arm", "success", "steps"} <= set(d["per_episode"][0]) <= {"seed", "acting_arm", "success",
+                                                                                     "steps", "failure", "keyframes"}
+    # outcome counts per cause (episodes recorded without a cause count as "unknown")
+    assert sum(d["failures"].values()) == 2 and "success" not in d["failures"]
+    assert d["tags"] == {}
+
+
+def test_eval_expert_json_counts_successes():
+    r = harness("eval", "--task", "open_drawer", "--method", "expert", "--episodes", "1", "--json", "--image-size", "32")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["failures"] == {"success": 1}
+
+
+def test_oracle_replays_recorded_demos(tmp_path):
+    r = harness("oracle", "--task", "open_drawer", "--demos", "1", "--snap", "crop50", "--out", str(tmp_path), "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["episodes"] == 1 and d["voxel_size"] == 50 and d["crop"] and d["rotation_resolution"] == 5
+    assert d["successes"] == sum(p["success"] for p in d["per_episode"]) and os.path.isfile(d["dataset"])
+    again = harness("oracle", "--task", "open_drawer", "--demos", "1", "--snap", "none", "--out", str(tmp_path))
+    assert again.returncode == 0, again.stderr
+    assert "exact keyframes" in again.stdout and "demos succeed" in again.stdout
+
+
+def test_bench_detection_json():
+    r = harness("bench", "detection", "--task", "open_drawer", "--seeds", "2", "--detector", "sim_box", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["task"] == "open_drawer" and d["detector"] == "sim_box" and d["seeds"] == 2
+    assert 0 <= d["centroid_error_cm_mean"] <= d["centroid_error_cm_max"] and 0 <= d["roles_agree"] <= 2
+    assert d["command"].startswith("python -m harness bench detection")
 
 
 def test_eval_expert_table():

@@ -1,6 +1,8 @@
 """Tests of the demonstration recorder ``tasks.demos`` on the real simulator: determinism, the
-documented HDF5 schema, load_episode, atomic writing (a killed run leaves no complete-looking file).
-Two hand_over_item demos at 64x64 per recording keep this file to a few seconds."""
+documented HDF5 schema (3), the official order (one arm at a time, the stabilizing arm first) and
+starting-state noise, load_episode, refusal of other schema versions (one line), the cache key,
+atomic writing (a killed run leaves no complete-looking file). Two hand_over_item demos at 64x64
+per recording (and two front-camera open_drawer demos for the start noise) keep this file short."""
 from __future__ import annotations
 
 import json
@@ -15,7 +17,9 @@ import h5py
 import numpy as np
 import pytest
 
-from tasks.demos import SCHEMA_VERSION, DemoSpec, load_episode, record_demos
+from tasks.atomic import TMP_PREFIX
+from tasks.demos import SCHEMA_VERSION, DemoSpec, SchemaError, check_schema, load_episode, record_demos
+from tasks.env import BimanualEnv
 from tasks.hand_over_item import HandOverItem
 from tasks.scene import CAMERA_NAMES, CONTROL_HZ
 from tasks.types import ARMS
@@ -64,18 +68,19 @@ def test_same_spec_writes_identical_arrays(demo_file, tmp_path):
 def test_hdf5_schema(demo_file):
     folder = os.path.dirname(demo_file)
     assert os.path.basename(demo_file) == SPEC.filename()
-    assert os.listdir(folder) == [SPEC.filename()], "a .partial_ file (or something else) was left behind"
+    assert os.listdir(folder) == [SPEC.filename()], "a temporary file (or something else) was left behind"
     s = SPEC.image_size
     with h5py.File(demo_file, "r") as f:
         a = f.attrs
         for key in ("schema_version", "task", "split", "num", "seed", "variations", "cameras", "control_hz",
                     "image_size", "retries", "episodes"):
             assert key in a, f"root attr {key} missing"
-        assert a["schema_version"] == SCHEMA_VERSION and a["task"] == "hand_over_item" and a["split"] == "train"
+        assert a["schema_version"] == SCHEMA_VERSION == 3
+        assert a["task"] == "hand_over_item" and a["split"] == "train"
         assert a["num"] == a["episodes"] == 2 and a["retries"] >= 0 and a["seed"] == -1
         assert a["control_hz"] == CONTROL_HZ and a["image_size"] == s
         assert json.loads(a["cameras"]) == list(CAMERA_NAMES)
-        assert json.loads(a["variations"]) == {"fas": False, "nsv": False, "appearance": None}
+        assert json.loads(a["variations"]) == {"fas": False, "nsv": False, "appearance": None, "spawn": "official"}
         assert sorted(f.keys()) == ["episode_000", "episode_001"]
         for i, arm_expected in enumerate(("left", "right")):     # first half left-acting, second right
             ep = f[f"episode_{i:03d}"]
@@ -119,9 +124,15 @@ def test_hdf5_schema(demo_file):
                 grip = g["gripper_open"][()]
                 changes = [t for t in range(1, T) if grip[t] != grip[t - 1] and t != T - 2]
                 assert set(changes) <= set(kf.tolist()), (arm, changes, kf)
-            # the acting arm picks the block up and lets go: its gripper closes and opens again
-            assert len([t for t in range(1, T) if ep[f"arms/{arm_expected}/gripper_open"][t]
-                        != ep[f"arms/{arm_expected}/gripper_open"][t - 1]]) == 2
+            # official roles: the stabilizing arm picks the cube up and lets go of it (its gripper
+            # closes and opens again), the acting arm takes it and keeps it (closes once)
+            stab = "right" if arm_expected == "left" else "left"
+
+            def flips(arm):
+                g = ep[f"arms/{arm}/gripper_open"][()]
+                return [t for t in range(1, T) if g[t] != g[t - 1]]
+            assert len(flips(stab)) == 2 and len(flips(arm_expected)) == 1
+            assert flips(stab)[0] < flips(arm_expected)[0] < flips(stab)[1]
             op = ep["object_position"]
             assert op.shape == (T, 3) and op.dtype == np.float64
             assert op[-1, 2] > op[0, 2] + 0.1, "the block was not lifted"
@@ -160,6 +171,112 @@ def test_existing_file_is_reused_and_bad_num(demo_file):
         record_demos(DemoSpec(task="hand_over_item", num=0), os.path.dirname(demo_file))
 
 
+# ============================================================================ 3b. official order and noise
+DRAWER_SPEC = DemoSpec(task="open_drawer", num=2, image_size=64, cameras=("front",))
+
+
+@pytest.fixture(scope="module")
+def drawer_file(tmp_path_factory) -> str:
+    return record_demos(DRAWER_SPEC, str(tmp_path_factory.mktemp("demos_drawer")), progress=False)
+
+
+def _moving(q: np.ndarray, tol: float = 0.005) -> np.ndarray:
+    """(T,) whether the arm moved more than ``tol`` rad on some joint since the previous frame."""
+    return np.r_[False, np.abs(np.diff(q, axis=0)).max(axis=1) > tol]
+
+
+@pytest.mark.parametrize("which", ["hand_over_item", "open_drawer"])
+def test_recorded_arms_move_one_at_a_time_stabilizing_first(which, demo_file, drawer_file):
+    """Official demos: all the stabilizing arm's waypoints, then the acting arm's. In the recording
+    no frame has both arms moving, the acting arm stands still until the stabilizing arm is done with
+    its first waypoints, and both do move."""
+    path = demo_file if which == "hand_over_item" else drawer_file
+    with h5py.File(path, "r") as f:
+        for name in f:
+            ep = f[name]
+            A = ep.attrs["acting_arm"]
+            S = "right" if A == "left" else "left"
+            ma, ms = (_moving(ep[f"arms/{a}/joint_positions"][()]) for a in (A, S))
+            assert ma.any() and ms.any()
+            assert not np.any(ma & ms), f"{name}: both arms move at frames {np.nonzero(ma & ms)[0]}"
+            first_a, first_s = np.argmax(ma), np.argmax(ms)
+            assert first_s < first_a
+            g = ep[f"arms/{S}/gripper_open"][()]
+            assert (g[:first_a] == 0.0).any(), "the acting arm moved before the stabilizing gripper closed"
+
+
+def test_start_noise_is_the_official_offset(drawer_file, demo_file):
+    """Before the first recorded frame each arm moved (unrecorded) from HOME to HOME plus the task's
+    starting-state offset, drawn from the episode's seed: open_drawer both arms xy U(+-0.02) with x
+    and y sharing one draw, z U(+-0.0175); hand_over_item no noise (official)."""
+    for path, task in ((drawer_file, "open_drawer"), (demo_file, "hand_over_item")):
+        with h5py.File(path, "r") as f:
+            seen = []
+            for name in f:
+                ep = f[name]
+                seed, arm = int(ep.attrs["seed"]), str(ep.attrs["acting_arm"])
+                env = BimanualEnv(task, seed=seed, acting_arm=arm, cameras=("front",), image_size=64)
+                try:
+                    env.reset()
+                    home = {a: env.scene.grasp_pose(a)[0] for a in ARMS}
+                    offsets = env.task.start_noise(np.random.default_rng([seed, 7]))
+                finally:
+                    env.close()
+                if task == "hand_over_item":
+                    assert offsets == {}
+                else:
+                    assert set(offsets) == set(ARMS)
+                for a in ARMS:
+                    d = np.asarray(offsets.get(a, np.zeros(3)))
+                    if task == "open_drawer":
+                        assert d[0] == d[1] and abs(d[0]) <= 0.02 and abs(d[2]) <= 0.0175
+                    p0 = ep[f"arms/{a}/gripper_pose"][0, :3]
+                    np.testing.assert_allclose(p0, home[a] + d, atol=4e-3, err_msg=f"{task} {name} {a}")
+                    seen.append(d)
+            if task == "open_drawer":
+                assert max(np.linalg.norm(d) for d in seen) > 0.005, "no start noise in the demos"
+
+
+# ============================================================================ 3c. schema refusal, cache key
+def test_other_schema_versions_are_refused_with_one_line(demo_file, tmp_path):
+    import shutil
+    for version in (2, None):
+        old = tmp_path / f"old_{version}.h5"
+        shutil.copy(demo_file, old)
+        with h5py.File(old, "a") as f:
+            if version is None:
+                del f.attrs["schema_version"]
+            else:
+                f.attrs["schema_version"] = version
+        with h5py.File(old, "r") as f:
+            with pytest.raises(SchemaError) as e:
+                check_schema(f, str(old))
+        msg = str(e.value)
+        assert "\n" not in msg and str(old) in msg and f"schema {SCHEMA_VERSION}" in msg
+        assert (f"schema {version}" if version is not None else "schema -1") in msg
+        with pytest.raises(SchemaError):
+            load_episode(str(old), 0)
+        # the methods' readers refuse it too
+        from methods.act.common import load_joint_demos
+        with pytest.raises(SchemaError):
+            load_joint_demos([str(old)], ("front",), 32)
+    with h5py.File(demo_file, "r") as f:
+        check_schema(f)                        # the current schema passes
+
+
+def test_demo_cache_key_names_schema_task_version_and_spawn(monkeypatch):
+    import tasks.demos as demos
+    base = SPEC.key()
+    assert DemoSpec(task="hand_over_item", num=2, image_size=64, spawn="reduced").key() != base
+    monkeypatch.setattr(HandOverItem, "version", HandOverItem.version + 1)
+    assert SPEC.key() != base
+    monkeypatch.undo()
+    monkeypatch.setattr(demos, "SCHEMA_VERSION", SCHEMA_VERSION + 1)
+    assert SPEC.key() != base
+    monkeypatch.undo()
+    assert SPEC.key() == base and base in SPEC.filename()
+
+
 # ============================================================================ 4. killed run
 def test_killed_run_leaves_no_complete_looking_file(tmp_path):
     out = tmp_path / "out"
@@ -172,9 +289,9 @@ def test_killed_run_leaves_no_complete_looking_file(tmp_path):
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 60
-        while not (out.is_dir() and any(p.name.startswith(".partial_") for p in out.iterdir())):
+        while not (out.is_dir() and any(p.name.startswith(TMP_PREFIX) for p in out.iterdir())):
             assert proc.poll() is None, f"the recorder exited early: {proc.stderr.read().decode()[-2000:]}"
-            assert time.monotonic() < deadline, "no .partial_ file appeared"
+            assert time.monotonic() < deadline, f"no {TMP_PREFIX} file appeared"
             time.sleep(0.05)
         time.sleep(0.5)           # the first episode is under way (one takes ~1 s; three take ~4 s)
         assert proc.poll() is None, "the recorder finished before it could be killed"
@@ -187,7 +304,7 @@ def test_killed_run_leaves_no_complete_looking_file(tmp_path):
         proc.stderr.close()
     names = os.listdir(out)
     assert spec.filename() not in names
-    assert all(n.startswith(".partial_") for n in names), names
+    assert all(n.startswith(TMP_PREFIX) for n in names), names
     for n in names:                  # whatever is left does not carry the completion attrs
         try:
             with h5py.File(out / n, "r") as f:

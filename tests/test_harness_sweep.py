@@ -125,6 +125,65 @@ def test_expected_success_rates_and_the_coordinate_search(reference):
     assert records(reference["dir"]).keys() == recs.keys()
 
 
+def test_records_carry_tags_config_versions_and_the_tree_state(reference):
+    from harness.provenance import stage_versions
+    recs = records(reference["dir"])
+    for r in recs.values():
+        assert r["record_version"] == 2 and "git_dirty" in r and r["method"]
+        if r["stage"] == "demos":
+            assert r["code_versions"] == stage_versions("demos", ("open_drawer",))
+            continue
+        # the runner's tags and its full resolved config, not only a hash of it
+        assert isinstance(r["tags"], dict) and isinstance(r["config"], dict) and "seed" in r["config"]
+        assert r["code_versions"] == stage_versions(r["stage"], ("open_drawer",), r["method"],
+                                                    trains=r["method"] == TOY)
+        if r["stage"] in ("eval", "test", "shard"):
+            assert sum(r["failures"].values()) == len(r["episodes"])
+    noop = next(r for r in recs.values() if r["stage"] == "test" and r["method"] == "noop")
+    assert noop["config"]["steps"] == 5
+    df = pd.read_parquet(os.path.join(reference["dir"], "results", "results.parquet"))
+    for _, row in df.iterrows():
+        fails = json.loads(row["failures"])
+        assert sum(fails.values()) == row["episodes"]
+        assert ("success" in fails) == (row["success"] > 0)
+        assert isinstance(json.loads(row["tags"]), dict) and row["git_commits"] and "git_dirty" in row
+    # a toy2 cell's provenance spans its demos, trainings, selection and validation evaluations
+    toy = df[df["method"] == "toy2"].iloc[0]
+    assert toy["git_commits"] == recs[toy["record"]]["git_commit"]
+
+
+def test_status_lists_stale_records_and_the_report_marks_mixed_commits(reference, tmp_path):
+    import shutil
+    run_dir = str(tmp_path / "run")
+    shutil.copytree(reference["dir"], run_dir, ignore=shutil.ignore_patterns("ray_tmp*", "report"))
+    recs = records(run_dir)
+    old = next(sid for sid, r in recs.items() if r["stage"] == "train")
+    gone = next(sid for sid, r in recs.items() if r["stage"] == "test" and r["method"] == "noop")
+    test_id = next(sid for sid, r in recs.items() if r["stage"] == "test" and r["method"] == "expert" and "/s0" in r["cell"])
+    for sid, edit in ((old, lambda r: r["code_versions"]["tasks"].update(open_drawer=-1)),
+                      (gone, lambda r: r.pop("code_versions")),
+                      (test_id, lambda r: r.update(git_commit="0" * 40))):
+        p = os.path.join(run_dir, "records", sid + ".json")
+        r = json.load(open(p))
+        edit(r)
+        json.dump(r, open(p, "w"))
+    st = subprocess.run([sys.executable, "-m", "harness", "status", run_dir, "--json", "--rebuild"], cwd=ROOT,
+                        env=env(), capture_output=True, text=True, timeout=120)
+    assert st.returncode == 0, st.stderr[-2000:]
+    stale = json.loads(st.stdout)["stale"]
+    assert set(stale) == {old, gone}
+    assert "task open_drawer v-1 -> v" in stale[old] and "no code versions" in stale[gone]
+    txt = subprocess.run([sys.executable, "-m", "harness", "status", run_dir], cwd=ROOT, env=env(),
+                         capture_output=True, text=True, timeout=120)
+    assert f"stale {old}: task open_drawer" in txt.stdout
+    rep = subprocess.run([sys.executable, "-m", "harness", "report", run_dir, "--no-pdf"], cwd=ROOT, env=env(),
+                         capture_output=True, text=True, timeout=120)
+    assert rep.returncode == 0, rep.stderr[-2000:]
+    warn = [ln for ln in rep.stderr.splitlines() if ln.startswith("warning:")]
+    # the expert cell of seed 0 has records from two commits now (the tables' marks: tests/test_reports.py)
+    assert any("/expert/open_drawer/" in ln and "2 commits" in ln for ln in warn), rep.stderr
+
+
 def test_driver_sigkill_then_rerun_equals_uninterrupted(reference, tmp_path):
     out = str(tmp_path / "run")
     p = tmp_path / "s.yaml"

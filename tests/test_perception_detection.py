@@ -1,4 +1,7 @@
-"""Detection (OWL-ViT + SAM pipeline, simulator oracles) and evaluation-time role assignment."""
+"""Detection (OWL-ViT + SAM pipeline, simulator stand-ins) and evaluation-time role assignment
+(the official rules: the arm the cabinet front faces acts in Open Drawer and stabilizes in Put
+Item in Drawer; the arm nearer the jar acts, the arm nearer the cube stabilizes). The stand-ins
+read ground truth only through the env's counted ``StandIn`` channel; the VLM detectors never do."""
 from __future__ import annotations
 
 import numpy as np
@@ -60,30 +63,61 @@ def test_cylinder_fit_and_front_plane_on_synthetic_surfaces():
 
 def test_goal_for_and_rules():
     cls = get_task("open_jar")
-    assert goal_for(cls, "left") == cls.l_as and goal_for(cls, "right") == cls.l_sa
+    assert goal_for(cls, "left") == cls.goal_for("left") and goal_for(cls, "right") == cls.goal_for("right")
+    assert goal_for(cls, "left").startswith("grasp the jar with right hand and grasp the lid of the jar with left hand")
+    with pytest.raises(ValueError, match="arm"):
+        goal_for(cls, "middle")
     d = Detection((0, 0, 1, 1), np.zeros((2, 2), bool), np.array([0.0, 0.1, 0.05]), None, 1.0, "x")
-    assert assign_roles("open_jar", d) == "left"
+    assert assign_roles("open_jar", d) == "left"           # the arm nearer the jar acts
+    assert assign_roles("hand_over_item", d) == "right"    # the arm nearer the cube stabilizes
     d.centroid = np.array([0.0, -0.1, 0.05])
-    assert assign_roles("hand_over_item", d) == "right"
+    assert assign_roles("open_jar", d) == "right"
+    assert assign_roles("hand_over_item", d) == "left"
     d.orientation_yaw = np.pi - 0.2   # normal (-cos, +sin): +y -> faces the left arm
-    assert assign_roles("open_drawer", d) == "left"
+    assert assign_roles("open_drawer", d) == "left"        # the arm it faces acts
+    assert assign_roles("put_item_in_drawer", d) == "right"  # the arm it faces opens the drawer: stabilizes
     d.orientation_yaw = -np.pi + 0.2
-    assert assign_roles("put_item_in_drawer", d) == "right"
+    assert assign_roles("open_drawer", d) == "right"
+    assert assign_roles("put_item_in_drawer", d) == "left"
+    d.orientation_yaw = None
+    with pytest.raises(ValueError, match="orientation"):
+        assign_roles("open_drawer", d)
 
 
 def test_ground_truth_noise_and_query_mapping():
-    env = tasks.make("put_item_in_drawer", seed=0, image_size=64)
-    obs, _ = env.reset()
-    env.close()
-    assert target_body_ids(obs, "drawer frame") == [obs.object_ids["cabinet"]]
-    assert target_body_ids(obs, "something") == [next(iter(obs.object_ids.values()))]
-    gt = make_detector("ground_truth").detect(obs, "drawer frame")
-    assert np.allclose(gt.centroid, obs.object_position)
-    a = make_detector("ground_truth", noise_std=0.01, seed=3).detect(obs, "x").centroid
-    b = make_detector("ground_truth", noise_std=0.01, seed=3).detect(obs, "x").centroid
-    assert np.allclose(a, b) and not np.allclose(a, obs.object_position)
+    env = tasks.make("put_item_in_drawer", seed=0, image_size=64, cameras=("front",))
+    try:
+        obs, _ = env.reset()
+        ids = env.privileged().object_ids
+        assert target_body_ids(ids, "drawer frame") == [ids["cabinet"]]
+        assert target_body_ids(ids, "something") == [next(iter(ids.values()))]
+        assert target_body_ids(ids, "x", target="item") == [ids["item"]]
+        with pytest.raises(KeyError, match="target"):
+            target_body_ids(ids, "x", target="lid")
+        with pytest.raises(ValueError):
+            target_body_ids({}, "cube")
+        reads0 = dict(env.stand_in.reads)
+        gt = make_detector("ground_truth", stand_in=env.stand_in).detect(obs, "drawer frame")
+        assert np.allclose(gt.centroid, env.privileged().object_position)
+        assert env.stand_in.reads.get("object_position", 0) == reads0.get("object_position", 0) + 1   # counted
+        a = make_detector("ground_truth", stand_in=env.stand_in, noise_std=0.01, seed=3).detect(obs, "x").centroid
+        b = make_detector("ground_truth", stand_in=env.stand_in, noise_std=0.01, seed=3).detect(obs, "x").centroid
+        assert np.allclose(a, b) and not np.allclose(a, env.privileged().object_position)
+        m = make_detector("sim_mask", stand_in=env.stand_in).detect(obs, "drawer frame")
+        assert m.mask.any() and np.all(obs.cameras["front"].seg[m.mask] == ids["cabinet"])
+        assert env.stand_in.reads.get("object_ids", 0) >= 1
+    finally:
+        env.close()
     pts = np.random.default_rng(0).uniform(-1, 1, (200, 3))
     assert np.allclose(estimate_centroid(pts, mode="mean"), pts.mean(0))
+
+
+@pytest.mark.parametrize("name", ["ground_truth", "sim_mask", "sim_box"])
+def test_stand_in_detectors_need_the_stand_in_channel(name):
+    """A simulator stand-in without the env's StandIn channel is a configuration error (it cannot
+    read ground truth any other way: the observation carries none)."""
+    with pytest.raises(DetectorConfigError, match="stand"):
+        make_detector(name)
 
 
 @pytest.mark.parametrize("name,cfg,key", [
@@ -150,13 +184,14 @@ def _save_tiny_models(tmp_path):
 
 def test_owlvit_sam_end_to_end_tiny_random(tmp_path):
     owl_dir, sam_dir = _save_tiny_models(tmp_path)
-    env = tasks.make("open_drawer", seed=1, image_size=64)
+    env = tasks.make("open_drawer", seed=1, image_size=64, cameras=("front",))
     obs, _ = env.reset()
-    env.close()
     H, W = obs.cameras["front"].depth.shape
+    reads = env.privileged_reads
     for name, cfg in (("owlvit_sam", dict(owlvit_path=owl_dir, sam_path=sam_dir)), ("owlvit", dict(owlvit_path=owl_dir))):
-        det = make_detector(name, **cfg)
+        det = make_detector(name, stand_in=env.stand_in, **cfg)
         d = det.detect(obs, "drawer frame")
+        assert env.stand_in.reads == {} and env.privileged_reads == reads, "a VLM detector read ground truth"
         assert d.detector == name
         assert len(d.box) == 4 and all(isinstance(b, float) for b in d.box)
         assert 0 <= d.box[0] <= d.box[2] <= W - 1 and 0 <= d.box[1] <= d.box[3] <= H - 1
@@ -164,3 +199,4 @@ def test_owlvit_sam_end_to_end_tiny_random(tmp_path):
         assert d.centroid.shape == (3,)
         assert 0.0 <= d.score <= 1.0
         assert d.orientation_yaw is None or isinstance(d.orientation_yaw, float)
+    env.close()

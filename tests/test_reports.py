@@ -406,3 +406,34 @@ def test_pdf_compiles_into_a_relative_out_dir(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(["--paper", "--out", "rel/report"]) == 0
     assert (tmp_path / "rel" / "report" / "tables.pdf").is_file()
+
+
+def test_cells_from_several_commits_or_a_dirty_tree_are_marked(tmp_path: Path, capsys) -> None:
+    rows = []
+    for method, task, commits, dirty in (("voxact_b", "open_jar", ["a" * 40, "b" * 40], False),
+                                         ("voxact_b", "open_drawer", ["a" * 40] * 2, True),
+                                         ("act", "open_jar", ["a" * 40] * 2, False)):
+        for seed, c in enumerate(commits):
+            rows.append(dict(schema_version=REPORT_SCHEMA_VERSION, table="sim-results", method=method, task=task,
+                             demos=10, variant="", seed=seed, success=50.0, detector="", n_seeds_asked=2,
+                             split="test", git_commit=c, git_commits=c, git_dirty=dirty))
+    run = _write_run(tmp_path / "run", pd.DataFrame(rows))
+    assert main([str(run), "--no-pdf", "--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err
+    warn = [ln for ln in err.splitlines() if ln.startswith("warning:")]
+    assert len(warn) == 2, err
+    assert any("voxact_b/open_jar/d10: records from 2 commits" in ln for ln in warn)
+    assert any("voxact_b/open_drawer/d10: records from a tree with uncommitted changes" in ln for ln in warn)
+    tex = (tmp_path / "out" / "sim-results.tex").read_text()
+    parsed = _parse(_tabular(tex))
+    labels = [r[0] for r in parsed["body"]]
+    grid = {lab: row[1:] for lab, row in zip(labels, parsed["raw"], strict=True)}
+    assert r"\S" in grid["VoxAct-B (ours)"][0] and r"\S" in grid["VoxAct-B (ours)"][2]
+    assert "$^{" not in grid["ACT w/Transformers"][0]
+    assert "more than one commit" in tex
+
+
+def test_results_without_provenance_columns_are_not_marked(tmp_path: Path) -> None:
+    run = _write_run(tmp_path / "run", _synthetic_results())
+    agg = aggregate(load_results(run))
+    assert not agg["mixed_provenance"].any()

@@ -1,36 +1,48 @@
 """Tests of the simulation package ``tasks``, all on the real PyBullet simulator (no mocks).
 
 - success predicates read the physical state: the expert succeeds, a noop episode and an expert
-  without its stabilizing arm fail, and undoing the achieved state after a success flips the
-  predicate back to False;
+  without its stabilizing arm fail with the right cause, undoing the achieved state after a
+  success flips the predicate back, and each predicate fails on a scripted near-miss (a drawer
+  opened 0.06 m, the item just outside the success box, the lid turned short of release, the
+  cube at the sensor but still in the stabilizing hand);
+- grasps: the drawer handle is held by friction through a pull (nothing attached) and slips when
+  the fingers squeeze too weakly; the official hold sensor on the cabinet top;
+- the expert's official order (one arm at a time, the stabilizing arm first);
+- episode ends: an unreachable target ends it as ``ik_failed``, one outside the action bounds as
+  ``invalid_action``, 25 keyframe actions truncate it;
 - keyframe extraction (PerAct's heuristic with the stopped buffer) on synthetic trajectories;
 - camera geometry: intrinsics / extrinsics / depth / segmentation agree with what is rendered;
 - the Gymnasium-style API of ``tasks.make``;
-- variation sampling (roles, NSV, FAS, appearances);
+- variation sampling: the official spawn boundaries (footprint inside), the nearest-arm rules,
+  yaw and scale ranges, the feasibility redraw and its counted limit, roles, NSV, FAS, appearances;
 - RRT-Connect in a 2-D toy configuration space.
 
 Images are 64x64 and only the front camera is rendered wherever the picture does not matter.
 """
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
-import pybullet as pb
 import pytest
 from scipy.spatial.transform import Rotation
 
 import tasks
-from tasks.assets import block_urdf
-from tasks.base import SCALE_RANGE, episode_arm
-from tasks.cabinet import MAX_ROTATION
+from tasks.assets import JarGeometry, block_urdf
+from tasks.base import MAX_PLACEMENT_DRAWS, SCALE_RANGE, PlacementError, Variation, episode_arm
+from tasks.cabinet import (CABINET_BOUNDARY_CENTRE, HOLD_ABOVE, HOLD_BELOW, HOLD_RADIUS, MAX_ROTATION,
+                           PAPER_CABINET_AREA, CabinetFrame)
 from tasks.env import BimanualEnv, run_expert
-from tasks.hand_over_item import HandOverItem
+from tasks.executor import MOTION_FAILURES
+from tasks.hand_over_item import GRASP_ABOVE_CENTRE, HandOverItem
 from tasks.keyframes import ACTING_BUFFER, STABILIZING_BUFFER, keyframes
-from tasks.open_drawer import OPEN_DISTANCE, OpenDrawer
+from tasks.layout import ACTION_BOUNDS, BASES, nearer_arm
+from tasks.open_drawer import OPEN_DISTANCE, PRE_GRASP, PULL, OpenDrawer
 from tasks.open_jar import OpenJar
 from tasks.planner import rrt_connect
-from tasks.put_item_in_drawer import PutItemInDrawer
+from tasks.put_item_in_drawer import ITEM, SENSOR, PutItemInDrawer
 from tasks.registry import TASK_NAMES
-from tasks.robot import HAND_LINK, HOME
+from tasks.robot import HAND_LINK, HOME, reach
 from tasks.scene import CAMERA_NAMES, BimanualScene
 from tasks.types import JointAction, Observation, PoseAction
 
@@ -65,26 +77,36 @@ def idle(scene, n: int) -> None:
         scene.step_control()
 
 
+def run_phases(env: BimanualEnv, n: int) -> None:
+    """The expert's first ``n`` phases (each must plan and run)."""
+    for phase in itertools.islice(env.task.expert(), n):
+        rep = env.executor.execute_keyframe({a: phase.get(a) for a in ("left", "right")})
+        assert rep.failure is None, rep
+
+
 # ============================================================================ 1. success predicates
-def _undo_success(env: BimanualEnv) -> None:
-    """Physically undo what the expert achieved, the task's own way."""
+def _undo_success(env: BimanualEnv) -> str:
+    """Physically undo what the expert achieved, the task's own way; returns the cause expected."""
     t, s, ex = env.task, env.scene, env.executor
     A, S = t.acting_arm, t.stabilizing_arm
     if env.task_name == "open_drawer":
-        # the stabilizing hand lifts off the cabinet top: the drawer stays open, contact is gone
+        # the stabilizing hand lifts off the cabinet top: the drawer stays open, the hold sensor is empty
         p, q = s.grasp_pose(S)
         ex.execute_keyframe({S: t.pose(p + [0, 0, 0.10], q, False)})
-    elif env.task_name == "open_jar":
-        # the stabilizing gripper opens: no grip on the jar any more
+        return "not_stabilized"
+    if env.task_name == "open_jar":
+        # the stabilizing gripper opens: no grasp on the jar any more
         ex.execute_keyframe({S: t.current(S, open_=True)})
-    elif env.task_name == "hand_over_item":
-        # the receiver lets go: the block drops onto the table
-        ex.execute_keyframe({S: t.current(S, open_=True)})
+        return "jar_not_held"
+    if env.task_name == "hand_over_item":
+        # the receiver (the acting arm) lets go: the cube drops onto the table
+        ex.execute_keyframe({A: t.current(A, open_=True)})
         idle(s, 20)
-    elif env.task_name == "put_item_in_drawer":
-        # the item is put back on the cabinet's top, outside the drawer
-        s.sim.set_pose(t.item, t.cab.top_centre() + [0, 0, 0.03], Rotation.from_euler("z", t.cab.yaw).as_quat())
-        idle(s, 10)
+        return "dropped"
+    # put_item_in_drawer: the item is put back on the cabinet's top, outside the drawer
+    s.sim.set_pose(t.item, t.cab.top_centre() + [0, 0, 0.03], Rotation.from_euler("z", t.cab.yaw).as_quat())
+    idle(s, 10)
+    return "item_outside"
 
 
 @pytest.mark.parametrize("task", TASK_NAMES)
@@ -92,11 +114,17 @@ def _undo_success(env: BimanualEnv) -> None:
 def test_expert_succeeds_and_undoing_it_fails(env_factory, task, seed, arm):
     env = env_factory(task, seed, arm)
     assert env.task.acting_arm == arm
-    assert not env.task.success(), "success before anything happened"
-    assert run_expert(env) is True
-    assert env.task.success()
-    _undo_success(env)
-    assert not env.task.success(), "the predicate still holds after the achieved state was undone"
+    assert env.task.unmet() is not None, "success before anything happened"
+    assert run_expert(env) == "success"
+    assert env.task.success() and env.task.unmet() is None
+    cause = _undo_success(env)
+    assert cause in type(env.task).causes
+    assert env.task.unmet() == cause, "the predicate still holds (or fails for another reason) after the undo"
+    assert not env.task.success()
+
+
+NOOP_CAUSE = {"open_drawer": "drawer_not_open", "open_jar": "lid_on", "put_item_in_drawer": "drawer_not_open",
+              "hand_over_item": "not_picked"}
 
 
 @pytest.mark.parametrize("task", TASK_NAMES)
@@ -105,36 +133,243 @@ def test_noop_episode_fails(env_factory, task):
     idle(env.scene, 20)
     assert env.scene.timestep == 20
     assert env.task.success() is False
+    assert env.task.unmet() == NOOP_CAUSE[task]
+    assert NOOP_CAUSE[task] in TASK_CLASSES[task].causes      # the causes a task declares
 
 
 def test_open_drawer_without_stabilizing_fails_although_drawer_opened(env_factory):
     env = env_factory("open_drawer", 0, "left")
-    assert run_expert(env, skip="stabilizing") is False
+    assert run_expert(env, skip="stabilizing") == "not_stabilized"
     cab = env.task.cab
     # the acting arm did its part: the drawer really is open beyond the threshold ...
     assert cab.opening("bottom") > OPEN_DISTANCE
-    # ... so the failure is the missing stabilizing contact
-    assert not cab.top_contact(env.scene, env.task.stabilizing_arm)
+    # ... so the failure is the empty hold sensor
+    assert not cab.held(env.scene)
 
 
-@pytest.mark.parametrize("height,seen", [(0.008, True), (0.015, True), (0.04, False)])
-def test_cabinet_top_proximity_sensor_range(env_factory, height, seen):
-    """The paper's proximity sensor on the cabinet top: a hand hovering within PROXIMITY_RANGE
-    (2 cm) above the top plate stabilizes it, one 4 cm above does not."""
-    from tasks.base import down_quat
-    from tasks.cabinet import PROXIMITY_RANGE
+def test_open_jar_without_stabilizing_fails(env_factory):
+    env = env_factory("open_jar", 0, "left")
+    t = env.task
+    held_lid = []
+    cause = run_expert(env, skip="stabilizing",
+                       on_step=lambda scene, _: held_lid.append(scene.holding(t.acting_arm) == (t.lid, -1)))
+    assert cause == "lid_on"
+    # the acting arm did grasp and turn the lid, but a free jar turns with it: never unscrewed
+    assert any(held_lid), "the acting arm never grasped the lid"
+    assert t.screw is not None and t.angle < np.deg2rad(1.0)
+    assert not t.jar_held_by(t.stabilizing_arm)
+
+
+def test_hold_sensor_geometry():
+    """The official hold sensor (open_drawer): a cylinder of HOLD_RADIUS about the chest top's
+    vertical axis, from HOLD_BELOW under to HOLD_ABOVE over the top plate, scaled with the chest."""
+    for scale in (0.9, 1.0):
+        for yaw in (-0.3, 0.2):
+            cab = CabinetFrame(Variation(seed=0, acting_arm="left", scale=scale, position=(-0.1, 0.05), yaw=yaw))
+            top, s = cab.top_centre(), cab.g.scale
+            side = np.cross(cab.front_normal, [0, 0, 1])
+            assert cab.in_hold_sensor(top)
+            assert cab.in_hold_sensor(top + [0, 0, 0.99 * HOLD_ABOVE * s])
+            assert not cab.in_hold_sensor(top + [0, 0, 1.01 * HOLD_ABOVE * s])
+            assert cab.in_hold_sensor(top - [0, 0, 0.99 * HOLD_BELOW * s])
+            assert not cab.in_hold_sensor(top - [0, 0, 1.01 * HOLD_BELOW * s])
+            for d in (side, cab.front_normal):      # round: the same radius every way
+                assert cab.in_hold_sensor(top + d * 0.99 * HOLD_RADIUS * s)
+                assert not cab.in_hold_sensor(top + d * 1.01 * HOLD_RADIUS * s)
+
+
+@pytest.mark.parametrize("dz,dxy,held", [(0.001, 0.0, True), (0.01, 0.0, True), (0.04, 0.0, False),
+                                         (0.001, 0.07, False)])
+def test_hold_sensor_with_the_stabilizing_hand(env_factory, dz, dxy, held):
+    """The stabilizing hand pressing on the top's centre (as the expert does) or hovering 1 cm over it
+    is in the hold sensor; 4 cm over it (the expert's pre-press point) or 7 cm to the side it is not.
+    Either arm counts (official), so the acting arm at HOME must not."""
     env = env_factory("open_drawer", 0, "left")
+    t, S, cab = env.task, env.task.stabilizing_arm, env.task.cab
+    top, q = cab.top_centre(), OpenDrawer.press_quat(cab)
+    side = np.cross(cab.front_normal, [0, 0, 1])
+    assert env.executor.execute_keyframe({S: PoseAction(top + [0, 0, 0.10] + side * dxy, q, False, collide=True)}).failure is None
+    assert env.executor.execute_keyframe({S: PoseAction(top + [0, 0, dz] + side * dxy, q, False)}).failure is None
+    tip = env.scene.grasp_pose(S)[0]
+    assert np.linalg.norm(tip - (top + [0, 0, dz] + side * dxy)) < 0.01
+    assert cab.in_hold_sensor(tip) is held
+    assert cab.held(env.scene) is held
+    assert not cab.in_hold_sensor(env.scene.grasp_pose(t.acting_arm)[0])
+
+
+# ============================================================================ 2. near-misses
+def test_drawer_opened_short_of_the_threshold_is_not_open(env_factory):
+    """Official: the bottom drawer more than 0.07 m from its start. 0.06 m is a near-miss."""
+    env = env_factory("open_drawer", 0, "left")
+    t = env.task
+    assert OPEN_DISTANCE == 0.07
+    t.sim.reset_joints(t.cab.body, [0], [0.06])
+    assert t.cab.opening("bottom") == pytest.approx(0.06)
+    assert t.unmet() == "drawer_not_open"
+    t.sim.reset_joints(t.cab.body, [0], [0.08])
+    assert t.unmet() == "not_stabilized"        # past the threshold, the next condition decides
+    t.sim.reset_joints(t.cab.body, [0, 2], [0.0, 0.2])
+    assert t.unmet() == "drawer_not_open"       # the bottom drawer counts, not the top one
+
+
+def _place_item(t: PutItemInDrawer, local_xyz) -> None:
+    """The item at ``local_xyz`` in the cabinet frame plus the top drawer's opening (no physics step)."""
+    p = np.asarray(local_xyz, float) + [t.cab.opening("top"), 0, 0]
+    t.sim.set_pose(t.item, t.cab.to_world(p), t.cab.rot.as_quat())
+
+
+def test_item_just_outside_the_success_box_is_outside(env_factory):
+    """Official success_top: part of the item inside a 0.30 x 0.30 x 0.075 m box on the top drawer's
+    floor, moving with the drawer. An item resting just beyond the box (past the drawer's front
+    edge) or on the cabinet's top is a near-miss; one overlapping the box's edge is a success."""
+    env = env_factory("put_item_in_drawer", 0, "left")
+    t, g = env.task, env.task.cab.g
+    t.sim.reset_joints(t.cab.body, [2], [0.17])
+    floor = g.drawer_interior_local(2)[0][2]
+    front = SENSOR[0] * g.scale / 2                # the box's face on the drawer's front side
+    z = floor + ITEM / 2 + 0.002
+    _place_item(t, (0.0, 0.0, z))
+    assert t.item_in_sensor() and t.unmet() is None
+    # overlapping the front edge by a centimetre: still part of the item inside
+    _place_item(t, (front + ITEM / 2 - 0.01, 0.0, z))
+    assert t.unmet() is None
+    # beyond the front edge by 2 cm more than the item's (yawed) half-diagonal: outside
+    _place_item(t, (front + ITEM + 0.02, 0.0, z))
+    assert not t.item_in_sensor() and t.unmet() == "item_outside"
+    # beside the drawer, as high as its floor
+    _place_item(t, (0.0, SENSOR[1] * g.scale / 2 + ITEM + 0.02, z))
+    assert t.unmet() == "item_outside"
+    # where it starts: on the cabinet's top
+    _place_item(t, (0.0, 0.0, g.height + ITEM / 2 + 0.001))
+    assert t.unmet() == "item_outside"
+    # with the drawer shut and the item on the top, the drawer is the first unmet condition
+    t.sim.reset_joints(t.cab.body, [2], [0.0])
+    _place_item(t, (0.0, 0.0, g.height + ITEM / 2 + 0.001))
+    assert t.unmet() == "drawer_not_open"
+
+
+def test_lid_turned_short_of_release_is_still_on(env_factory, monkeypatch):
+    """A scripted near-miss through the physics: the expert twists the lid 90 degrees instead of
+    140, short of the 120 degrees that release the thread: the lid turned (the jar held), the lid
+    stayed on (lifting it then pulls the jar out of the stabilizing hand)."""
+    from tasks import open_jar
+    monkeypatch.setattr(open_jar, "TWIST", np.deg2rad(90.0))
+    env = env_factory("open_jar", 0, "left")
+    t = env.task
+    held = []
+    assert run_expert(env, on_step=lambda *_: held.append((t.angle, t.jar_held_by(t.stabilizing_arm)))) == "lid_on"
+    assert t.screw is not None
+    assert np.deg2rad(45.0) < t.angle < open_jar.RELEASE_ANGLE
+    # the lid turned relative to the jar only while the stabilizing hand held the jar
+    assert all(h for (a0, _), (a1, h) in zip(held, held[1:]) if a1 > a0)
+
+
+@pytest.mark.parametrize("arm", ["left", "right"])
+def test_cube_at_the_sensor_in_the_stabilizing_hand_is_not_handed_over(env_factory, arm):
+    """The stabilizing arm picks the cube and carries it into the acting arm's success sensor
+    itself: the sensor alone would count it, the hand-over predicate does not."""
+    env = env_factory("hand_over_item", 0, arm)
     t, S = env.task, env.task.stabilizing_arm
-    n = t.cab.front_normal
-    q = down_quat(np.arctan2(n[1], n[0]) + np.pi / 2)
-    sp = t.stabilize_point()
-    env.executor.execute_keyframe({S: PoseAction(sp + [0, 0, 0.10], q, False, collide=True)})
-    # the grasp frame sits between the fingertips: the fingertips' lowest point is ~1 cm below it
-    env.executor.execute_keyframe({S: PoseAction(sp + [0, 0, height + 0.01], q, False)})
-    gap = min(c[8] for hl in (HAND_LINK, 9, 10) for c in env.scene.sim.closest(env.scene.arms[S].body, t.cab.body, 0.2, link_a=hl))
-    assert (gap <= PROXIMITY_RANGE) == seen, gap
-    assert t.cab.top_contact(env.scene, S) is seen
-    assert not t.cab.top_contact(env.scene, t.acting_arm)     # the other hand is at home
+    run_phases(env, 5)                            # pick, lift, to the hand-over point
+    assert env.scene.grasping(S, t.cube) and t.unmet() == "not_handed_over"
+    _, q = env.scene.grasp_pose(S)
+    target = t.points(t.acting_arm)["sensor"] + [0, 0, GRASP_ABOVE_CENTRE]
+    assert env.executor.execute_keyframe({S: PoseAction(target, q, False)}).failure is None
+    assert t.in_sensor() and env.scene.grasping(S, t.cube)
+    assert t.unmet() == "not_handed_over"
+
+
+def test_cube_held_by_both_hands_is_not_handed_over(env_factory):
+    env = env_factory("hand_over_item", 1, "right")
+    t = env.task
+    run_phases(env, 8)                            # ... up to the acting arm closing on the cube
+    assert env.scene.grasping(t.acting_arm, t.cube) and env.scene.grasping(t.stabilizing_arm, t.cube)
+    assert env.scene.holding(t.acting_arm) is None and env.scene.holding(t.stabilizing_arm) is None  # friction
+    assert t.unmet() == "not_handed_over"
+
+
+# ============================================================================ 3. friction grasps
+def _pull_bottom_drawer(env: BimanualEnv, finger_force: float | None) -> tuple[bool, bool]:
+    """The acting arm's official open_drawer motion on the bottom handle (pre-grasp, grasp, close,
+    pull); ``finger_force`` set before closing. Returns (grasping after the close, after the pull)."""
+    t, A, cab = env.task, env.task.acting_arm, env.task.cab
+    n, h = cab.front_normal, cab.handle("bottom")
+    qh = t.best_quat(A, h, cab.handle_quats())
+    ex = env.executor
+    assert ex.execute_keyframe({A: t.pose(h + n * PRE_GRASP, qh, True, collide=True)}).failure is None
+    assert ex.execute_keyframe({A: t.pose(h, qh, True)}).failure is None
+    if finger_force is not None:
+        env.scene.finger_force = finger_force
+    assert ex.execute_keyframe({A: t.pose(h, qh, False)}).failure is None
+    closed = env.scene.grasping(A, cab.body, 0)
+    assert ex.execute_keyframe({A: t.pose(h + n * PULL * cab.g.scale, qh, False)}).failure is None
+    return closed, env.scene.grasping(A, cab.body, 0)
+
+
+def test_friction_grasp_holds_the_handle_through_a_pull(env_factory):
+    env = env_factory("open_drawer", 0, "left")
+    A, cab = env.task.acting_arm, env.task.cab
+    assert not env.scene.attachable          # open_drawer attaches nothing (official)
+    closed, after = _pull_bottom_drawer(env, None)
+    assert closed and after, "the fingers lost the handle during the pull"
+    assert env.scene.holding(A) is None, "the handle was attached: officially it is held by friction"
+    assert cab.opening("bottom") > 0.8 * PULL * cab.g.scale
+    assert min(env.scene.finger_positions(A)) > 0.002      # the fingers stopped on the bar, not closed
+
+
+def test_friction_grasp_slips_when_the_fingers_squeeze_too_weakly(env_factory):
+    env = env_factory("open_drawer", 0, "left")
+    cab = env.task.cab
+    closed, after = _pull_bottom_drawer(env, 0.5)          # 0.5 N per finger instead of 40 N
+    assert closed, "the weak fingers did not even close on the handle"
+    assert not after, "a 0.5 N grasp held the handle through the pull"
+    assert cab.opening("bottom") < 0.02
+    assert env.task.unmet() == "drawer_not_open"
+
+
+# ============================================================================ 4. the expert's order
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_expert_runs_one_arm_at_a_time_stabilizing_first(env_factory, task):
+    """Official order: all the stabilizing arm's waypoints, then the acting arm's (Hand Over Item's
+    official code then opens the stabilizer). No phase moves both arms, and the acting arm does not
+    move while the stabilizing arm's waypoints run."""
+    env = env_factory(task, 0, "left")
+    t = env.task
+    A, S = t.acting_arm, t.stabilizing_arm
+    movers: list[str] = []
+    expert = t.expert
+
+    def recording_expert():
+        for phase in expert():
+            arms = [a for a, x in phase.items() if x is not None]
+            assert len(arms) == 1, f"a phase moves {arms}"
+            movers.append(arms[0])
+            yield phase
+
+    t.expert = recording_expert
+    q = {a: [] for a in (A, S)}
+    phase_of: list[int] = []
+
+    def on_step(scene, _):
+        for a in (A, S):
+            q[a].append(scene.arm_q(a))
+        phase_of.append(len(movers) - 1)
+
+    q0 = env.scene.arm_q(A)
+    assert run_expert(env, on_step=on_step) == "success"
+    first_acting = movers.index(A)
+    assert first_acting > 0 and set(movers[:first_acting]) == {S}
+    after = movers[first_acting:]
+    if task == "hand_over_item":
+        assert after[-1] == A and after.count(S) == 2       # the release and the stabilizer's retreat
+    else:
+        assert set(after) == {A}
+    qa = np.array(q[A])
+    during_stab = np.array([movers[i] == S for i in phase_of])
+    stab_before = during_stab & (np.array(phase_of) < first_acting)
+    assert stab_before.sum() > 20
+    assert np.abs(qa[stab_before] - q0).max() < 1e-3, "the acting arm moved during the stabilizing arm's waypoints"
+    assert np.abs(qa[~during_stab] - q0).max() > 0.1, "the acting arm never moved"
 
 
 def test_joint_velocities_are_control_step_averages(env_factory):
@@ -149,7 +384,7 @@ def test_joint_velocities_are_control_step_averages(env_factory):
         qs.append(o.joint_positions)
         dqs.append(o.joint_velocities)
 
-    assert run_expert(env, on_step=rec)
+    assert run_expert(env, on_step=rec) == "success"
     q, dq = np.array(qs), np.array(dqs)
     from tasks.scene import CONTROL_HZ
     np.testing.assert_allclose(dq[1:], np.diff(q, axis=0) * CONTROL_HZ, atol=1e-6)
@@ -158,17 +393,68 @@ def test_joint_velocities_are_control_step_averages(env_factory):
     assert not any(moving[k - 1] and moving[k] and moving[min(k + 1, len(q) - 1)] for k in kf[:-1])
 
 
-def test_open_jar_without_stabilizing_fails(env_factory):
-    env = env_factory("open_jar", 0, "left")
-    t = env.task
-    held_lid = []
-    ok = run_expert(env, skip="stabilizing",
-                    on_step=lambda scene, _: held_lid.append(scene.holding(t.acting_arm) == (t.lid, -1)))
-    assert ok is False
-    # the acting arm did grasp and turn the lid, but a free jar turns with it: never unscrewed
-    assert any(held_lid), "the acting arm never grasped the lid"
-    assert t.screw is not None and t.angle < np.deg2rad(1.0)
-    assert t.scene.holding(t.stabilizing_arm) is None
+# ============================================================================ 4b. episode ends
+FAR = np.array([0.95, -1.05, 0.05])            # inside ACTION_BOUNDS, ~1.7 m from the left base
+
+
+def test_unreachable_target_ends_the_episode_as_ik_failed(env_factory):
+    env = env_factory("open_drawer", 0, "left")
+    lo, hi = ACTION_BOUNDS
+    assert np.all(FAR > lo) and np.all(FAR < hi)
+    assert np.linalg.norm(FAR - np.asarray(BASES["left"])) > 1.2      # the Panda reaches ~0.86 m
+    q0, t0 = env.scene.arm_q("left"), env.scene.timestep
+    _, quat = env.scene.grasp_pose("left")
+    _, reward, terminated, truncated, info = env.step({"left": PoseAction(FAR, quat, True), "right": None})
+    assert (reward, terminated, truncated) == (0.0, True, False)
+    assert info == {"success": False, "failure": "ik_failed"} and env.failure == "ik_failed"
+    assert np.allclose(env.scene.arm_q("left"), q0, atol=1e-4) and env.scene.timestep == t0   # nothing moved
+
+
+@pytest.mark.parametrize("position,quat", [
+    ((0.2, 0.2, 1.2), (0, 0, 0, 1)),                       # above the box (z from the table to 1 m over it)
+    ((0.2, 0.2, -0.05), (0, 0, 0, 1)),                     # under the table plane
+    ((1.3, 0.0, 0.3), (0, 0, 0, 1)),                       # beyond the workspace + 0.2 m in x
+    ((0.2, 0.2, 0.3), (0, 0, 0, 2.0)),                     # a non-unit quaternion
+    ((0.2, np.nan, 0.3), (0, 0, 0, 1)),                    # not finite
+])
+def test_out_of_bounds_or_malformed_target_is_an_invalid_action(env_factory, position, quat):
+    env = env_factory("open_drawer", 0, "left")
+    _, reward, terminated, truncated, info = env.step(
+        {"right": PoseAction(np.array(position, float), np.array(quat, float), True), "left": None})
+    assert terminated and not truncated and reward == 0.0
+    assert info["failure"] == "invalid_action" and env.failure == "invalid_action"
+    assert env.scene.timestep == 0
+    assert set(MOTION_FAILURES) == {"invalid_action", "ik_failed", "plan_failed"}
+
+
+def test_a_runner_episode_records_the_motion_failure(env_factory):
+    """Through ``Runner.run_episode`` (a planned motion this time): the failure cause of an episode
+    ended by an unreachable target is ``ik_failed``, after one keyframe action."""
+    from methods.runner import Runner
+
+    class Reacher(Runner):
+        name = "test_reacher"
+
+        def act(self, obs):
+            return {"left": PoseAction(FAR, obs.arms["left"].gripper_pose[3:], True, collide=True), "right": None}
+
+    env = env_factory("open_drawer", 0, "left")
+    res = Reacher().run_episode(env, seed=0)
+    assert res["failure"] == "ik_failed" and res["success"] is False and res["keyframes"] == 1
+
+
+def test_keyframe_budget_truncates_after_25_actions(env_factory):
+    """Official rollout: 25 keyframe actions in all (both arms together), then the episode ends as
+    a failure with the task's first unmet condition."""
+    env = env_factory("open_drawer", 0, "left")
+    assert env.max_keyframes == 25
+    for i in range(25):
+        arm = ("right", "left")[i % 2]            # alternating, as the keyframe runners do
+        p, q = env.scene.grasp_pose(arm)
+        _, _, terminated, truncated, info = env.step({arm: PoseAction(p, q, True), ("left" if arm == "right" else "right"): None})
+        assert not terminated
+        assert truncated is (i == 24), i
+    assert env.keyframe_steps == 25 and info == {"success": False, "failure": "drawer_not_open"}
 
 
 # ============================================================================ 5. keyframes
@@ -342,7 +628,8 @@ def test_make_reset_step_api():
     try:
         obs, info = env.reset()
         assert isinstance(obs, Observation) and isinstance(info, dict)
-        assert info["goal"] == OpenDrawer.l_sa == obs.goal
+        assert info["goal"] == OpenDrawer.goal_for("right") == env.privileged().goal
+        assert info["goal"] == "hold the drawer with left hand and open the bottom drawer with right hand"
         assert info["variation"]["acting_arm"] == "right" and info["variation"]["seed"] == 3
         assert obs.timestep == 0
         assert set(obs.cameras) == set(CAMERA_NAMES)
@@ -352,7 +639,8 @@ def test_make_reset_step_api():
             assert cam.seg.shape == (64, 64) and cam.seg.dtype == np.int32
             assert cam.intrinsics.shape == (3, 3) and cam.extrinsics.shape == (4, 4)
         assert set(obs.arms) == {"left", "right"}
-        assert obs.object_ids == {"cabinet": env.task.cab.body}
+        priv = env.privileged()
+        assert priv.object_ids == {"cabinet": env.task.cab.body} and priv.acting_arm == "right"
         assert np.any(obs.cameras["front"].seg == env.task.cab.body)
 
         # a keyframe action for one arm: raise the right gripper by 5 cm
@@ -364,8 +652,9 @@ def test_make_reset_step_api():
         obs2, reward, terminated, truncated, info2 = out
         assert isinstance(obs2, Observation)
         assert reward == 0.0 and isinstance(reward, float)
-        assert terminated is False and truncated is False and info2 == {"success": False}
-        assert obs2.timestep > 0
+        assert terminated is False and truncated is False
+        assert info2 == {"success": False, "failure": "drawer_not_open"}
+        assert obs2.timestep > 0 and env.keyframe_steps == 1
         assert np.linalg.norm(obs2.arms["right"].gripper_pose[:3] - (p0 + [0, 0, 0.05])) < 0.01
         assert np.linalg.norm(obs2.arms["left"].gripper_pose[:3] - left0) < 0.01
 
@@ -375,9 +664,10 @@ def test_make_reset_step_api():
         assert obs3.timestep == t + 1
 
         # reset with the same seed reproduces the layout
-        o_a, _ = env.reset(seed=3)
-        o_b, _ = env.reset(seed=3)
-        assert np.array_equal(o_a.object_position, o_b.object_position)
+        env.reset(seed=3)
+        a = env.privileged().object_position
+        env.reset(seed=3)
+        assert np.array_equal(a, env.privileged().object_position)
     finally:
         env.close()
 
@@ -396,47 +686,228 @@ def test_single_camera_env_and_bad_names():
         assert name in str(e.value)
     with pytest.raises(ValueError, match="unknown camera"):
         BimanualScene(cameras=("top",))
+    with pytest.raises(ValueError, match="spawn"):
+        OpenDrawer.sample_variation(0, "left", spawn="tiny")
 
 
-# ============================================================================ 8. variations
-SEEDS = range(20)
+GOALS = {
+    "open_jar": "grasp the jar with right hand and grasp the lid of the jar with left hand to unscrew it in an "
+                "anti_clockwise direction until it is removed from the jar",
+    "open_drawer": "hold the drawer with right hand and open the bottom drawer with left hand",
+    "put_item_in_drawer": "open the top drawer with right hand and put the item in the top drawer with left hand",
+    "hand_over_item": "grasp the block with right hand and hand it over to the left hand",
+}
 
 
 @pytest.mark.parametrize("task", TASK_NAMES)
-def test_variation_scale_fas_and_appearance(task):
+def test_official_language_goals(task):
+    """The official sentences (left acting, right stabilizing); the right-acting one swaps the arms."""
     cls = TASK_CLASSES[task]
+    assert cls.goal_for("left") == GOALS[task]
+    swapped = GOALS[task].replace("right", "@").replace("left", "right").replace("@", "left")
+    assert cls.goal_for("right") == swapped
+
+
+# ============================================================================ 8. variations
+SEEDS = range(4)
+
+
+@pytest.mark.parametrize("task", TASK_NAMES)
+def test_variation_scale_fas_and_appearance(task, monkeypatch):
+    cls = TASK_CLASSES[task]
+    assert SCALE_RANGE == (0.9, 1.01)              # official resize_object_of_interest
+    v0 = cls.sample_variation(0, "left")           # with the real reach check
+    assert v0 == cls.sample_variation(0, "left")   # determined by the seed
+    # the rest is about the variation's fields: the reach check (slow IK, tested below) is stubbed
+    monkeypatch.setattr(cls, "feasible", classmethod(lambda c, v: True))
     for seed in SEEDS:
         assert cls.sample_variation(seed, "left", nsv=True).scale == 1.0
         v = cls.sample_variation(seed, "left")
-        assert SCALE_RANGE[0] <= v.scale <= SCALE_RANGE[1]
-        assert v == cls.sample_variation(seed, "left")                       # determined by the seed
+        if task == "hand_over_item":               # officially not resized
+            assert v.scale == 1.0
+        else:
+            assert SCALE_RANGE[0] <= v.scale <= SCALE_RANGE[1]
+        assert v.draws >= 1 and v.spawn == "official" and v.acting_arm == "left"
         assert cls.sample_variation(seed, "left", fas=True).acting_arm == "right"
         assert cls.sample_variation(seed, fas=True).acting_arm == "right"
         assert cls.sample_variation(seed).acting_arm in ("left", "right")
         assert v.appearance == cls.appearances[0]
-        assert cls.sample_variation(seed, "left", appearance="random").appearance in cls.appearances
-    picked = {cls.sample_variation(seed, "left", appearance="random").appearance for seed in SEEDS}
-    assert len(picked) > 1, "appearance='random' always picks the same appearance"
+    assert {cls.sample_variation(s).acting_arm for s in range(12)} == {"left", "right"}
+    picked = {cls.sample_variation(seed, "left", appearance="random").appearance for seed in range(12)}
+    assert len(picked) > 1 and picked <= set(cls.appearances), "appearance='random' always picks the same one"
     for app in cls.appearances:
         assert cls.sample_variation(0, "left", appearance=app).appearance == app
     with pytest.raises(ValueError, match="unknown appearance"):
         cls.sample_variation(0, "left", appearance="plaid")
 
 
+def _draws(cls, arm: str, n: int, area: float = 1.0, seed: int = 0) -> list[Variation]:
+    """``n`` raw draws of the task's sampler (boundary and nearest-arm rule, no reach check)."""
+    rng = np.random.default_rng(seed)
+    out, reasons = [], {}
+    for _ in range(10 * n):
+        v = Variation(seed=0, acting_arm=arm, scale=float(rng.uniform(*SCALE_RANGE)) if cls.scaled else 1.0)
+        why = cls._sample_layout(v, rng, area)          # None: accepted, else the reason it is redrawn
+        if why is None:
+            out.append(v)
+            if len(out) == n:
+                return out
+        else:
+            reasons[why] = reasons.get(why, 0) + 1
+    raise AssertionError(f"{cls.name}: {len(out)} of {10 * n} draws accepted at area {area} (redrawn: {reasons})")
+
+
+def _cabinet_footprint(v: Variation) -> np.ndarray:
+    """The official footprint's corners (official task frame x +-0.19, y -0.19 .. +0.44, the drawers'
+    travel included; here the chest's local x points out of its front), scaled, in the world."""
+    cab = CabinetFrame(v)
+    s = cab.g.scale
+    return np.array([cab.to_world([x * s, y * s, 0.0])[:2] for x in (-0.19, 0.44) for y in (-0.19, 0.19)])
+
+
 @pytest.mark.parametrize("task", ["open_drawer", "put_item_in_drawer"])
-def test_cabinet_yaw_sign_matches_acting_arm(task):
+def test_cabinet_footprint_inside_its_boundary(task):
+    """The footprint, turned by the sampled yaw, lies inside the boundary (the paper's 0.65 x 0.91 m)
+    and the draws spread over most of what remains."""
+    cls, area = TASK_CLASSES[task], 1.0
+    lo = CABINET_BOUNDARY_CENTRE - np.asarray(PAPER_CABINET_AREA) * area / 2
+    hi = CABINET_BOUNDARY_CENTRE + np.asarray(PAPER_CABINET_AREA) * area / 2
+    roots = []
+    for arm in ("left", "right"):
+        for v in _draws(cls, arm, 150, area):
+            c = _cabinet_footprint(v)
+            assert np.all(c >= lo - 1e-9) and np.all(c <= hi + 1e-9), (v, c)
+            roots.append(v.position)
+    spread = np.ptp(np.array(roots), axis=0)
+    # what the footprint leaves of the boundary: ~0.26 x 0.23 m before the yaw takes its share
+    assert spread[0] > 0.15 and spread[1] > 0.12, spread
+
+
+@pytest.mark.parametrize("task", ["open_drawer", "put_item_in_drawer", "open_jar", "hand_over_item"])
+def test_reduced_spawn_is_a_smaller_area(task, monkeypatch):
+    """``spawn: reduced`` (the earlier simplification, a named switch) gives layouts whose object
+    centre (the cabinet's footprint centre) lies in a box REDUCED_AREA times the official boundary's
+    size about the same centre."""
     cls = TASK_CLASSES[task]
-    for seed in SEEDS:
-        left, right = cls.sample_variation(seed, "left"), cls.sample_variation(seed, "right")
-        assert -MAX_ROTATION <= left.yaw < 0 < right.yaw <= MAX_ROTATION
+    monkeypatch.setattr(cls, "feasible", classmethod(lambda c, v: True))
+    cabinet = task in ("open_drawer", "put_item_in_drawer")
+    mod = __import__(f"tasks.{'cabinet' if cabinet else task}", fromlist=["x"])
+    size = np.asarray(mod.PAPER_CABINET_AREA if cabinet else mod.BOUNDARY_SIZE)
+    centre = np.asarray(mod.CABINET_BOUNDARY_CENTRE if cabinet else mod.BOUNDARY_CENTRE)
+
+    def object_centre(v):
+        if not cabinet:
+            return np.asarray(v.position)
+        return np.asarray(v.position) + Rotation.from_euler("z", v.yaw).apply([*(mod.FOOTPRINT_OFFSET * v.scale), 0])[:2]
+
+    for arm in ("left", "right"):
+        red = [cls.sample_variation(s, arm, spawn="reduced") for s in range(30)]
+        off = np.array([object_centre(cls.sample_variation(s, arm)) for s in range(30)])
+        assert all(v.spawn == "reduced" for v in red)
+        red_c = np.array([object_centre(v) for v in red])
+        assert np.all(np.abs(red_c - centre) <= size * cls.reduced_area / 2 + 1e-9)
+        assert np.prod(np.ptp(red_c, axis=0)) < 0.75 * np.prod(np.ptp(off, axis=0))
 
 
+@pytest.mark.parametrize("task", ["open_drawer", "put_item_in_drawer"])
+def test_cabinet_yaw_range_matches_the_role_rule(task):
+    """Official base_rotation_bounds: in Open Drawer the arm the front faces acts, in Put Item in
+    Drawer it stabilizes (opens the top drawer); a negative yaw turns the front towards the left
+    arm (+y). Feasible layouts keep the rule."""
+    cls = TASK_CLASSES[task]
+    for arm in ("left", "right"):
+        yaws = np.array([v.yaw for v in _draws(cls, arm, 100)])
+        faces = arm if task == "open_drawer" else ("right" if arm == "left" else "left")
+        if faces == "left":
+            assert np.all((-MAX_ROTATION <= yaws) & (yaws <= 0))
+        else:
+            assert np.all((0 <= yaws) & (yaws <= MAX_ROTATION))
+        assert np.ptp(yaws) > 0.8 * MAX_ROTATION
+        for seed in SEEDS:
+            v = cls.sample_variation(seed, arm)
+            n = CabinetFrame(v).front_normal
+            assert (n[1] >= 0) == (faces == "left"), (seed, arm, n)     # the front turned towards that arm
+    assert MAX_ROTATION == pytest.approx(np.pi / 8)
+
+
+@pytest.mark.parametrize("spawn", ["official", "reduced"])
 @pytest.mark.parametrize("task", ["open_jar", "hand_over_item"])
-def test_object_side_matches_acting_arm(task):
+def test_object_inside_its_boundary_and_nearest_arm_rule(task, spawn):
+    """Open Jar: the jar (its lid's radius) inside the official 0.433 x 0.485 m boundary, nearer the
+    acting arm's base, any yaw. Hand Over Item: the 6 cm cube inside 0.43 x 0.48 m, nearer the
+    stabilizing arm's base (it picks the cube up), yaw 0."""
+    import tasks.hand_over_item as ho
+    import tasks.open_jar as oj
+    mod = oj if task == "open_jar" else ho
     cls = TASK_CLASSES[task]
-    for seed in SEEDS:
-        assert cls.sample_variation(seed, "left").position[1] > 0      # nearer the left arm (+y)
-        assert cls.sample_variation(seed, "right").position[1] < 0
+    area = 1.0 if spawn == "official" else cls.reduced_area
+    size, centre = np.asarray(mod.BOUNDARY_SIZE) * area, np.asarray(mod.BOUNDARY_CENTRE)
+    assert sorted(mod.BOUNDARY_SIZE) == ([0.433, 0.485] if task == "open_jar" else [0.43, 0.48])
+    for arm in ("left", "right"):
+        near = arm if task == "open_jar" else ("right" if arm == "left" else "left")
+        vs = _draws(cls, arm, 200, area)
+        pos = np.array([v.position for v in vs])
+        half = (np.array([JarGeometry(scale=round(v.scale, 4)).lid_r for v in vs]) if task == "open_jar"
+                else np.full(len(vs), ho.CUBE / 2))
+        assert np.all(np.abs(pos - centre) <= size / 2 - half[:, None] + 1e-9)
+        d_near = np.linalg.norm(pos - np.asarray(BASES[near][:2]), axis=1)
+        d_far = np.linalg.norm(pos - np.asarray(BASES["left" if near == "right" else "right"][:2]), axis=1)
+        assert np.all(d_near < d_far)
+        assert all(nearer_arm(p) == near for p in pos)
+        # one half of the boundary (the nearer arm's), nearly all of it
+        assert np.ptp(pos[:, 0]) > 0.8 * (size[0] - 2 * half.max())
+        assert np.ptp(pos[:, 1]) > 0.4 * (size[1] - 2 * half.max())
+        yaws = np.array([v.yaw for v in vs])
+        if task == "open_jar":
+            assert yaws.min() < -2.5 and yaws.max() > 2.5
+        else:
+            assert np.all(yaws == 0.0)
+    if spawn == "official":
+        for seed in SEEDS:                      # feasible layouts keep the rule
+            for arm in ("left", "right"):
+                near = arm if task == "open_jar" else ("right" if arm == "left" else "left")
+                assert nearer_arm(cls.sample_variation(seed, arm).position) == near
+
+
+# ---------------------------------------------------------------- the feasibility redraw
+def test_layout_outside_reach_is_redrawn(monkeypatch, env_factory):
+    """A seed whose first layout puts an expert waypoint outside the arms' reach: the sampler draws
+    again (official: a waypoint with no path is a retry cause), counts the draws, and the layout it
+    keeps is reachable and solvable by the expert."""
+    cls = OpenDrawer
+    tried: list[tuple[Variation, bool]] = []
+    feasible = cls.feasible
+
+    def recording(v):
+        ok = feasible(v)
+        tried.append((Variation(**v.to_dict()), ok))
+        return ok
+
+    monkeypatch.setattr(cls, "feasible", recording)
+    seed, arm = next((s, a) for s in range(40) for a in ("left", "right") if cls.sample_variation(s, a).draws > 1)
+    tried.clear()
+    v = cls.sample_variation(seed, arm)
+    assert v.draws == len(tried) > 1 and tried[-1][1] and not any(ok for _, ok in tried[:-1])
+    assert v.extra["redrawn"] == {"reach": v.draws - 1}          # the reasons, counted
+    first = tried[0][0]
+    assert first.draws == 1 and (first.position, first.yaw) != (v.position, v.yaw)
+    failing = [(a, p) for a, p, qs in cls.reach_targets(first) if reach(a, p, qs)[0] is None]
+    assert failing, "the first draw was refused although every reach target is reachable"
+    assert all(reach(a, p, qs)[0] is not None for a, p, qs in cls.reach_targets(v))
+    monkeypatch.undo()
+    env = env_factory("open_drawer", seed, arm)
+    assert env.task.v.draws == v.draws
+    assert run_expert(env) == "success"
+
+
+def test_redraw_limit_is_counted(monkeypatch):
+    calls = []
+    monkeypatch.setattr(OpenJar, "feasible", classmethod(lambda cls, v: calls.append(v.draws) or False))
+    with pytest.raises(PlacementError, match="no feasible layout"):
+        OpenJar.sample_variation(0, "left")
+    assert MAX_PLACEMENT_DRAWS == 100
+    assert 0 < len(calls) <= MAX_PLACEMENT_DRAWS and max(calls) <= MAX_PLACEMENT_DRAWS
+    assert calls == sorted(calls) and len(set(calls)) == len(calls)
 
 
 def test_episode_arm_protocol():

@@ -12,6 +12,7 @@ from methods.voxact_b.data import KeyframeDataset
 from methods.voxact_b.model import losses
 from methods.voxact_b.runner import VoxelPolicy
 from tasks.demos import DemoSpec, record_demos
+from tasks.executor import MOTION_FAILURES
 
 SIZE = 96   # the smallest image size at which the stand-in detector still estimates the cabinet's yaw
 
@@ -171,8 +172,11 @@ def test_smoke_rollout_completes_on_each_task(task, tmp_path):
     r = R(cfg)
     r.load({k: v[-1].path for k, v in ck.items()})
     res = evaluate(r, task, 1, image_size=SIZE, cameras=("front",), progress=False)
-    assert res["episodes"] == 1 and res["per_episode"][0]["steps"] > 0
-    assert r.turn == 4              # 2 keyframes per arm, alternating stabilizing and acting
+    ep = res["per_episode"][0]
+    # an untrained policy's target may be out of reach: the episode then ends with that cause
+    assert res["episodes"] == 1 and ep["keyframes"] >= 1 and (ep["steps"] > 0 or ep["failure"] in MOTION_FAILURES)
+    # 2 keyframes per arm, alternating stabilizing and acting, unless a failed motion ended it sooner
+    assert r.turn == ep["keyframes"] and (r.turn == 4 or ep["failure"] in MOTION_FAILURES)
 
 
 def test_rotation_bins_avoid_gimbal_lock_on_the_experts_grasps():
@@ -220,18 +224,22 @@ def test_mirror_grasps_share_one_rotation_target():
 def test_keyframe_replay_oracle_reaches_the_goal_with_snapped_targets(tmp_path):
     """The action space can express the demos: each demo's own keyframes, snapped to the centres
     of the 50^3 crop's voxels and to the 5-degree rotation bins (what a perfect policy predicts),
-    replayed in the rollout's alternate schedule, open the drawer and hold the cabinet."""
+    replayed in the rollout's alternate schedule under the official budget, open the drawer and
+    hold the cabinet."""
     from methods.voxact_b.oracle import replay_keyframes
     from tasks.demos import DemoSpec, record_demos
     path = record_demos(DemoSpec(task="open_drawer", split="train", num=2, cameras=("front",), image_size=32),
                         str(tmp_path), progress=False)
     res = replay_keyframes(path)
-    assert [r["success"] for r in res] == [True, True]
+    assert [r["success"] for r in res] == [True, True], res
     assert {r["acting_arm"] for r in res} == {"left", "right"}
-    assert all(r["keyframes"][r["acting_arm"]] <= 10 for r in res)   # pre-grasp, handle, close, pull, ... not every 5 frames
+    # the replay issues the keyframes that move (pre-grasp, handle, close, pull), not the idle
+    # arm's "stopped" ones every 5 frames, and fits the official 25 actions
+    assert all(r["keyframes"][r["acting_arm"]] <= 6 and r["actions"] <= 25 for r in res)
     merged = replay_keyframes(path, merge_repeated_keyframes=True)   # what a policy trained on merged keyframes learns
     assert [r["success"] for r in merged] == [True, True]
-    assert all(m["keyframes"][m["acting_arm"]] < r["keyframes"][r["acting_arm"]] for m, r in zip(merged, res))
+    blind = replay_keyframes(path, time_order=False)    # the k-th keyframes paired, idle ones included
+    assert all(b["keyframes"][b["acting_arm"]] > r["keyframes"][r["acting_arm"]] for b, r in zip(blind, res))
 
 
 def test_merge_repeated_keyframes_drops_waits_but_keeps_the_final_hold():

@@ -77,8 +77,11 @@ class _FakeScene:
     def handle(self, which="bottom"):
         return np.array([0.05, 0.0, 0.15 if which == "bottom" else 0.39])
 
-    def press_point(self, arm, inset=0.07):
-        return np.array([0.2, 0.1 if arm == "left" else -0.1, 0.45])
+    def top_centre(self):
+        return np.array([0.2, 0.0, 0.45])
+
+    def handle_standoff(self):
+        return 0.04
 
     def object_centre(self, q, body=None):
         return np.array([0.0, 0.1, 0.05])

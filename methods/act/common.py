@@ -29,6 +29,7 @@ import torch.nn.functional as F
 
 from methods.checkpoint import Checkpoint
 from methods.config import ConfigError
+from tasks.demos import check_schema
 
 ARMS = ("left", "right")
 STATE_DIM = 16
@@ -93,6 +94,7 @@ def load_joint_demos(paths: list[str], cameras: tuple[str, ...] | None, image_si
         if not os.path.isfile(p):
             raise FileNotFoundError(f"demo file {p!r} does not exist")
         with h5py.File(p, "r") as f:
+            check_schema(f, p)
             file_cams = tuple(json.loads(f.attrs["cameras"])) if "cameras" in f.attrs else ()
             if cameras is None:
                 cameras = file_cams

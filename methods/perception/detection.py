@@ -9,7 +9,7 @@ decides which arm acts. Detectors here (``make_detector(name, **config)``):
 - ``owlvit``: OWL-ViT box only; every point inside the box (the "w/o Segment Anything" ablation).
 - ``sim_mask``: the renderer's instance mask of the object of interest (an oracle for OWL-ViT+SAM).
 - ``sim_box``: the 2D bounding box of that mask, all points inside it (oracle box, no SAM).
-- ``ground_truth``: ``obs.object_position``.
+- ``ground_truth``: the true position (through the env's ``StandIn`` channel).
 
 Centroid estimators (config ``centroid``): ``"bbox"`` the centre of the points' 3D extent, taken
 in the frame of the estimated front-face yaw when there is one (axis-aligned otherwise), with
@@ -45,7 +45,7 @@ __all__ = [
 
 FRONT = "front"
 
-#: query (lower case, substring match) -> body name in ``obs.object_ids``.
+#: query (lower case, substring match) -> body name among the stand-in's object ids.
 QUERY_TO_BODY: dict[str, str] = {"drawer frame": "cabinet", "cabinet": "cabinet", "drawer": "cabinet",
                                  "jar": "jar", "cube": "block", "block": "block"}
 
@@ -237,12 +237,12 @@ def box_to_mask(box, shape) -> np.ndarray:
     return m
 
 
-def target_body_ids(obs, query: str, target: str | None = None) -> list[int]:
-    """The seg ids of the object of interest: ``target`` (a body name) if given, else the body the
-    query names (``QUERY_TO_BODY``), else the first of ``obs.object_ids``."""
-    ids = obs.object_ids
+def target_body_ids(ids: dict[str, int], query: str, target: str | None = None) -> list[int]:
+    """The seg ids of the object of interest among the simulator's ``ids`` (body name -> seg id):
+    ``target`` (a body name) if given, else the body the query names (``QUERY_TO_BODY``), else the
+    first of them."""
     if not ids:
-        raise ValueError("observation has no object_ids")
+        raise ValueError("the stand-in has no object ids")
     if target is not None:
         if target not in ids:
             raise KeyError(f"target {target!r} not in object_ids {sorted(ids)}")
@@ -258,8 +258,14 @@ def target_body_ids(obs, query: str, target: str | None = None) -> list[int]:
 class Detector:
     name: str = "base"
 
+    #: whether it reads simulator ground truth (through ``tasks.types.StandIn``) in place of a VLM
+    stand_in_fields: tuple[str, ...] = ()
+
     def __init__(self, noise_std: float = 0.0, seed: int = 0, centroid: str = "shape", orientation: bool = True,
-                 camera: str = FRONT):
+                 camera: str = FRONT, stand_in=None):
+        if self.stand_in_fields and stand_in is None:
+            raise DetectorConfigError(f"{self.name}: a simulator stand-in detector needs the env's stand_in channel")
+        self.stand_in = stand_in
         if centroid not in ("shape", "bbox", "mean"):
             raise DetectorConfigError(f"centroid: unknown mode {centroid!r} (use 'shape', 'bbox' or 'mean')")
         self.noise_std = float(noise_std)
@@ -298,21 +304,23 @@ class Detector:
 
 class GroundTruthDetector(Detector):
     name = "ground_truth"
+    stand_in_fields = ("object_position",)
 
     def detect(self, obs, query, target=None):
         cam = obs.cameras[self.camera]
         H, W = np.asarray(cam.depth).shape
         return Detection(box=(0.0, 0.0, 0.0, 0.0), mask=np.zeros((H, W), bool),
-                         centroid=self._noisy(obs.object_position), orientation_yaw=None, score=1.0,
+                         centroid=self._noisy(self.stand_in.object_position), orientation_yaw=None, score=1.0,
                          detector=self.name)
 
 
 class SimMaskDetector(Detector):
     name = "sim_mask"
+    stand_in_fields = ("object_ids",)
 
     def _sim_mask(self, obs, query, target):
         seg = np.asarray(obs.cameras[self.camera].seg)
-        return np.isin(seg, target_body_ids(obs, query, target))
+        return np.isin(seg, target_body_ids(self.stand_in.object_ids, query, target))
 
     def detect(self, obs, query, target=None):
         m = self._sim_mask(obs, query, target)
@@ -412,7 +420,9 @@ DETECTORS: dict[str, Callable[..., Detector]] = {
 }
 
 
-def make_detector(name: str, **config: Any) -> Detector:
+def make_detector(name: str, stand_in=None, **config: Any) -> Detector:
+    """``stand_in``: the env's ``StandIn`` channel (``PolicyView.stand_in``), which the simulator
+    stand-ins (sim_mask, sim_box, ground_truth) read; the VLM detectors ignore it."""
     if name not in DETECTORS:
         raise KeyError(f"unknown detector {name!r}; known: {', '.join(DETECTORS)}")
-    return DETECTORS[name](**config)
+    return DETECTORS[name](stand_in=stand_in, **config)

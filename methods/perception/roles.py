@@ -1,8 +1,11 @@
 """Role assignment at evaluation time (paper appendix, "During policy evaluation..."):
 
 - Open Drawer / Put Item in Drawer: the drawer's pose relative to the front camera says which arm
-  the cabinet front faces; facing the left arm (outward normal with +y component) -> left acts (l_as).
-- Open Jar / Hand Over Item: the jar / block nearer the left arm's base -> left acts (l_as).
+  the cabinet front faces (outward normal with a +y component: the left arm). In Open Drawer that
+  arm acts; in Put Item in Drawer it opens the top drawer, i.e. stabilizes, and the other acts
+  (official ``determine_dominant_hand``).
+- Open Jar: the arm nearer the jar acts. Hand Over Item: the arm nearer the cube stabilizes (it
+  picks the cube up), the other acts (official).
 
 ``measure(task, seeds)`` runs a detector over seeds and returns centroid errors and role agreement
 with the task's own label (for the lead's 40-seed measurement).
@@ -11,14 +14,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from tasks.layout import BASES as _BASES
+from tasks.layout import nearer_arm
+
 from .detection import TASK_QUERY, Detection, make_detector
 
 __all__ = ["DRAWER_TASKS", "OBJECT_TASKS", "assign_roles", "goal_for", "measure", "BASES"]
 
 DRAWER_TASKS = ("open_drawer", "put_item_in_drawer")
 OBJECT_TASKS = ("open_jar", "hand_over_item")
-#: arm base positions (tasks.scene.BASES; copied so that methods need not import the simulator).
-BASES = {"left": np.array([-0.5, 0.32, 0.0]), "right": np.array([-0.5, -0.32, 0.0])}
+#: arm base positions (``tasks.layout``: plain numbers, no simulator import)
+BASES = {arm: np.asarray(p, float) for arm, p in _BASES.items()}
 
 
 def assign_roles(task_name: str, detection: Detection) -> str:
@@ -26,20 +32,24 @@ def assign_roles(task_name: str, detection: Detection) -> str:
     if task_name in DRAWER_TASKS:
         if detection.orientation_yaw is None:
             raise ValueError(f"{task_name}: the detection ({detection.detector}) has no orientation estimate")
-        return "left" if np.sin(detection.orientation_yaw) > 0 else "right"
+        faces = "left" if np.sin(detection.orientation_yaw) > 0 else "right"
+        return faces if task_name == "open_drawer" else _other(faces)
     if task_name in OBJECT_TASKS:
-        c = np.asarray(detection.centroid, float)
-        dl = np.linalg.norm(c[:2] - BASES["left"][:2])
-        dr = np.linalg.norm(c[:2] - BASES["right"][:2])
-        return "left" if dl < dr else "right"
+        near = nearer_arm(detection.centroid)
+        return near if task_name == "open_jar" else _other(near)
     raise KeyError(f"no role rule for task {task_name!r}")
 
 
+def _other(arm: str) -> str:
+    return "right" if arm == "left" else "left"
+
+
 def goal_for(task_cls, arm: str) -> str:
-    """The language goal: ``task_cls.l_as`` when the left arm acts, ``l_sa`` when the right does."""
+    """The language goal of the episode in which ``arm`` acts (the paper's l_as for the left arm,
+    l_sa for the right)."""
     if arm not in ("left", "right"):
         raise ValueError(f"arm must be 'left' or 'right', got {arm!r}")
-    return task_cls.l_as if arm == "left" else task_cls.l_sa
+    return task_cls.goal_for(arm)
 
 
 def measure(task: str, seeds, detector: str = "sim_mask", image_size: int = 128, query: str | None = None,
@@ -47,20 +57,25 @@ def measure(task: str, seeds, detector: str = "sim_mask", image_size: int = 128,
     """Detect the task's object on each seed's first observation.
 
     Returns ``{"errors": (n,) centroid errors in metres, "agree": (n,) bool role agreement with
-    env.task.acting_arm, "yaw_errors": (n,) rad (drawer tasks, nan otherwise), "mean_cm", "max_cm",
+    env.task.acting_arm, "yaw_errors": (n,) rad (drawer tasks, nan otherwise), "alphas": (n,) the
+    auto-alpha of the detected object's points (nan where nothing was detected), "mean_cm", "max_cm",
     "agreement"}``.
     """
     import tasks as _tasks
 
-    det = make_detector(detector, **config)
+    from .detection import front_points
+    from .voxel import auto_alpha
     q = query or TASK_QUERY[task]
-    errs, agree, yaw_err = [], [], []
+    errs, agree, yaw_err, alphas = [], [], [], []
     for s in seeds:
         env = _tasks.make(task, seed=int(s), image_size=image_size)
         try:
             obs, _ = env.reset()
-            d = det.detect(obs, q)
-            errs.append(float(np.linalg.norm(d.centroid - obs.object_position)))
+            d = make_detector(detector, stand_in=env.stand_in, **config).detect(obs, q)
+            errs.append(float(np.linalg.norm(d.centroid - env.privileged().object_position)))
+            pts, valid = front_points(obs.cameras["front"])
+            obj = pts[d.mask & valid]
+            alphas.append(auto_alpha(obj) if len(obj) else float("nan"))
             try:
                 agree.append(assign_roles(task, d) == env.task.acting_arm)
             except ValueError:
@@ -76,4 +91,4 @@ def measure(task: str, seeds, detector: str = "sim_mask", image_size: int = 128,
     e = np.asarray(errs)
     return {"errors": e, "agree": np.asarray(agree, bool), "yaw_errors": np.asarray(yaw_err),
             "mean_cm": float(e.mean() * 100), "max_cm": float(e.max() * 100),
-            "agreement": float(np.mean(agree))}
+            "agreement": float(np.mean(agree)), "alphas": np.asarray(alphas)}

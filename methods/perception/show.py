@@ -45,13 +45,13 @@ def show(task: str, seed: int, out_dir: str, *, alpha: float | None = None, dete
     env = tasks.make(task, seed=seed, acting_arm=acting_arm, image_size=image_size)
     try:
         obs, _ = env.reset()
-        det = make_detector(detector, **(detector_config or {})).detect(obs, TASK_QUERY[task])
+        det = make_detector(detector, stand_in=env.stand_in, **(detector_config or {})).detect(obs, TASK_QUERY[task])
         acting = assign_roles(task, det)
         a = alpha if alpha is not None else PAPER_ALPHA[task]
         cloud = fuse_cameras(obs.cameras)
         full = voxelize(cloud.points, cloud.colours, bounds_for(1.0), voxel_size)
         crop = voxelize(cloud.points, cloud.colours, bounds_for(a, det.centroid), voxel_size)
-        err = float(np.linalg.norm(det.centroid - obs.object_position))
+        err = float(np.linalg.norm(det.centroid - env.privileged().object_position))
         fig, ax = plt.subplots(figsize=(5, 5))
         ax.imshow(obs.cameras["front"].rgb)
         if det.mask.any():

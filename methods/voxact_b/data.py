@@ -7,7 +7,11 @@ first) plus, as in PerAct's demo augmentation, every ``demo_augmentation_every``
 between, all with the next keyframe's gripper pose, open state and collide flag as target.
 
 The crop centre of an episode is the object's ground-truth position at its first frame (the paper
-trains on ground truth; evaluation uses the detector). PerAct's SE(3) augmentation (a random
+trains on ground truth; evaluation uses the detector). With ``auto_alpha`` the crop's alpha is
+estimated per demo, as the paper's appendix does: the detector runs on the demo's first front
+image (the simulator stand-ins read the demo's recorded body ids), and alpha follows from the
+detected object's extent (``methods.perception.voxel.auto_alpha``); a demo on which the detector
+finds nothing is an error, not a fallback. PerAct's SE(3) augmentation (a random
 translation and yaw about the crop centre) moves the point cloud and the target pose together.
 """
 from __future__ import annotations
@@ -23,7 +27,8 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from methods.perception import SceneBounds, bounds_for, fuse_cameras, quaternion_to_discrete_euler, voxelize
-from methods.perception.voxel import PAPER_ALPHA, point_to_voxel_index
+from methods.perception.voxel import PAPER_ALPHA, SCENE_SIZE_X, point_to_voxel_index
+from tasks.demos import check_schema
 from tasks.types import CameraObs
 
 ARM_INDEX = {"left": 0, "right": 1}
@@ -68,16 +73,20 @@ def rotation_from_bins(bins, resolution: int) -> np.ndarray:
     return (Rotation.from_quat(q) * ROTATION_FRAME.inv()).as_quat()
 
 
-def merge_repeated_keyframes(keyframes, positions, gripper_open, tol: float = 0.005) -> list[int]:
-    """Drops each keyframe that repeats its predecessor (same position within ``tol`` metres, same
+def merge_repeated_keyframes(keyframes, poses, gripper_open, tol: float = 0.005, rot_tol: float = 0.09) -> list[int]:
+    """Drops each keyframe that repeats its predecessor (same position within ``tol`` metres, the
+    same rotation within ``rot_tol`` radians when ``poses`` carry quaternions (N, 7), the same
     gripper state) and is followed by a keyframe that moves: a "stopped" keyframe where the arm
     only waits. Such a keyframe's inputs look like the next segment's (the arm at the same pose)
     while its target is to stay, so the next-best voxel is ambiguous (measured on open_drawer: 3 of
     the acting arm's 9 keyframes per demo). Trailing repeats, the arm holding its pose until the
     end (the stabilizing arm pressing the cabinet top), are kept: they are its only "hold" data."""
     kfs = [int(k) for k in keyframes]
+    poses = np.asarray(poses, float)
+
     def same(a: int, b: int) -> bool:
-        return (np.linalg.norm(positions[a] - positions[b]) <= tol
+        turned = poses.shape[1] >= 7 and 2 * np.arccos(min(1.0, abs(float(poses[a, 3:7] @ poses[b, 3:7])))) > rot_tol
+        return (np.linalg.norm(poses[a, :3] - poses[b, :3]) <= tol and not turned
                 and (gripper_open[a] >= 0.5) == (gripper_open[b] >= 0.5))
     last_move = max((j for j in range(len(kfs)) if j == 0 or not same(kfs[j], kfs[j - 1])), default=0)
     return [k for j, k in enumerate(kfs) if j == 0 or j > last_move or not same(k, kfs[j - 1])]
@@ -101,15 +110,45 @@ def proprio_vector(gripper_open: dict, fingers: dict, keyframe_index: int, episo
                      *(np.asarray(fingers["right"]) * 25), t], dtype=np.float32)
 
 
-def crop_bounds(cfg, task: str, centre: np.ndarray, object_points: np.ndarray | None = None) -> SceneBounds:
+def crop_alpha(cfg, task: str, object_points: np.ndarray | None = None) -> float:
+    """The crop's alpha: estimated from the detected object's points with ``auto_alpha`` (which
+    then needs them: none is an error), else the configured or the paper's per-task value."""
     from methods.perception.voxel import auto_alpha
+    if cfg.auto_alpha:
+        if object_points is None or not len(object_points):
+            raise ValueError(f"auto_alpha: no detected object points to estimate alpha from ({task})")
+        return auto_alpha(object_points)
+    return cfg.alpha if cfg.alpha is not None else PAPER_ALPHA[task]
+
+
+def crop_bounds(cfg, task: str, centre: np.ndarray, object_points: np.ndarray | None = None) -> SceneBounds:
     if not cfg.crop:
         return bounds_for(1.0)
-    if cfg.auto_alpha and object_points is not None and len(object_points):
-        alpha = auto_alpha(object_points)
-    else:
-        alpha = cfg.alpha if cfg.alpha is not None else PAPER_ALPHA[task]
-    return bounds_for(alpha, centre)
+    return bounds_for(crop_alpha(cfg, task, object_points), centre)
+
+
+def detected_points(obs, task: str, detector) -> np.ndarray:
+    """World points of the front camera under the detector's mask (the object of interest)."""
+    from methods.perception.detection import TASK_QUERY, front_points
+    det = detector.detect(obs, TASK_QUERY[task])
+    pts, valid = front_points(obs.cameras["front"])
+    return pts[det.mask & valid]
+
+
+def demo_object_points(ep: h5py.Group, task: str, cfg) -> np.ndarray:
+    """The detector's object points on a demo's first front image (auto-alpha in training)."""
+    from methods.perception import make_detector
+    from tasks.types import Observation, Privileged, StandIn
+    if "front" not in ep["cameras"]:
+        raise ValueError(f"auto_alpha: demo {ep.name} has no front camera to detect the object in")
+    obs = Observation(cameras=_cameras_at(ep, ["front"], 0), arms={}, timestep=0)
+    recorded = Privileged(object_position=ep["object_position"][0], acting_arm=str(ep.attrs["acting_arm"]),
+                          object_ids={k: int(v) for k, v in ep["object_ids"].attrs.items()}, goal=str(ep.attrs["goal"]))
+    det = make_detector(cfg.detector, stand_in=StandIn(lambda: recorded), **cfg.detector_config)
+    pts = detected_points(obs, task, det)
+    if not len(pts):
+        raise ValueError(f"auto_alpha: the {cfg.detector} detector found no object in demo {ep.name}")
+    return pts
 
 
 @dataclass
@@ -147,9 +186,11 @@ class KeyframeDataset:
     def __init__(self, paths: list[str], policy: str, cfg, progress: bool = False):
         self.cfg = cfg
         self.samples: list[Sample] = []
+        self.alphas: list[float] = []      # per demo: the crop's alpha (its cube's side / 2 m)
         from tqdm import tqdm
         for path in paths:
             with h5py.File(path, "r") as f:
+                check_schema(f, path)
                 task = f.attrs["task"]
                 cams = [c for c in cfg.cameras if c in json.loads(f.attrs["cameras"])]
                 if not cams:
@@ -170,10 +211,11 @@ class KeyframeDataset:
         arms = {a: {k: ep[f"arms/{a}/{k}"][()] for k in ("gripper_open", "finger_positions", "gripper_pose")}
                 for a in ("left", "right")}
         if cfg.merge_repeated_keyframes:
-            kfs = merge_repeated_keyframes(kfs, arms[arm]["gripper_pose"][:, :3], arms[arm]["gripper_open"])
+            kfs = merge_repeated_keyframes(kfs, arms[arm]["gripper_pose"], arms[arm]["gripper_open"])
         collide = ep[f"actions/{arm}/collide"][()]
         centre = ep["object_position"][0]
-        bounds = crop_bounds(cfg, task, centre)
+        bounds = crop_bounds(cfg, task, centre, demo_object_points(ep, task, cfg) if cfg.auto_alpha and cfg.crop else None)
+        self.alphas.append(float(bounds.size[0] / SCENE_SIZE_X) if cfg.crop else 1.0)
         cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         prev = 0
         for j, k in enumerate(kfs):

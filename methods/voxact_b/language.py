@@ -9,7 +9,7 @@ import re
 import torch
 import torch.nn as nn
 
-MAX_TOKENS = 24
+MAX_TOKENS = 32      # the official Open Jar goal is 31 words
 
 
 def _words(text: str) -> list[str]:
@@ -20,7 +20,7 @@ def goal_vocabulary() -> list[str]:
     from tasks.registry import task_classes
     words = set()
     for cls in task_classes().values():
-        words |= set(_words(cls.l_as)) | set(_words(cls.l_sa))
+        words |= set(_words(cls.goal_for("left"))) | set(_words(cls.goal_for("right")))
     return ["<pad>", "<unk>", *sorted(words)]
 
 

@@ -65,6 +65,7 @@ def _optimizer(cfg: VoxActBConfig, params):
 class VoxActBRunner(Runner):
     """VoxAct-B (the paper's method). Ablations are presets of the same runner's flags."""
     name = "voxact_b"
+    version = 2          # the official rollout budget (25 actions in all); 32 goal tokens
     config_cls = VoxActBConfig
     policies: ClassVar[tuple[str, ...]] = ("acting", "stabilizing")
     PRESET: ClassVar[dict] = {}
@@ -77,9 +78,10 @@ class VoxActBRunner(Runner):
         self.models: dict[str, VoxelPolicy] = {}
 
     def tags(self) -> dict:
+        """The detector its reset reads (every variant detects the object to pick roles and the
+        goal; ``crop`` says whether the grid is cropped around it)."""
         c = self.config
-        return {"detector": c.detector if (c.crop or self.name == "bimanual_peracts") else "none",
-                "voxel_size": c.voxel_size}
+        return {"detector": c.detector, "crop": bool(c.crop), "voxel_size": c.voxel_size}
 
     # ------------------------------------------------------------------ training
     def train(self, datasets, out_dir, policy=None, progress=True) -> dict[str, list[Checkpoint]]:
@@ -166,28 +168,26 @@ class VoxActBRunner(Runner):
     def reset(self, env, obs, info) -> None:
         from methods.perception import assign_roles, make_detector
         from methods.perception.detection import TASK_QUERY
-        from methods.perception.pointcloud import backproject
+        from methods.perception.detection import front_points
+        from methods.perception.voxel import SCENE_SIZE_X
         cfg = self.config
         self.task = env.task_name
-        det = make_detector(cfg.detector, **cfg.detector_config).detect(obs, TASK_QUERY[self.task])
+        det = make_detector(cfg.detector, stand_in=env.stand_in, **cfg.detector_config).detect(obs, TASK_QUERY[self.task])
         self.detection = det
         self.acting = assign_roles(self.task, det)
-        self.goal = env.task_cls.goal_for(self.acting)
+        self.goal = env.goal_for(self.acting)
         obj_pts = None
-        if cfg.auto_alpha and det.mask.any():
-            cloud = backproject(obs.cameras["front"])
-            H, W = det.mask.shape
-            keep = torch.from_numpy(det.mask.reshape(-1))
-            full = backproject(obs.cameras["front"], min_depth=-1.0)
-            obj_pts = full.points[keep].numpy() if len(full.points) == H * W else cloud.points.numpy()
+        if cfg.auto_alpha and cfg.crop:     # the detected object's own points; none is an error
+            pts, valid = front_points(obs.cameras["front"])
+            obj_pts = pts[det.mask & valid]
         self.bounds = crop_bounds(cfg, self.task, det.centroid, obj_pts)
+        self.alpha = float(self.bounds.size[0] / SCENE_SIZE_X)
         stab = "right" if self.acting == "left" else "left"
         self.arm_of = {"acting": self.acting, "stabilizing": stab, "left": "left", "right": "right"}
         order = [stab, self.acting]                       # the paper alternates stabilizing, acting
         self.schedule = [order] if cfg.execution == "concurrent" else [[a] for a in order]
         self.turn = 0
         self.count = {"left": 0, "right": 0}
-        env.max_keyframes = cfg.episode_length * (2 if cfg.execution == "alternate" else 1)
 
     def _policy_for(self, arm: str) -> str:
         return next(p for p in self.policies if self.arm_of[p] == arm)

@@ -34,7 +34,7 @@ class VoxPoserConfig(MethodConfig):
     simplify_tol: float = 0.015           # RDP tolerance of the voxel path (m)
     max_segment: float = 0.25             # longest straight move between waypoints (m)
     max_waypoints: int = 6                # per planned sub-goal
-    max_keyframes: int = 40               # keyframe steps per episode (both arms together)
+    max_keyframes: int = 25               # keyframe actions per episode, both arms together (official: 25)
     # --- the language-model programs
     lmp: str = "scripted"                 # the programs' source; see methods.voxposer.lmp
     lmp_path: str | None = None           # a local language model (no backend is built: an error)

@@ -12,13 +12,20 @@ backend is built in this project, and asking for one fails with a clear error (n
 downloaded).
 
 A program returns a list of *phases*; a phase is a list of :class:`SubGoal` (at most one per
-arm) that the two arms carry out concurrently.
+arm) that the arms carry out together. The programs follow the tasks' scripted experts
+(``tasks/<task>.py`` ``expert``, after the official benchmark): one arm at a time, the stabilizing
+arm first, the same grasps, pre-grasp offsets, pull and lift distances. A keyframe moves, then
+sets the gripper (PerAct's order), so "move to the handle and close" is one keyframe. A target
+that depends on what earlier phases did (where the drawer ended up, where the lifted cube is) is
+a function of the scene perceived again when its phase starts (VoxPoser's composers call
+``detect`` every time), with the grippers' poses (proprioception) in it.
 """
 from __future__ import annotations
 
 import hashlib
 import inspect
 import os
+import sys
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -28,10 +35,14 @@ from methods.config import ConfigError
 from tasks.base import down_quat, gripper_quat
 
 __all__ = ["SubGoal", "LanguageModelProgram", "ScriptedLMP", "LMPError", "make_lmp", "PROGRAMS",
-           "HANDOVER_POINT"]
+           "HANDOVER_Y", "HANDOVER_Z", "CARRY_Y", "CARRY_Z"]
 
-#: where the block changes hands (between the arms, 32 cm above the table): the LMP's choice.
-HANDOVER_POINT = np.array([0.0, 0.0, 0.32])
+# Hand Over Item's meeting points, the expert's (after the official task): the stabilizing arm
+# holds the cube's centre HANDOVER_Z up at HANDOVER_Y towards its own side of the arms' middle
+# (y = 0); the acting arm grasps the cube from the side CARRY_Z up and carries it to CARRY_Y
+# towards its own side.
+HANDOVER_Y, HANDOVER_Z = 0.14, 0.2916
+CARRY_Y, CARRY_Z = 0.025, 0.2716
 
 
 class LMPError(ConfigError):
@@ -42,23 +53,30 @@ class LMPError(ConfigError):
 class SubGoal:
     """One arm's sub-goal: the affordance target and what the rotation and gripper maps hold.
 
-    ``target``: world point to reach (the affordance), or ``offset``: a displacement from the
+    ``target``: world point to reach (the affordance), or a function of the scene perceived when
+    the phase starts (``target(scene) -> point``); or ``offset``: a displacement from the
     gripper's position when the phase starts. ``rotation``: the quaternion (xyzw) the rotation
-    map holds (None: keep the current one). ``gripper_open``: the gripper map's value at the
-    target (None: keep). ``plan``: True plans over the value maps (avoiding the ``avoid``
+    map holds, or a list of equivalent ones (symmetric grasps; the first the arm's inverse
+    kinematics reaches from its rest pose is taken, as the experts choose), or None: keep the
+    current one. ``turn``: instead, the current orientation turned by this angle (rad) about the
+    world's z axis (anticlockwise seen from above). ``gripper_open``: the gripper map's value at
+    the target (None: keep). ``plan``: True plans over the value maps (avoiding the ``avoid``
     entities); False moves straight (short approach / pull / lift motions)."""
     arm: str
     instruction: str
-    target: np.ndarray | None = None
+    target: object = None
     offset: np.ndarray | None = None
-    rotation: np.ndarray | None = None
+    rotation: object = None
     gripper_open: bool | None = None
     plan: bool = False
     avoid: tuple[str, ...] = ()
+    turn: float | None = None
 
     def __post_init__(self):
         if (self.target is None) == (self.offset is None):
             raise ValueError("SubGoal: give exactly one of target and offset")
+        if self.turn is not None and self.rotation is not None:
+            raise ValueError("SubGoal: give at most one of rotation and turn")
 
 
 Phase = list
@@ -86,151 +104,160 @@ def _yaw(v) -> float:
 
 
 # ------------------------------------------------------------------------------ the programs
-def open_drawer(acting: str, scene) -> list[Phase]:
-    """"Open the bottom drawer with the acting arm while the other arm holds the cabinet top."
+def _handle_quats(n) -> list[np.ndarray]:
+    """The two mirror horizontal grasps of a vertical handle bar: the gripper pointing into the
+    front (-n), the fingers closing horizontally."""
+    closing = np.array([-n[1], n[0], 0.0])
+    return [gripper_quat(-n, closing), gripper_quat(-n, -closing)]
 
-    acting arm: 10 cm in front of the bottom drawer's handle (planned around the cabinet), facing
-    it with the fingers closing horizontally and the hand's x axis pointing down (the wrist's
-    upright pose for a frontal grasp, whichever arm acts); in to the handle; close; pull 16 cm along the front
-    normal; release; back off. stabilizing arm: closed gripper 10 cm above the press point on
-    the top plate (planned), then down onto it (0.4 cm into the plate: a firm press)."""
+
+def open_drawer(acting: str, scene) -> list[Phase]:
+    """"Hold the drawer with the stabilizing hand and open the bottom drawer with the acting hand."
+
+    stabilizing arm first: to 4 cm above the cabinet top's centre (planned around the cabinet),
+    closing the gripper there, then down onto the top (a press, 1 mm above the plate: its
+    fingertips on it), where it stays. acting arm: to 10 cm in front of the bottom drawer's
+    handle (planned around the cabinet), the gripper pointing into the front with the fingers
+    closing horizontally; in to the handle and close; pull 16 cm along the front normal."""
     S = _other(acting)
     n = scene.front_normal()
-    h = scene.handle("bottom")
-    closing = np.array([-n[1], n[0], 0.0])
-    qh = gripper_quat(-n, -closing)   # into the front, fingers horizontal, the hand's x axis down
-    sp = scene.press_point(S)
+    top = scene.top_centre()
     qs = down_quat(_yaw(n) + np.pi / 2)
+    h = scene.handle("bottom")
+    qh = _handle_quats(n)
     return [
+        [SubGoal(S, "move 4cm above the cabinet top's centre and close the gripper", target=top + [0, 0, 0.04],
+                 rotation=qs, gripper_open=False, plan=True, avoid=("cabinet",))],
+        [SubGoal(S, "press down on the cabinet top", target=top + [0, 0, 0.001], rotation=qs, gripper_open=False)],
         [SubGoal(acting, "move to 10cm in front of the bottom drawer's handle", target=h + n * 0.10, rotation=qh,
-                 gripper_open=True, plan=True, avoid=("cabinet",)),
-         SubGoal(S, "move above the cabinet top, gripper closed", target=sp + [0, 0, 0.10], rotation=qs,
-                 gripper_open=False, plan=True, avoid=("cabinet",))],
-        [SubGoal(acting, "move to the handle", target=h, rotation=qh, gripper_open=True),
-         SubGoal(S, "press down on the cabinet top", target=sp + [0, 0, -0.004], rotation=qs, gripper_open=False)],
-        [SubGoal(acting, "grasp the handle", offset=np.zeros(3), gripper_open=False)],
+                 gripper_open=True, plan=True, avoid=("cabinet",))],
+        [SubGoal(acting, "move to the handle and grasp it", target=h, gripper_open=False)],
         [SubGoal(acting, "pull the drawer 16cm along its opening direction", offset=n * 0.16, gripper_open=False)],
-        [SubGoal(acting, "release the handle", offset=np.zeros(3), gripper_open=True)],
-        [SubGoal(acting, "back away from the drawer", offset=n * 0.06 + [0, 0, 0.05], gripper_open=True)],
     ]
 
 
 def put_item_in_drawer(acting: str, scene) -> list[Phase]:
-    """"Open the top drawer with the acting arm and put the item in it with the other arm."
+    """"Open the top drawer with the stabilizing hand and put the item in the top drawer with the
+    acting hand."
 
-    acting arm: pre-grasp 10 cm in front of the top handle, grasp, pull 18 cm, release, back off.
-    other arm: top-down above the item (on the cabinet top), grasp it, lift 12 cm; once the drawer
-    is open, move above the drawer's inside (5 cm in front of the carcass's front face, on the
-    cabinet's centre line), lower it to just above the drawer floor (the top handle's height
-    less half a drawer, the drawer height being the handles' spacing), release, lift away."""
+    stabilizing arm first: to 10 cm in front of the top drawer's handle (planned around the
+    cabinet), in to it and close, pull 17 cm along the front normal, and keep holding it. acting
+    arm: top-down to 8.6 cm above the item (on the cabinet top; the fingers along its faces;
+    planned), down to its centre and close, lift 8.6 cm; then, perceiving where the drawer is
+    now (the stabilizing gripper holds its handle: the drawer's front is the handle's standoff
+    behind it), to 10 cm above the drop point (9 cm behind the drawer's front on its centre line,
+    8 cm above its floor: the top handle's height less half a drawer), down to it, open, lift
+    10 cm."""
     S = _other(acting)
     n = scene.front_normal()
     h = scene.handle("top")
-    closing = np.array([-n[1], n[0], 0.0])
-    qh = gripper_quat(-n, -closing)   # into the front, fingers horizontal, the hand's x axis down
+    qh = _handle_quats(n)
+    standoff = scene.handle_standoff()
+    floor = h[2] - scene.drawer_height() / 2
     ip = scene.object_centre("item", "item")
-    itop = scene.object_top("item", "item")
-    ih = max(itop - ip[2], 0.01)
-    qi = down_quat(scene.object_yaw("item", "item"))
-    grasp = np.array([ip[0], ip[1], itop - min(ih, 0.02)])
-    ext = scene.cabinet_extent()
-    dh = scene.drawer_height()
-    centre_w = 0.5 * (ext["w_lo"] + ext["w_hi"])
-    floor = h[2] - dh / 2 + 0.012
-    target = scene._world(ext["face_u"] + 0.05, centre_w, floor + ih + 0.015)
+    yaw = scene.object_yaw("item", "item")
+    qi = [down_quat(yaw + k * np.pi / 2) for k in range(4)]
+
+    def drop(now) -> np.ndarray:
+        front = now.gripper_position(S) - n * standoff
+        p = front - n * 0.09
+        return np.array([p[0], p[1], floor + 0.08])
+
     return [
-        [SubGoal(acting, "move to 10cm in front of the top drawer's handle", target=h + n * 0.10, rotation=qh,
-                 gripper_open=True, plan=True, avoid=("cabinet",)),
-         SubGoal(S, "move 10cm above the item", target=grasp + [0, 0, 0.10], rotation=qi, gripper_open=True,
+        [SubGoal(S, "move to 10cm in front of the top drawer's handle", target=h + n * 0.10, rotation=qh,
+                 gripper_open=True, plan=True, avoid=("cabinet",))],
+        [SubGoal(S, "move to the handle and grasp it", target=h, gripper_open=False)],
+        [SubGoal(S, "pull the top drawer 17cm along its opening direction", offset=n * 0.17, gripper_open=False)],
+        [SubGoal(acting, "move 8.6cm above the item", target=ip + [0, 0, 0.086], rotation=qi, gripper_open=True,
                  plan=True, avoid=("cabinet",))],
-        [SubGoal(acting, "move to the handle", target=h, rotation=qh, gripper_open=True),
-         SubGoal(S, "move to the item", target=grasp, rotation=qi, gripper_open=True)],
-        [SubGoal(acting, "grasp the handle", offset=np.zeros(3), gripper_open=False),
-         SubGoal(S, "grasp the item", offset=np.zeros(3), gripper_open=False)],
-        [SubGoal(acting, "pull the drawer 18cm along its opening direction", offset=n * 0.18, gripper_open=False),
-         SubGoal(S, "lift the item 12cm", offset=np.array([0, 0, 0.12]), gripper_open=False)],
-        [SubGoal(acting, "release the handle", offset=np.zeros(3), gripper_open=True)],
-        [SubGoal(acting, "back away from the drawer", offset=n * 0.08 + [0, 0, -0.02], gripper_open=True)],
-        [SubGoal(S, "move above the open drawer", target=target + [0, 0, 0.12], gripper_open=False, plan=True,
-                 avoid=("cabinet",))],
-        [SubGoal(S, "lower the item into the drawer", target=target, gripper_open=False)],
-        [SubGoal(S, "release the item", offset=np.zeros(3), gripper_open=True)],
-        [SubGoal(S, "lift away", offset=np.array([0, 0, 0.12]), gripper_open=True)],
+        [SubGoal(acting, "move to the item and grasp it", target=ip, gripper_open=False)],
+        [SubGoal(acting, "lift the item 8.6cm", offset=np.array([0, 0, 0.086]), gripper_open=False)],
+        [SubGoal(acting, "move 10cm above the open top drawer", target=lambda now: drop(now) + [0, 0, 0.10],
+                 gripper_open=False, plan=True, avoid=("cabinet",))],
+        [SubGoal(acting, "lower the item into the drawer", target=drop, gripper_open=False)],
+        [SubGoal(acting, "release the item", offset=np.zeros(3), gripper_open=True)],
+        [SubGoal(acting, "lift away", offset=np.array([0, 0, 0.10]), gripper_open=True)],
     ]
 
 
 def open_jar(acting: str, scene) -> list[Phase]:
-    """"Unscrew the jar's lid with the acting arm while the other arm holds the jar."
+    """"Grasp the jar with the stabilizing hand and grasp the lid with the acting hand to unscrew it
+    anticlockwise until it is removed."
 
-    other arm: a horizontal side grasp of the jar at mid height (at most 5 cm up), approaching
-    along the line from its base to the jar, from 10 cm out (planned around the jar). acting
-    arm: top-down 12 cm above the lid, fingers closing at -70 degrees yaw, down onto the lid,
-    close, turn 140 degrees anticlockwise (seen from above), lift 15 cm."""
+    stabilizing arm first: a horizontal side grasp of the jar's body 2.5 cm under its top (just
+    under the lid), approaching along the line from its base to the jar, from 15 cm out (planned
+    around the jar); in and close, and keep holding. acting arm: top-down 10 cm above the lid's
+    centre, the fingers closing at -70 degrees yaw (or a quarter turn from it, whichever the arm
+    reaches; planned); down to the lid's centre and close; turn 140 degrees anticlockwise (seen
+    from above), rising 4 mm with the thread; lift to 15 cm above where it grasped."""
     from methods.perception.roles import BASES
     S = _other(acting)
-    jc = scene.object_centre("jar", "jar")
-    lid_top = scene.object_top("lid", "lid")
     jar_top = scene.object_top("jar", "jar")
+    lid_top = scene.object_top("lid", "lid")
     lc = scene.object_centre("lid", "lid")
+    jc = lc   # the jar's axis: the lid's centre (its disc is seen whole from above; the body only from one side)
     d = jc[:2] - np.asarray(BASES[S], float)[:2]
     d = np.array([d[0], d[1], 0.0]) / np.linalg.norm(d)
     closing = np.array([-d[1], d[0], 0.0])
-    grasp_s = np.array([jc[0], jc[1], min(jar_top * 0.5, 0.05)])
-    qs = gripper_quat(d, closing)
+    grasp_s = np.array([jc[0], jc[1], jar_top - 0.025])
+    qs = [gripper_quat(d, closing), gripper_quat(d, -closing)]
     lid_c = np.array([lc[0], lc[1], 0.5 * (jar_top + lid_top)])
     twist = np.deg2rad(140.0)
-    yaw0 = -twist / 2
-    qa0, qa1 = down_quat(yaw0), down_quat(yaw0 + twist)
+    qa = [down_quat(-twist / 2 + k * np.pi / 2) for k in range(4)]
     return [
-        [SubGoal(S, "move to 10cm from the jar's side", target=grasp_s - d * 0.10, rotation=qs, gripper_open=True,
-                 plan=True, avoid=("jar", "lid")),
-         SubGoal(acting, "move 12cm above the lid", target=lid_c + [0, 0, 0.12], rotation=qa0, gripper_open=True,
+        [SubGoal(S, "move to 15cm from the jar's side", target=grasp_s - d * 0.15, rotation=qs, gripper_open=True,
                  plan=True, avoid=("jar", "lid"))],
-        [SubGoal(S, "move to the jar", target=grasp_s, rotation=qs, gripper_open=True)],
-        [SubGoal(S, "grasp the jar", offset=np.zeros(3), gripper_open=False),
-         SubGoal(acting, "move to the lid", target=lid_c, rotation=qa0, gripper_open=True)],
-        [SubGoal(acting, "grasp the lid", offset=np.zeros(3), gripper_open=False)],
-        [SubGoal(acting, "turn the lid 140 degrees anticlockwise", offset=np.array([0, 0, 0.004]), rotation=qa1,
+        [SubGoal(S, "move to the jar and grasp it", target=grasp_s, gripper_open=False)],
+        [SubGoal(acting, "move 10cm above the lid", target=lid_c + [0, 0, 0.10], rotation=qa, gripper_open=True,
+                 plan=True, avoid=("jar", "lid"))],
+        [SubGoal(acting, "move to the lid and grasp it", target=lid_c, gripper_open=False)],
+        [SubGoal(acting, "turn the lid 140 degrees anticlockwise", offset=np.array([0, 0, 0.004]), turn=twist,
                  gripper_open=False)],
-        [SubGoal(acting, "lift the lid 15cm", offset=np.array([0, 0, 0.15]), rotation=qa1, gripper_open=False)],
+        [SubGoal(acting, "lift the lid away", offset=np.array([0, 0, 0.146]), gripper_open=False)],
     ]
 
 
 def hand_over_item(acting: str, scene) -> list[Phase]:
-    """"Pick up the block with the acting arm and hand it over to the other arm."
+    """"Grasp the block with the stabilizing hand and hand it over to the acting hand."
 
-    acting arm: top-down 10 cm above the block (fingers along a face: the top points' minimum-area
-    rectangle), down to 2 cm below its top, close, lift 12 cm, carry it to the hand-over point
-    (between the arms, its top 2 cm under the fingers). receiving arm: a side grasp approaching
-    towards the centre, waits 16 cm out, moves in to the block's lower half, closes; then the
-    acting arm opens and lifts away."""
+    stabilizing arm first: top-down 13 cm above the cube's grasp point (1.3 cm above its centre;
+    the fingers closing on the faces towards and away from the camera, leaving the side faces to
+    the acting hand; planned), down to it and close, lift 25 cm, move to the hand-over point
+    (HANDOVER_Y towards its own side, the cube's centre HANDOVER_Z up). acting arm, with the cube
+    perceived again where it is now: horizontal, pointing away from the camera (+x), fingers
+    closing on the cube's side faces, 12 cm before its grasp point (2 cm under the cube's
+    centre; planned around the cube), in and close; the stabilizing arm opens and moves 8 cm up;
+    the acting arm carries the cube horizontally to its start point (CARRY_Y towards its own
+    side, CARRY_Z up)."""
     S = _other(acting)
+    s = 1.0 if acting == "left" else -1.0
     bc = scene.object_centre("cube", "block")
-    btop = scene.object_top("cube", "block")
-    H = max(btop, 0.02)
     yaw = scene.object_yaw("cube", "block")
-    top = np.array([bc[0], bc[1], btop - 0.02])
-    qa = down_quat(yaw)
-    side = 1.0 if S == "left" else -1.0
-    approach = np.array([0.0, -side, 0.0])
-    low = HANDOVER_POINT - [0, 0, H / 2 - 0.022]
-    qs = gripper_quat(approach, (1, 0, 0))
-    hand_top = HANDOVER_POINT + [0, 0, H / 2 - 0.02]
-    qa_h = down_quat(np.pi / 2)
+    yaws = [yaw + k * np.pi / 2 for k in range(4)]
+    yx = min(yaws, key=lambda a: abs(np.sin(a)))       # the fingers closing along x
+    qs = [down_quat(yx), down_quat(yx + np.pi)]
+    top = bc + [0, 0, 0.013]
+    hold = np.array([0.0, -s * HANDOVER_Y, HANDOVER_Z + 0.013])
+    qa = [gripper_quat((1, 0, 0), (0, 1, 0)), gripper_quat((1, 0, 0), (0, -1, 0))]
+    drop_z = HANDOVER_Z - CARRY_Z
+
+    def grasp(now) -> np.ndarray:
+        c = now.object_centre("cube", "block", fallback=now.gripper_position(S) - [0, 0, 0.013])
+        return np.array([c[0], c[1], c[2] - drop_z])
+
     return [
-        [SubGoal(acting, "move 10cm above the block", target=top + [0, 0, 0.10], rotation=qa, gripper_open=True,
-                 plan=True, avoid=("cube",)),
-         SubGoal(S, "wait 16cm beside the hand-over point", target=low - approach * 0.16, rotation=qs,
-                 gripper_open=True, plan=True, avoid=("cube",))],
-        [SubGoal(acting, "move to the block", target=top, rotation=qa, gripper_open=True)],
-        [SubGoal(acting, "grasp the block", offset=np.zeros(3), gripper_open=False)],
-        [SubGoal(acting, "lift the block 12cm", offset=np.array([0, 0, 0.12]), gripper_open=False)],
-        [SubGoal(acting, "carry the block to the hand-over point", target=hand_top, rotation=qa_h,
+        [SubGoal(S, "move 13cm above the block", target=top + [0, 0, 0.13], rotation=qs, gripper_open=True,
+                 plan=True, avoid=("cube",))],
+        [SubGoal(S, "move to the block and grasp it", target=top, gripper_open=False)],
+        [SubGoal(S, "lift the block 25cm", offset=np.array([0, 0, 0.25]), gripper_open=False)],
+        [SubGoal(S, "move the block to the hand-over point", target=hold, gripper_open=False)],
+        [SubGoal(acting, "move to 12cm before the block's side", target=lambda now: grasp(now) - [0.12, 0, 0],
+                 rotation=qa, gripper_open=True, plan=True, avoid=("cube",))],
+        [SubGoal(acting, "move to the block and grasp it", target=grasp, gripper_open=False)],
+        [SubGoal(S, "release the block", offset=np.zeros(3), gripper_open=True)],
+        [SubGoal(S, "move 8cm up", offset=np.array([0, 0, 0.08]), gripper_open=True)],
+        [SubGoal(acting, "carry the block to the start point", target=np.array([0.0, s * CARRY_Y, CARRY_Z]),
                  gripper_open=False)],
-        [SubGoal(S, "move to the block's lower half", target=low, rotation=qs, gripper_open=True)],
-        [SubGoal(S, "grasp the block", offset=np.zeros(3), gripper_open=False)],
-        [SubGoal(acting, "release the block", offset=np.zeros(3), gripper_open=True)],
-        [SubGoal(acting, "move 10cm up", offset=np.array([0, 0, 0.10]), gripper_open=True)],
     ]
 
 
@@ -249,8 +276,9 @@ class ScriptedLMP(LanguageModelProgram):
 
     @property
     def source(self) -> str:
-        """``scripted:<sha1 of this module's programs, 10 hex>`` (names the exact program text)."""
-        text = "".join(inspect.getsource(f) for f in PROGRAMS.values())
+        """``scripted:<sha1 of this module's text, 10 hex>`` (names the exact program text, its
+        helpers and constants included)."""
+        text = inspect.getsource(sys.modules[__name__])
         return "scripted:" + hashlib.sha1(text.encode()).hexdigest()[:10]
 
 

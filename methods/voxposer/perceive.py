@@ -17,6 +17,8 @@ points. Parts:
 - ``top_plate()``: the highest points of the cabinet (within 1.5 cm of the maximum height).
 - ``press_point(arm)``: on the top plate, 7 cm in from its front edge and from its side nearer
   ``arm``'s base.
+- ``top_centre()``: the middle of the top plate's extent (where the stabilizing arm presses).
+- ``handle_standoff()``: how far the handle bars stand in front of the drawer fronts.
 - ``drawer_height()``: the spacing of the handle clusters (one drawer's height).
 - objects (jar, lid, block, item): centroid, top height, horizontal principal axis.
 """
@@ -49,14 +51,15 @@ class PerceivedScene:
     """The entities of one observation, by name, with their geometric parts."""
 
     def __init__(self, obs, detector: str = "sim_mask", detector_config: dict | None = None,
-                 cameras=("front", "left_wrist", "right_wrist")):
+                 cameras=("front", "left_wrist", "right_wrist"), stand_in=None):
         self.obs = obs
+        self.stand_in = stand_in
         self.detector_name = detector
         cfg = dict(detector_config or {})
         self.cameras = [c for c in cameras if c in obs.cameras]
         if "front" not in self.cameras and "front" in obs.cameras:
             self.cameras.insert(0, "front")
-        self._detectors = {c: make_detector(detector, **{**cfg, "camera": c}) for c in self.cameras}
+        self._detectors = {c: make_detector(detector, stand_in=stand_in, **{**cfg, "camera": c}) for c in self.cameras}
         self._cache: dict[str, Entity] = {}
         self._points = {c: front_points(obs.cameras[c]) for c in self.cameras}
 
@@ -142,6 +145,13 @@ class PerceivedScene:
         return self._world(ext["face_u"] + HANDLE_PROTRUSION + 0.02, 0.5 * (ext["w_lo"] + ext["w_hi"]),
                            ext["z_top"] * frac)
 
+    def handle_standoff(self) -> float:
+        """How far the handles stand in front of the drawer fronts (the bottom handle's bar centre
+        less the front face, along the normal)."""
+        n = self.front_normal()
+        u = float(self.handle("bottom") @ n)
+        return max(u - self.cabinet_extent()["face_u"], 0.0)
+
     def drawer_height(self) -> float:
         cl = self.handle_clusters()
         if len(cl) >= 2:
@@ -154,6 +164,14 @@ class PerceivedScene:
         z = float(np.max(P[:, 2]))
         return P[P[:, 2] >= z - TOP_BAND]
 
+    def top_centre(self) -> np.ndarray:
+        """The middle of the top plate: the centre of its points' extent along the front normal
+        and across it (0.5th to 99.5th percentiles: the wrist cameras see parts of it densely, so the mean is biased), at its height."""
+        T = self.top_plate()
+        L = self._local(T)
+        lo, hi = np.percentile(L[:, :2], 0.5, axis=0), np.percentile(L[:, :2], 99.5, axis=0)
+        return self._world(float(0.5 * (lo[0] + hi[0])), float(0.5 * (lo[1] + hi[1])), float(np.median(T[:, 2])))
+
     def press_point(self, arm: str, inset: float = 0.07) -> np.ndarray:
         """Where ``arm`` presses the cabinet down: on the top plate, ``inset`` in from the front
         edge and from the side nearer the arm's base."""
@@ -165,18 +183,24 @@ class PerceivedScene:
         w = w_hi - inset if abs(base[1] - w_hi) < abs(base[1] - w_lo) else w_lo + inset
         return self._world(u_front - inset, w, float(np.median(T[:, 2])))
 
+    # -------------------------------------------------------------------- proprioception
+    def gripper_position(self, arm: str) -> np.ndarray:
+        """The arm's grasp point (between the fingertips) in this observation."""
+        return np.asarray(self.obs.arms[arm].gripper_pose[:3], float).copy()
+
     # -------------------------------------------------------------------- objects
     def object_top(self, query: str, body: str | None = None) -> float:
         P = self.detect(query, body).points
         return float(np.percentile(P[:, 2], 99.5)) if len(P) else float(self.detect(query, body).centroid[2])
 
-    def object_centre(self, query: str, body: str | None = None) -> np.ndarray:
+    def object_centre(self, query: str, body: str | None = None, fallback=None) -> np.ndarray:
         """Horizontal centre of the points' trimmed extent in their principal frame, at the
-        detection centroid's height."""
+        middle of their height; with fewer than 10 points, ``fallback`` if given, else the
+        detection's centroid."""
         e = self.detect(query, body)
         P = e.points
         if len(P) < 10:
-            return e.centroid.copy()
+            return np.asarray(fallback, float) if fallback is not None else e.centroid.copy()
         yaw = self.object_yaw(query, body)
         c, s = np.cos(yaw), np.sin(yaw)
         R = np.array([[c, -s], [s, c]])

@@ -9,7 +9,14 @@ from the grippers' poses then: a sub-goal that plans composes VoxPoser's four va
 ``map_size``^3 grid (:func:`methods.voxposer.valuemap.compose_value_maps`: affordance at the
 target, avoidance from the named entities' points) and descends them greedily from the gripper
 (:func:`methods.voxposer.valuemap.plan_waypoints`); others are one straight move. ``act`` hands
-out the waypoints one keyframe step at a time, both arms concurrently, as ``PoseAction``s.
+out the waypoints one keyframe step at a time as ``PoseAction``s (the programs move one arm at a
+time, the stabilizing arm first), within the episode's keyframe budget (official: 25 actions,
+both arms together). A straight move the arm could not follow (checked on its own kinematic
+model: IK along the line, joint jumps, the elbow against the table top) is sent with
+``collide=True``, i.e. through the executor's joint-space planner, as the experts' first
+approaches are; an intermediate waypoint the arm cannot reach in its orientation is skipped.
+Targets that depend on earlier phases are computed from the scene perceived again when their
+phase starts.
 """
 from __future__ import annotations
 
@@ -23,11 +30,49 @@ from methods.voxposer.config import VoxPoserConfig
 from methods.voxposer.lmp import SubGoal, make_lmp
 from methods.voxposer.valuemap import Waypoint, compose_value_maps, plan_waypoints
 
-__all__ = ["VoxPoserRunner", "ENTITY_QUERIES"]
+__all__ = ["VoxPoserRunner", "ENTITY_QUERIES", "MAX_JOINT_STEP"]
+
+#: the largest joint change (rad) per control step of a straight line the arm can follow
+#: (straight lines measured 0.03-0.08, a 140-degree twist 0.32; lines that flip the wrist jump by 1.2-3.9)
+MAX_JOINT_STEP = 0.4
+#: the closest an arm link may come to the table top (z = 0) along a straight line (m)
+TABLE_CLEARANCE = 0.005
+
 
 #: entity name in a sub-goal's ``avoid`` -> (text query, body name for the sim stand-ins)
 ENTITY_QUERIES = {"cabinet": ("drawer frame", "cabinet"), "jar": ("jar", "jar"), "lid": ("lid", "lid"),
                   "cube": ("cube", "block"), "item": ("item", "item")}
+
+_TABLE_MODELS: dict = {}
+
+
+def _table_model(arm: str):
+    """The arm's own kinematic model with the table top (the plane z = 0) in its client: a
+    private ``tasks.robot.Kinematics`` (not the shared one the executor solves with)."""
+    import pybullet as pb
+
+    from tasks.layout import BASES, base_quat
+    from tasks.robot import Kinematics
+    m = _TABLE_MODELS.get(arm)
+    if m is None or m[0].client is None or not pb.isConnected(m[0].client):
+        kin = Kinematics(BASES[arm], base_quat(arm))
+        box = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[2.0, 2.0, 0.05], physicsClientId=kin.client)
+        table = pb.createMultiBody(0, box, basePosition=[0, 0, -0.05], physicsClientId=kin.client)
+        m = _TABLE_MODELS[arm] = (kin, table)
+    return m
+
+
+def _table_distance(arm: str, q, links=range(1, 7)) -> float:
+    """The smallest distance (m) of the arm's links 2 to 7 (elbow, forearm, wrist; the hand and
+    fingers go near the table on purpose) to the table top at joints ``q``, up to 5 cm."""
+    import pybullet as pb
+    kin, table = _table_model(arm)
+    kin._set(q)
+    d = 0.05
+    for j in links:
+        for c in pb.getClosestPoints(kin.robot, table, 0.05, linkIndexA=j, physicsClientId=kin.client):
+            d = min(d, c[8])
+    return d
 
 
 @register
@@ -36,6 +81,9 @@ class VoxPoserRunner(Runner):
     name = "voxposer"
     config_cls = VoxPoserConfig
     policies: ClassVar[tuple[str, ...]] = ()
+    #: 2: the official tasks (arms facing each other, one after the other, the new roles), the
+    #: 25-keyframe budget, no ground truth (detections through the stand-in channel only)
+    version: ClassVar[int] = 2
 
     def __init__(self, config=None, profile: str = "smoke"):
         super().__init__(config, profile)
@@ -52,39 +100,76 @@ class VoxPoserRunner(Runner):
 
         from methods.perception import assign_roles, bounds_for, make_detector
         from methods.perception.detection import TASK_QUERY
-        from methods.voxposer.perceive import PerceivedScene
         torch.set_num_threads(1)
         cfg = self.config
         self.task = env.task_name
-        det = make_detector(cfg.detector, **cfg.detector_config).detect(obs, TASK_QUERY[self.task])
+        self.stand_in = env.stand_in
+        det = make_detector(cfg.detector, stand_in=env.stand_in, **cfg.detector_config).detect(obs, TASK_QUERY[self.task])
         self.acting = assign_roles(self.task, det)
-        self.scene = PerceivedScene(obs, cfg.detector, cfg.detector_config, cfg.cameras)
+        self.scene = self._perceive(obs)
         self.bounds = bounds_for(1.0, centre=cfg.map_centre, x=cfg.map_extent)
         t0 = time.perf_counter()
         self.phases: list[list[SubGoal]] = list(self.lmp.program(self.task, self.acting, self.scene))
         self.pending: dict[str, list[Waypoint]] = {"left": [], "right": []}
         self.steps = 0
+        self.budget = min(int(cfg.max_keyframes), int(env.max_keyframes))   # both arms together
         self.trace = [{"event": "program", "acting": self.acting, "phases": len(self.phases),
                        "s": time.perf_counter() - t0}]
-        env.max_keyframes = cfg.max_keyframes
 
-    def _obstacle_points(self, names) -> np.ndarray:
-        pts = [self.scene.detect(*ENTITY_QUERIES[n]).points for n in names]
+    def _perceive(self, obs):
+        from methods.voxposer.perceive import PerceivedScene
+        cfg = self.config
+        return PerceivedScene(obs, cfg.detector, cfg.detector_config, cfg.cameras, stand_in=self.stand_in)
+
+    def _obstacle_points(self, names, scene=None) -> np.ndarray:
+        scene = scene or self.scene
+        pts = [scene.detect(*ENTITY_QUERIES[n]).points for n in names]
         pts = [p for p in pts if len(p)]
         return np.concatenate(pts) if pts else np.zeros((0, 3))
 
+    @staticmethod
+    def _pick_rotation(arm: str, target, rotations) -> np.ndarray:
+        """Of equivalent grasp orientations, the first the arm's inverse kinematics reaches at
+        ``target`` from its rest pose (the robot's own model, no scene knowledge), else the one it
+        reaches best (the experts' choice)."""
+        from tasks.robot import HOME, Kinematics
+        cands = [np.asarray(q, float) for q in rotations]
+        if len(cands) == 1:
+            return cands[0]
+        kin = Kinematics.shared(arm)
+        scores = []
+        for q in cands:
+            _, ep, er = kin.ik(target, q, HOME)
+            if ep < 3e-3 and er < 3e-2:
+                return q
+            scores.append(ep + 0.1 * er)
+        return cands[int(np.argmin(scores))]
+
     def plan_subgoal(self, sg: SubGoal, obs) -> list[Waypoint]:
         """The waypoints of one sub-goal from the arm's current pose (see the module docstring)."""
+        from scipy.spatial.transform import Rotation
         cfg = self.config
         arm = obs.arms[sg.arm]
         p0, q0 = np.asarray(arm.gripper_pose[:3], float), np.asarray(arm.gripper_pose[3:], float)
         open0 = float(arm.gripper_open) >= 0.5
-        target = np.asarray(sg.target, float) if sg.target is not None else p0 + np.asarray(sg.offset, float)
-        rot = np.asarray(sg.rotation, float) if sg.rotation is not None else q0
+        now = None
+        if callable(sg.target) or (sg.plan and sg.avoid):
+            now = self._perceive(obs)   # VoxPoser's composers detect() again at every sub-goal
+        if sg.target is not None:
+            target = np.asarray(sg.target(now) if callable(sg.target) else sg.target, float)
+        else:
+            target = p0 + np.asarray(sg.offset, float)
+        if sg.turn is not None:
+            rot = (Rotation.from_euler("z", float(sg.turn)) * Rotation.from_quat(q0)).as_quat()
+        elif sg.rotation is None:
+            rot = q0
+        else:
+            r = np.asarray(sg.rotation, float)
+            rot = r if r.ndim == 1 else self._pick_rotation(sg.arm, target, r)
         grip = open0 if sg.gripper_open is None else bool(sg.gripper_open)
         t0 = time.perf_counter()
         if sg.plan:
-            maps = compose_value_maps(self.bounds, cfg.map_size, target, self._obstacle_points(sg.avoid),
+            maps = compose_value_maps(self.bounds, cfg.map_size, target, self._obstacle_points(sg.avoid, now),
                                       start_rotation=q0, target_rotation=rot, start_open=open0, target_open=grip,
                                       clear_radius=cfg.clear_radius, obstacle_dilation=cfg.obstacle_dilation,
                                       avoidance_dilation=cfg.avoidance_dilation, avoidance_sigma=cfg.avoidance_sigma)
@@ -98,9 +183,50 @@ class VoxPoserRunner(Runner):
                            "waypoints": len(wps), "path_voxels": len(path), "s": time.perf_counter() - t0})
         return wps
 
+    @staticmethod
+    def reachable(arm: str, joints, w: Waypoint) -> bool:
+        """Whether the arm's inverse kinematics reaches waypoint ``w`` (the executor's tolerances)."""
+        from tasks.robot import POS_TOL, ROT_TOL, Kinematics
+        _, ep, er = Kinematics.shared(arm).ik(np.asarray(w.position, float), np.asarray(w.quaternion, float),
+                                              np.asarray(joints, float))
+        return bool(ep <= POS_TOL and er <= ROT_TOL)
+
+    @staticmethod
+    def line_followable(arm: str, joints, pose, position, quaternion) -> bool:
+        """Whether the arm can follow the straight Cartesian line from its gripper ``pose`` (7,)
+        at ``joints`` to (``position``, ``quaternion``): the executor's straight-line motion
+        (``tasks.executor.Executor.line``) replayed on the arm's own kinematic model, the same
+        IK seeded step by step, held to the same tolerances; and no joint may jump more than
+        MAX_JOINT_STEP in one control step (an IK solution that flips the wrist mid-line: the
+        executor accepts it, but the arm's motors cannot follow it and the arm ends up elsewhere),
+        nor any of the arm's links (elbow, forearm) come within TABLE_CLEARANCE of the table top (z = 0: a line that
+        keeps a low elbow on the way down to a side grasp; the executor's straight lines do not
+        check collisions)."""
+        from scipy.spatial.transform import Rotation, Slerp
+
+        from tasks.executor import ANGULAR_SPEED, LINE_TOL, LINEAR_SPEED
+        from tasks.robot import POS_TOL, ROT_TOL, Kinematics
+        from tasks.scene import CONTROL_HZ
+        kin = Kinematics.shared(arm)
+        p0, q0 = np.asarray(pose[:3], float), np.asarray(pose[3:], float)
+        p1, q1 = np.asarray(position, float), np.asarray(quaternion, float)
+        q1 = q1 / np.linalg.norm(q1)
+        rots = Rotation.from_quat(np.stack([q0, q1]))
+        ang = float((rots[0].inv() * rots[1]).magnitude())
+        n = int(np.ceil(max(np.linalg.norm(p1 - p0) / (LINEAR_SPEED / CONTROL_HZ),
+                            ang / (ANGULAR_SPEED / CONTROL_HZ), 1)))
+        slerp = Slerp([0.0, 1.0], rots)
+        q, dev, ep, er, jump, low = np.asarray(joints, float), 0.0, 0.0, 0.0, 0.0, np.inf
+        for t in np.linspace(0.0, 1.0, n + 1)[1:]:
+            q1, ep, er = kin.ik(p0 + (p1 - p0) * t, slerp([t]).as_quat()[0], q)
+            dev, jump, q = max(dev, ep), max(jump, float(np.max(np.abs(q1 - q)))), q1
+            low = min(low, _table_distance(arm, q))
+        return bool(dev <= LINE_TOL and ep <= POS_TOL and er <= ROT_TOL and jump <= MAX_JOINT_STEP
+                    and low >= TABLE_CLEARANCE)
+
     def act(self, obs):
         from tasks.types import PoseAction
-        if self.steps >= self.config.max_keyframes:
+        if self.steps >= self.budget:
             return None
         while not any(self.pending.values()):
             if not self.phases:
@@ -109,10 +235,23 @@ class VoxPoserRunner(Runner):
                 self.pending[sg.arm] = self.plan_subgoal(sg, obs)
         action: dict = {}
         for a in ("left", "right"):
+            st = obs.arms[a]
+            # an intermediate waypoint the arm cannot reach in its orientation (the rotation map
+            # holds the target's rotation all along the path, which the arm may not take near its
+            # base) is skipped; the sub-goal's last waypoint never is
+            while len(self.pending[a]) > 1 and not self.reachable(a, st.joint_positions, self.pending[a][0]):
+                self.trace.append({"event": "skipped", "arm": a, "step": self.steps})
+                self.pending[a].pop(0)
             if self.pending[a]:
                 w = self.pending[a].pop(0)
+                # a waypoint the arm cannot reach along a straight line (a large reorientation on
+                # the way, e.g. from the rest pose to a side grasp) goes through the executor's
+                # joint-space planner instead, as the experts' first approaches do
+                straight = self.line_followable(a, st.joint_positions, st.gripper_pose, w.position, w.quaternion)
+                if not straight:
+                    self.trace.append({"event": "joint_space", "arm": a, "step": self.steps})
                 action[a] = PoseAction(position=np.asarray(w.position, float), quaternion=np.asarray(w.quaternion, float),
-                                       gripper_open=bool(w.gripper_open), collide=False)
+                                       gripper_open=bool(w.gripper_open), collide=not straight)
             else:
                 action[a] = None
         self.steps += 1

@@ -86,6 +86,10 @@ class PyBulletSim(Sim):
         pb.setJointMotorControl2(body, joint, pb.VELOCITY_CONTROL, targetVelocity=0, force=friction_force,
                                  physicsClientId=self.client)
 
+    def aabb(self, body, link=-1) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = pb.getAABB(body, link, physicsClientId=self.client)
+        return np.asarray(lo), np.asarray(hi)
+
     def set_colour(self, body, link, rgba) -> None:
         pb.changeVisualShape(body, link, rgbaColor=list(rgba), physicsClientId=self.client)
 
@@ -146,6 +150,15 @@ class PyBulletSim(Sim):
         kw = {} if max_force is None else {"maxForce": max_force}
         pb.changeConstraint(cid, jointChildPivot=list(rel_position), jointChildFrameOrientation=list(rel_orientation),
                             physicsClientId=self.client, **kw)
+
+    def couple_joints(self, body, joint_a, joint_b, ratio: float = -1.0, max_force: float = 50.0) -> int:
+        """A gear constraint between two joints of one body (the Panda's mimicking fingers, as in
+        pybullet_robots' panda_sim)."""
+        cid = pb.createConstraint(body, joint_a, body, joint_b, jointType=pb.JOINT_GEAR, jointAxis=[1, 0, 0],
+                                  parentFramePosition=[0, 0, 0], childFramePosition=[0, 0, 0],
+                                  physicsClientId=self.client)
+        pb.changeConstraint(cid, gearRatio=ratio, erp=0.1, maxForce=max_force, physicsClientId=self.client)
+        return cid
 
     def detach(self, constraint) -> None:
         pb.removeConstraint(constraint, physicsClientId=self.client)

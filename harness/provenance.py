@@ -1,0 +1,143 @@
+"""Where a record comes from: the code's versions (part of every stage's cache key), the git
+commit and whether the tree had uncommitted changes, package versions.
+
+Code versions: each task class has ``version`` (its layout, physics, expert, success check),
+the demo files have ``tasks.demos.SCHEMA_VERSION`` and each runner has ``version`` (its training
+and rollout). A stage's versions are those its result depends on (:func:`stage_versions`); they go
+into its id (harness/plan.py) and its record, so that bumping one makes a sweep redo what it
+affects and ``harness status`` lists the records that the current code would not reuse.
+"""
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+from collections.abc import Sequence
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PACKAGES = ("numpy", "torch", "pybullet", "ray", "pydantic", "h5py", "gymnasium", "voxactb-bench")
+
+
+# ------------------------------------------------------------------ code versions
+def task_version(task: str) -> int:
+    from tasks.registry import get_task
+    return int(get_task(task).version)
+
+
+def demo_schema() -> int:
+    from tasks.demos import SCHEMA_VERSION
+    return int(SCHEMA_VERSION)
+
+
+def runner_version(method: str) -> int:
+    from methods.runner import get_runner
+    return int(get_runner(method).version)
+
+
+def stage_versions(kind: str, tasks: Sequence[str], method: str | None = None,
+                   trains: bool = True) -> dict:
+    """The code versions a stage's result depends on: ``demos`` its task's and the demo schema;
+    the others the cell's tasks', the runner's and (for a runner that trains on demos) the schema."""
+    out: dict = {"tasks": {t: task_version(t) for t in tasks}}
+    if kind == "demos":
+        out["demo_schema"] = demo_schema()
+        return out
+    if method is not None:
+        out["runner"] = {"name": method, "version": runner_version(method)}
+    if trains:
+        out["demo_schema"] = demo_schema()
+    return out
+
+
+def stale_reason(versions: dict | None) -> str | None:
+    """Why a record made with ``versions`` is not what the current code would make (None: it is)."""
+    if not versions:
+        return "no code versions recorded (made before versions were)"
+    diffs = []
+    for t, v in (versions.get("tasks") or {}).items():
+        try:
+            now = task_version(t)
+        except KeyError:
+            diffs.append(f"task {t} no longer exists")
+            continue
+        if now != v:
+            diffs.append(f"task {t} v{v} -> v{now}")
+    if "demo_schema" in versions and versions["demo_schema"] != demo_schema():
+        diffs.append(f"demo schema v{versions['demo_schema']} -> v{demo_schema()}")
+    r = versions.get("runner")
+    if r:
+        try:
+            now = runner_version(r["name"])
+        except KeyError:
+            diffs.append(f"runner {r['name']} no longer exists")
+        else:
+            if now != r["version"]:
+                diffs.append(f"runner {r['name']} v{r['version']} -> v{now}")
+    return "; ".join(diffs) or None
+
+
+# ------------------------------------------------------------------ git
+def git_commit(root: str | None = None) -> str:
+    """HEAD's commit, read from .git (no git process); "unknown" without one."""
+    root = root or ROOT
+    g = os.path.join(root, ".git")
+    try:
+        if os.path.isfile(g):   # a worktree: "gitdir: ..."
+            with open(g) as f:
+                g = f.read().split(":", 1)[1].strip()
+        with open(os.path.join(g, "HEAD")) as f:
+            head = f.read().strip()
+        if not head.startswith("ref:"):
+            return head
+        ref = head.split(None, 1)[1]
+        common = os.path.join(g, "commondir")
+        dirs = [g]
+        if os.path.isfile(common):
+            with open(common) as f:
+                dirs.append(os.path.join(g, f.read().strip()))
+        for d in dirs:
+            p = os.path.join(d, ref)
+            if os.path.isfile(p):
+                with open(p) as f:
+                    return f.read().strip()
+        for d in dirs:
+            packed = os.path.join(d, "packed-refs")
+            if os.path.isfile(packed):
+                with open(packed) as f:
+                    for line in f:
+                        if line.strip().endswith(" " + ref):
+                            return line.split()[0]
+    except (OSError, IndexError):
+        pass
+    return "unknown"
+
+
+def git_dirty(root: str | None = None) -> bool | None:
+    """Whether the work tree has uncommitted changes (``git status --porcelain``: modified,
+    staged or untracked files); None when git or the repository is not there."""
+    try:
+        r = subprocess.run(["git", "-C", root or ROOT, "status", "--porcelain"], capture_output=True,
+                           text=True, timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if r.returncode != 0:
+        return None
+    return bool(r.stdout.strip())
+
+
+_PROV: dict | None = None
+
+
+def provenance() -> dict:
+    """The process's provenance (computed once): git commit and dirtiness, package versions, host."""
+    global _PROV
+    if _PROV is None:
+        from importlib.metadata import PackageNotFoundError, version
+        v = {"python": platform.python_version()}
+        for p in PACKAGES:
+            try:
+                v[p] = version(p)
+            except PackageNotFoundError:
+                pass
+        _PROV = {"git_commit": git_commit(), "git_dirty": git_dirty(), "versions": v, "host": platform.node()}
+    return _PROV

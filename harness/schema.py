@@ -1,0 +1,79 @@
+"""The results schema: what the store writes and the reports read (one definition for both).
+
+``RUN/results/results.parquet`` has one row per (cell, test task): the columns below. The
+reports require :data:`RESULTS_COLUMNS` and read the optional provenance ones when present.
+"""
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Mapping
+
+#: of results.parquet's rows; the reports read this version only
+SCHEMA_VERSION = 1
+#: of the JSON records under RUN/records/
+RECORD_VERSION = 2      # 2: tags, the resolved config, code versions, git_dirty
+
+#: the report tables a results row may feed (the paper's table labels)
+TABLE_IDS: tuple[str, ...] = (
+    "sim-results",
+    "abl-results",
+    "multi-task-results",
+    "ablation_act_diffusion",
+    "auto-alpha",
+    "new-appearances",
+    "single-camera",
+)
+
+#: required columns of results.parquet
+RESULTS_COLUMNS: tuple[str, ...] = (
+    "schema_version", "table", "method", "task", "demos", "variant", "seed", "success",
+    "detector", "n_seeds_asked",
+)
+#: optional columns the store writes and the reports read when present
+PROVENANCE_COLUMNS: tuple[str, ...] = (
+    "git_commit",    # the test record's commit
+    "git_commits",   # the distinct commits of all the cell's records (demos .. test), comma-separated
+    "git_dirty",     # any of the cell's records was made from a tree with uncommitted changes
+    "tags",          # the runner's tags() as JSON
+    "failures",      # per-episode outcome counts as JSON: {"success": n, "ik_failed": m, ...}
+)
+CHECKPOINT_COLUMNS: tuple[str, ...] = ("cell", "policy", "checkpoint_step", "success")
+EVALUATION_COLUMNS: tuple[str, ...] = ("cell", "candidate", "success")
+
+#: an episode's outcome (``record["episodes"][i]["failure"]``): "success" or a cause
+SUCCESS = "success"
+UNKNOWN = "unknown"     # an episode recorded before outcomes were, and not successful
+def _causes() -> tuple[str, ...]:
+    """"success", the executor's motion failures, then every task's unmet conditions."""
+    from tasks.executor import MOTION_FAILURES
+    from tasks.registry import task_classes
+    out = [SUCCESS, *MOTION_FAILURES]
+    for cls in task_classes().values():
+        out += [c for c in cls.causes if c not in out]
+    return tuple(out)
+
+
+FAILURE_CAUSES: tuple[str, ...] = _causes()
+
+
+def episode_outcome(episode: Mapping) -> str:
+    """An episode's ``failure`` entry; for records without one, "success" when it succeeded, else
+    "unknown"."""
+    f = episode.get("failure")
+    if f:
+        return str(f)
+    return SUCCESS if episode.get("success") else UNKNOWN
+
+
+def failure_counts(episodes: Iterable[Mapping]) -> dict[str, int]:
+    """Outcome -> episodes, "success" first, then the causes by count (ties by name)."""
+    counts: dict[str, int] = {}
+    for e in episodes:
+        k = episode_outcome(e)
+        counts[k] = counts.get(k, 0) + 1
+    order = sorted(counts, key=lambda k: (k != SUCCESS, -counts[k], k))
+    return {k: counts[k] for k in order}
+
+
+def failures_json(episodes: Iterable[Mapping]) -> str:
+    return json.dumps(failure_counts(episodes), sort_keys=True)

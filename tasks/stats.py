@@ -1,0 +1,58 @@
+"""Layout statistics of a task's episodes: what the spawn sampler drew, against the official
+boundary, yaw and scale ranges (``python -m harness layouts``)."""
+from __future__ import annotations
+
+import numpy as np
+
+from tasks.base import SCALE_RANGE, episode_arm, episode_seed
+from tasks.registry import get_task
+
+#: the official values each task's sampler follows (../shared/paper/official_tasks.md), as text
+OFFICIAL = {
+    "open_drawer": {"boundary": "0.65 x 0.91 m (paper); footprint x +-0.19, y -0.19..+0.44 inside it",
+                    "yaw": "L acts U(-pi/8, 0), R acts U(0, pi/8)", "scale": "U(0.9, 1.01)"},
+    "put_item_in_drawer": {"boundary": "0.65 x 0.91 m (paper); footprint x +-0.19, y -0.19..+0.44 inside it",
+                           "yaw": "L acts U(0, pi/8), R acts U(-pi/8, 0)", "scale": "U(0.9, 1.01)"},
+    "open_jar": {"boundary": "0.433 x 0.485 m, jar nearer the acting arm", "yaw": "U(-pi, pi)",
+                 "scale": "U(0.9, 1.01)"},
+    "hand_over_item": {"boundary": "0.43 x 0.48 m, cube nearer the stabilizing arm", "yaw": "0",
+                       "scale": "none"},
+}
+
+
+def layout_stats(task: str, episodes: int = 40, split: str = "test", spawn: str = "official",
+                 picture: str | None = None, image_size: int = 256) -> dict:
+    """Resets ``episodes`` episodes of the split (the evaluation's seeds and arms) and summarises
+    the layouts: the sampled positions' extent, yaw and scale ranges, how many draws each episode
+    took and why the others were redrawn. ``picture``: the front camera's view of episode 0 there."""
+    from tasks.env import BimanualEnv
+    cls = get_task(task)
+    pos, yaw, scale, draws, reasons = [], [], [], [], {}
+    for i in range(episodes):
+        cams = ("front",) if (picture and i == 0) else ()
+        env = BimanualEnv(task, seed=episode_seed(split, i), acting_arm=episode_arm(i, episodes), spawn=spawn,
+                          cameras=cams, image_size=image_size)
+        try:
+            env.reset()
+            v = env.task.v
+            if cams:
+                import matplotlib.pyplot as plt
+                plt.imsave(picture, env.scene.render("front").rgb)
+        finally:
+            env.close()
+        pos.append(v.position)
+        yaw.append(v.yaw)
+        scale.append(v.scale)
+        draws.append(v.draws)
+        for k, n in v.extra.get("redrawn", {}).items():
+            reasons[k] = reasons.get(k, 0) + n
+    p, d = np.asarray(pos), np.asarray(draws)
+    ext = p.max(0) - p.min(0)
+    return {"task": task, "split": split, "spawn": spawn, "episodes": episodes,
+            "position_min": p.min(0).round(4).tolist(), "position_max": p.max(0).round(4).tolist(),
+            "area_sampled_m": ext.round(3).tolist(), "yaw_range": [round(min(yaw), 4), round(max(yaw), 4)],
+            "scale_range": [round(min(scale), 4), round(max(scale), 4)],
+            "scale_official": list(SCALE_RANGE) if cls.scaled else None,
+            "draws_mean": float(d.mean()), "episodes_redrawn": float((d > 1).mean()),
+            "draws_rejected": float(1.0 - len(d) / d.sum()), "redrawn_by": reasons,
+            "official": OFFICIAL.get(task, {}), "picture": picture}

@@ -1,0 +1,180 @@
+"""Provenance and the harness's module structure: code versions in the stage ids, failure records
+that never vanish, one atomic write, one results schema, no import circles."""
+from __future__ import annotations
+
+import ast
+import json
+import os
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+TOY = "tests.harness_helpers:ToyTwoPolicyRunner"
+
+
+# ------------------------------------------------------------------ failures never vanish
+def test_failed_reports_unreadable_failure_records(tmp_path):
+    from harness.store import Store
+    s = Store(str(tmp_path))
+    s.fail("train-good", {"stage": "train", "error": "RuntimeError: boom"})
+    os.makedirs(s.failures_dir, exist_ok=True)
+    (tmp_path / "failures" / "test-torn.json").write_text('{"id": "test-torn", "err')     # a torn write
+    (tmp_path / "failures" / "select-list.json").write_text("[1, 2]")                    # not an object
+    got = s.failed()
+    assert set(got) == {"train-good", "test-torn", "select-list"}
+    assert got["train-good"]["error"] == "RuntimeError: boom"
+    for sid in ("test-torn", "select-list"):
+        assert got[sid]["error"].startswith("unreadable failure record: failures/" + sid + ".json")
+
+
+# ------------------------------------------------------------------ one atomic write
+def _sources(*dirs):
+    for d in dirs:
+        for base, _, files in os.walk(os.path.join(ROOT, d)):
+            for f in files:
+                if f.endswith(".py"):
+                    p = os.path.join(base, f)
+                    yield os.path.relpath(p, ROOT), open(p).read()
+
+
+def test_one_atomic_write_in_harness_and_reports():
+    own = [p for p, text in _sources("harness", "reports")
+           if ("mkstemp" in text or ".tmp{" in text or "def atomic_write" in text) and p != "tasks/atomic.py"]
+    assert own == [], f"write files through tasks.atomic, not a copy: {own}"
+
+
+def test_atomic_write_leaves_nothing_behind_on_error(tmp_path):
+    from tasks.atomic import atomic_path, atomic_write
+    p = tmp_path / "a" / "f.txt"
+    atomic_write(p, "one")
+    with pytest.raises(RuntimeError):
+        with atomic_path(p) as tmp:
+            open(tmp, "w").write("half")
+            raise RuntimeError("killed")
+    assert p.read_text() == "one" and sorted(os.listdir(p.parent)) == ["f.txt"]
+
+
+# ------------------------------------------------------------------ module structure
+def _graph():
+    """Module -> the project modules it imports (top level and inside functions)."""
+    mods = {p[:-3].replace("/", "."): text for p, text in _sources("harness", "reports")}
+    mods = {m[:-len(".__init__")] if m.endswith(".__init__") else m: t for m, t in mods.items()}
+    graph, private = {}, []
+    for m, text in mods.items():
+        pkg = m if m in ("harness", "reports") else m.rsplit(".", 1)[0]
+        deps = set()
+        for n in ast.walk(ast.parse(text)):
+            if isinstance(n, ast.ImportFrom):
+                base = n.module or ""
+                if n.level:
+                    base = ".".join(pkg.split(".")[: len(pkg.split(".")) - n.level + 1] + ([base] if base else []))
+                for a in n.names:
+                    target = f"{base}.{a.name}" if f"{base}.{a.name}" in mods else base
+                    if target in mods and target != m:
+                        deps.add(target)
+                        if a.name.startswith("_") and target != m:
+                            private.append(f"{m}: {a.name} from {target}")
+            elif isinstance(n, ast.Import):
+                deps |= {a.name for a in n.names if a.name in mods and a.name != m}
+        graph[m] = deps
+    return graph, private
+
+
+def test_no_import_circles_and_no_private_helpers_across_modules():
+    graph, private = _graph()
+    assert private == []
+    cycles = []
+
+    def visit(n, path):
+        for d in graph.get(n, ()):
+            if d in path:
+                cycles.append(path[path.index(d):] + [d])
+            elif len(path) < 12:
+                visit(d, path + [d])
+    for n in graph:
+        visit(n, [n])
+    # a package's __init__ importing its own modules is not a circle
+    cycles = [c for c in cycles if not any(x in ("harness", "reports") for x in c)]
+    assert cycles == []
+
+
+def test_one_results_schema_for_the_store_and_the_reports():
+    import harness.schema as schema
+    import harness.spec
+    import harness.store
+    import reports.data
+    assert reports.data.TABLE_IDS is schema.TABLE_IDS and harness.spec.TABLE_IDS is schema.TABLE_IDS
+    assert reports.data.RESULTS_COLUMNS is schema.RESULTS_COLUMNS
+    assert reports.data.CHECKPOINT_COLUMNS is schema.CHECKPOINT_COLUMNS
+    assert reports.data.REPORT_SCHEMA_VERSION == harness.store.SCHEMA_VERSION == schema.SCHEMA_VERSION
+
+
+def test_failure_counts_tolerate_old_episodes():
+    from harness.schema import failure_counts
+    eps = [{"success": True, "failure": "success"}, {"success": False, "failure": "ik_failed"},
+           {"success": False, "failure": "ik_failed"}, {"success": False}, {"success": True}]
+    assert failure_counts(eps) == {"success": 2, "ik_failed": 2, "unknown": 1}
+    assert list(failure_counts(eps)) == ["success", "ik_failed", "unknown"]
+
+
+# ------------------------------------------------------------------ versions in the cache keys
+def _plan():
+    from harness.plan import build_plan
+    from harness.spec import validate_doc
+    doc = {"name": "v", "grid": {"tasks": ["open_drawer"], "methods": [{"name": "expert"}, {"name": TOY, "label": "toy2"}],
+                                 "demos": [1], "seeds": [0], "variations": [{"cameras": ["front"]}]},
+           "evaluation": {"val_episodes": 2, "test_episodes": 2, "image_size": 16}}
+    plan = build_plan(validate_doc(doc))
+    return {c.label: c for c in plan.cells}
+
+
+def _ids(cells):
+    return {lab: {"demos": [s["id"] for s in c.demo_stages], "train": [s["id"] for s in c.train_stages],
+                  "select": [c.select_stage["id"]] if c.select_stage else [],
+                  "test": [s["id"] for s in c.test_stages], "key": [c.key]} for lab, c in cells.items()}
+
+
+def _changed(a, b):
+    return {(lab, k) for lab in a for k in a[lab] if a[lab][k] and a[lab][k] != b[lab][k]}
+
+
+def test_code_versions_are_part_of_the_stage_ids(monkeypatch):
+    import tasks.demos
+    from methods.runner import get_runner
+    from tasks.registry import get_task
+    base = _ids(_plan())
+    every = {(lab, k) for lab in base for k in base[lab] if base[lab][k]}
+    task_cls, toy, expert = get_task("open_drawer"), get_runner(TOY), get_runner("expert")
+
+    monkeypatch.setattr(task_cls, "version", task_cls.version + 1)
+    assert _changed(base, _ids(_plan())) == every                    # a task's version: everything
+    monkeypatch.undo()
+    monkeypatch.setattr(toy, "version", toy.version + 1)
+    assert _changed(base, _ids(_plan())) == {("toy2", k) for k in ("train", "select", "test", "key")}
+    monkeypatch.undo()
+    monkeypatch.setattr(expert, "version", expert.version + 1)
+    assert _changed(base, _ids(_plan())) == {("expert", "test"), ("expert", "key")}
+    monkeypatch.undo()
+    monkeypatch.setattr(tasks.demos, "SCHEMA_VERSION", tasks.demos.SCHEMA_VERSION + 1)
+    assert _changed(base, _ids(_plan())) == {("toy2", k) for k in ("demos", "train", "select", "test", "key")}
+    monkeypatch.undo()
+    assert _ids(_plan()) == base
+
+
+def test_a_new_task_version_records_its_demos_in_another_folder(monkeypatch):
+    from tasks.registry import get_task
+    d0 = _plan()["toy2"].demo_stages[0]
+    monkeypatch.setattr(get_task("open_drawer"), "version", get_task("open_drawer").version + 1)
+    d1 = _plan()["toy2"].demo_stages[0]
+    assert d0["dir"] != d1["dir"]     # record_demos reuses a file by name: the old one is never found
+
+
+def test_stale_reason_names_what_changed(monkeypatch):
+    from harness.provenance import stage_versions, stale_reason
+    from tasks.registry import get_task
+    v = stage_versions("train", ("open_drawer",), "expert")
+    assert stale_reason(v) is None
+    assert "no code versions" in stale_reason(None)
+    monkeypatch.setattr(get_task("open_drawer"), "version", get_task("open_drawer").version + 1)
+    assert "task open_drawer" in stale_reason(v)
+    assert json.dumps(v)     # records store them as JSON
