@@ -35,6 +35,7 @@ def test_readme_example_trains_saves_loads_and_evaluates(tmp_path, monkeypatch):
     ck = cls().train([demos], str(tmp_path / "ck"))
     assert os.path.isfile(ck["policy"][0].path)
     runner = cls()
+    assert runner.tags() == {"detector": "sim_mask"}     # results name the stand-in it reads
     runner.load({"policy": ck["policy"][0].path})
     res = evaluate(runner, "hand_over_item", 2, image_size=96, progress=False)
     assert res["episodes"] == 2 and len(res["per_episode"]) == 2

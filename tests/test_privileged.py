@@ -74,7 +74,8 @@ def stand_in_counts_as_privileged() -> int:
 
 
 def test_every_trainable_runner_is_checked():
-    trainable = {m for m in known_methods() if get_runner(m).policies}
+    # this project's runners (another test file may have registered an external example runner)
+    trainable = {m for m in known_methods() if get_runner(m).policies and get_runner(m).__module__.startswith("methods.")}
     assert trainable <= set(LEARNED), f"learned runners not run by this file: {sorted(trainable - set(LEARNED))}"
 
 
