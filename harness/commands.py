@@ -125,7 +125,8 @@ def cmd_keyframe_error(args) -> int:
     from methods.checkpoint import CheckpointError
     from methods.config import ConfigError
     cls = method_class(args.method)
-    if not hasattr(cls, "load_policy"):
+    from methods.voxact_b.runner import VoxActBRunner
+    if not issubclass(cls, VoxActBRunner):
         raise InputError(f"--method: {cls.name} is not a voxel keyframe policy")
     if args.policy not in cls.policies:
         raise InputError(f"--policy: unknown policy {args.policy!r} for {cls.name}; known: {', '.join(cls.policies)}")
@@ -152,6 +153,10 @@ def cmd_keyframe_error(args) -> int:
               f"({s['within_1cm'] * 100:.0f}% within 1 cm, {s['within_2cm'] * 100:.0f}% within 2 cm); rotation "
               f"{s['rotation_deg_median']:.1f} deg median; open {s['open_accuracy'] * 100:.0f}%, "
               f"collide {s['collide_accuracy'] * 100:.0f}% right")
+        print("keyframe  samples  voxel error (cm)  within 2 cm  rotation (deg)  open  collide")
+        for k in s["per_keyframe"]:
+            print(f"{k['keyframe']:>8}  {k['samples']:>7}  {k['translation_cm_mean']:>16.2f}  {k['within_2cm']:>10.0%}"
+                  f"  {k['rotation_deg_median']:>14.1f}  {k['open_accuracy']:>4.0%}  {k['collide_accuracy']:>7.0%}")
     return 0
 
 

@@ -22,5 +22,5 @@ def resolve_config(cls, profile: str, options: dict, seed: int, variation: dict,
     runner = cls(kw, profile=profile)
     config = runner.config.to_dict()
     size = config.get("image_size") or image_size or 128
-    tags = runner.tags() if hasattr(runner, "tags") else {}
+    tags = runner.tags()
     return config, tuple(runner.policies), dict(tags), int(size)

@@ -29,7 +29,6 @@ from methods.checkpoint import Checkpoint
 from methods.config import MethodConfig
 
 REGISTRY: dict[str, type["Runner"]] = {}
-BUILTIN_MODULES = ("methods.scripted",)
 
 
 def register(cls: type["Runner"]) -> type["Runner"]:
@@ -38,14 +37,16 @@ def register(cls: type["Runner"]) -> type["Runner"]:
 
 
 def _import_builtin() -> None:
-    for m in BUILTIN_MODULES:
-        importlib.import_module(m)
-    for m in ("methods.voxact_b", "methods.peract", "methods.act", "methods.diffusion_policy", "methods.voxposer"):
-        try:
-            importlib.import_module(m)
-        except ModuleNotFoundError as e:   # a method package not built yet
-            if e.name is None or not e.name.startswith(m):
-                raise
+    """Imports every method of this project: ``methods.scripted`` and each package under
+    ``methods/`` (a new method is a new package; nothing central lists it). ``perception`` is
+    shared code, not a method."""
+    import pkgutil
+
+    import methods
+    importlib.import_module("methods.scripted")
+    for m in pkgutil.iter_modules(methods.__path__):
+        if m.ispkg and m.name != "perception":
+            importlib.import_module(f"methods.{m.name}")
 
 
 def known_methods() -> list[str]:
@@ -105,7 +106,12 @@ class Runner(ABC):
         return {}
 
     def load(self, checkpoints: dict[str, str] | None) -> None:
+        """Loads ``{policy: checkpoint path}`` for every policy (nothing for a runner without)."""
         return None
+
+    def load_policy(self, policy: str, path: str) -> None:
+        """Loads one policy's checkpoint (the harness's per-policy diagnostics use it)."""
+        raise NotImplementedError(f"{self.name} loads its policies only together (load)")
 
     # ---------------------------------------------------------------- acting
     def reset(self, env, obs, info) -> None:

@@ -51,3 +51,24 @@ def test_a_runner_that_cannot_act_fails_where_it_is_defined():
     with pytest.raises(TypeError, match="must implement act"):
         class Silent(Runner):       # noqa: F841 - defining it is the test
             name = "silent"
+
+
+def test_a_method_package_is_found_without_a_central_list(tmp_path, monkeypatch):
+    """A new package beside methods/act, methods/voxact_b, ... registers itself: the registry
+    imports every package under methods/ (here a folder added to the package's path)."""
+    import methods
+    from methods.runner import REGISTRY, known_methods
+    pkg = tmp_path / "tiny_method"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text(
+        "from methods.runner import Runner, register\n\n\n"
+        "@register\nclass TinyRunner(Runner):\n    name = 'tiny_method'\n\n"
+        "    def act(self, obs):\n        return None\n")
+    monkeypatch.setattr(methods, "__path__", [*methods.__path__, str(tmp_path)])
+    monkeypatch.delitem(REGISTRY, "tiny_method", raising=False)
+    sys.modules.pop("methods.tiny_method", None)
+    try:
+        assert "tiny_method" in known_methods()
+    finally:
+        REGISTRY.pop("tiny_method", None)
+        sys.modules.pop("methods.tiny_method", None)

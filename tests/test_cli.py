@@ -43,6 +43,10 @@ def test_help_lists_subcommands():
     (("bench", "detection", "--task", "open_drawer", "--seeds", "0"), "--seeds"),
     (("bench", "detection", "--task", "open_drawer", "--detector", "yolo"), "--detector"),
     (("bench", "sim", "--task", "open_drawer"), "--task"),
+    (("keyframe-error", "d.h5", "--method", "act", "--policy", "policy", "--checkpoint", "c.safetensors"),
+     "not a voxel keyframe policy"),
+    (("layouts", "--task", "open_drawr"), "--task"),
+    (("layouts", "--task", "open_drawer", "--episodes", "0"), "--episodes"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, needle):
     r = harness(*args)

@@ -103,6 +103,9 @@ def test_loss_decreases_and_overfits_two_demos(demos):
     voxel_cm = 100 * float(b["bounds"][0].size.max()) / V
     assert errs.samples == len(data) and errs.summary()["open_accuracy"] == 1.0
     assert errs.translation_cm.mean() < voxel_cm and np.median(errs.translation_cm) < 0.87 * voxel_cm
+    per = errs.summary()["per_keyframe"]      # the same errors, keyframe index by keyframe index
+    assert [k["keyframe"] for k in per] == sorted({s.step for s in data.samples})
+    assert sum(k["samples"] for k in per) == errs.samples
 
 
 def test_train_checkpoint_roundtrip_and_rejections(demos, tmp_path):
@@ -144,6 +147,7 @@ def test_train_checkpoint_roundtrip_and_rejections(demos, tmp_path):
     assert ok.returncode == 0, ok.stderr
     summary = json.loads(ok.stdout)
     assert summary["samples"] == len(data) and 0 <= summary["within_2cm"] <= 1
+    assert sum(k["samples"] for k in summary["per_keyframe"]) == summary["samples"]
     bad_run = subprocess.run(cmd + [paths["stabilizing"]], capture_output=True, text=True)
     assert bad_run.returncode == 2 and bad_run.stdout == ""
     lines = [ln for ln in bad_run.stderr.splitlines() if ln.strip() and not ln.startswith("pybullet build time")]
@@ -300,3 +304,24 @@ def test_bench_train_runs_the_profiles_model(method):
     from methods.voxact_b.bench import bench_train
     r = bench_train(method, "smoke", iterations=2)
     assert r["iterations_per_s"] > 0 and r["predict_latency_ms"] > 0 and r["parameters"] > 0
+
+
+def test_auto_alpha_is_estimated_per_demo_and_never_falls_back(demos, tmp_path):
+    """Appendix "Automatic Selection of alpha": with auto_alpha, training crops each demo at the
+    alpha its own detected object gives (the demos' cabinets are scaled differently, so the alphas
+    differ) and evaluation at the episode's; no detected points is an error, not the fixed alpha."""
+    from harness.evaluate import evaluate
+    from methods.perception.voxel import PAPER_ALPHA
+    from methods.voxact_b.data import crop_alpha
+    cfg = _cfg(auto_alpha=True)
+    data = KeyframeDataset([demos], "acting", cfg)
+    assert len(data.alphas) == 2 and data.alphas[0] != data.alphas[1]
+    assert all(0.1 < a < 0.5 and a != PAPER_ALPHA["open_drawer"] for a in data.alphas)
+    with pytest.raises(ValueError, match="auto_alpha"):
+        crop_alpha(cfg, "open_drawer", np.zeros((0, 3)))
+    R = get_runner("voxact_b")
+    ck = R({"image_size": SIZE, "auto_alpha": True, "steps": 2, "checkpoint_every": 2}).train([demos], str(tmp_path))
+    r = R({"image_size": SIZE, "auto_alpha": True})
+    r.load({k: v[-1].path for k, v in ck.items()})
+    evaluate(r, "open_drawer", 1, image_size=SIZE, progress=False)
+    assert 0.1 < r.alpha < 0.5 and r.alpha != PAPER_ALPHA["open_drawer"]

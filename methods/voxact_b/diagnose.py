@@ -24,10 +24,25 @@ class KeyframeErrors:
     rotation_deg: np.ndarray       # (N,)
     open_correct: np.ndarray       # (N,) bool
     collide_correct: np.ndarray    # (N,) bool
+    keyframe: np.ndarray           # (N,) int, the keyframe index j of each sample's target
+
+    def per_keyframe(self) -> list[dict]:
+        """The same figures per keyframe index j (which phase of the task fails: the pre-grasp,
+        the grasp, the pull ...)."""
+        out = []
+        for j in np.unique(self.keyframe):
+            m = self.keyframe == j
+            t = self.translation_cm[m]
+            out.append({"keyframe": int(j), "samples": int(m.sum()), "translation_cm_mean": float(t.mean()),
+                        "within_2cm": float((t < 2.0).mean()),
+                        "rotation_deg_median": float(np.median(self.rotation_deg[m])),
+                        "open_accuracy": float(self.open_correct[m].mean()),
+                        "collide_accuracy": float(self.collide_correct[m].mean())})
+        return out
 
     def summary(self) -> dict:
         t = self.translation_cm
-        return {"policy": self.policy, "samples": self.samples,
+        return {"policy": self.policy, "samples": self.samples, "per_keyframe": self.per_keyframe(),
                 "translation_cm_mean": float(t.mean()), "translation_cm_median": float(np.median(t)),
                 "within_1cm": float((t < 1.0).mean()), "within_2cm": float((t < 2.0).mean()),
                 "rotation_deg_median": float(np.median(self.rotation_deg)),
@@ -50,6 +65,7 @@ def keyframe_errors(runner, policy: str, demo_paths: list[str], batch: int = 8,
     model = runner.models[policy]
     data = KeyframeDataset(demo_paths, policy, cfg, progress=progress)
     trans, rot, op, col = [], [], [], []
+    steps = [s.step for s in data.samples]
     for i in tqdm(range(0, len(data), batch), desc=f"score {policy}", unit="batch", disable=not progress,
                   file=sys.stderr, leave=False):
         idx = list(range(i, min(len(data), i + batch)))
@@ -62,4 +78,5 @@ def keyframe_errors(runner, policy: str, demo_paths: list[str], batch: int = 8,
             rot.append(float(np.degrees((Rotation.from_quat(a.quaternion).inv() * target).magnitude())))
             op.append(int(a.gripper_open) == int(b["target"]["open"][j]))
             col.append(int(a.collide) == int(b["target"]["collide"][j]))
-    return KeyframeErrors(policy, len(data), np.array(trans), np.array(rot), np.array(op), np.array(col))
+    return KeyframeErrors(policy, len(data), np.array(trans), np.array(rot), np.array(op), np.array(col),
+                          np.array(steps))
