@@ -15,8 +15,6 @@ points. Parts:
   of the cabinet's height, ``HANDLE_PROTRUSION`` out, stands in (what a language model would
   guess: the bottom drawer's handle is low on the front).
 - ``top_plate()``: the highest points of the cabinet (within 1.5 cm of the maximum height).
-- ``press_point(arm)``: on the top plate, 7 cm in from its front edge and from its side nearer
-  ``arm``'s base.
 - ``top_centre()``: the middle of the top plate's extent (where the stabilizing arm presses).
 - ``handle_standoff()``: how far the handle bars stand in front of the drawer fronts.
 - ``drawer_height()``: the spacing of the handle clusters (one drawer's height).
@@ -29,7 +27,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from methods.perception.detection import front_points, make_detector
-from methods.perception.roles import BASES
 
 __all__ = ["Entity", "PerceivedScene", "HANDLE_PROTRUSION", "HANDLE_RADIUS"]
 
@@ -171,17 +168,6 @@ class PerceivedScene:
         L = self._local(T)
         lo, hi = np.percentile(L[:, :2], 0.5, axis=0), np.percentile(L[:, :2], 99.5, axis=0)
         return self._world(float(0.5 * (lo[0] + hi[0])), float(0.5 * (lo[1] + hi[1])), float(np.median(T[:, 2])))
-
-    def press_point(self, arm: str, inset: float = 0.07) -> np.ndarray:
-        """Where ``arm`` presses the cabinet down: on the top plate, ``inset`` in from the front
-        edge and from the side nearer the arm's base."""
-        T = self.top_plate()
-        L = self._local(T)
-        u_front = float(np.percentile(L[:, 0], 98))
-        w_lo, w_hi = float(np.percentile(L[:, 1], 2)), float(np.percentile(L[:, 1], 98))
-        base = self._local(np.asarray(BASES[arm], float)[None])[0]
-        w = w_hi - inset if abs(base[1] - w_hi) < abs(base[1] - w_lo) else w_lo + inset
-        return self._world(u_front - inset, w, float(np.median(T[:, 2])))
 
     # -------------------------------------------------------------------- proprioception
     def gripper_position(self, arm: str) -> np.ndarray:
