@@ -16,11 +16,9 @@ def _rate(fn, n: int) -> float:
 
 
 def bench_sim(quick: bool = False) -> dict:
-    import pybullet as pb
-
     from tasks.demos import DemoSpec, record_demos
     from tasks.env import BimanualEnv
-    from tasks.robot import HOME
+    from tasks.robot import GRASP_LINK, HOME, LOWER, UPPER
 
     n = 10 if quick else 30
     rows = []
@@ -45,9 +43,8 @@ def bench_sim(quick: bool = False) -> dict:
     it = iter(goals)
     ik_ours = _rate(lambda: kin.ik(*next(it), HOME), len(goals))
     it2 = iter(goals)
-    ik_raw = _rate(lambda: pb.calculateInverseKinematics(kin.robot, 11, list(next(it2)[0]), physicsClientId=kin.client),
-                   len(goals))
-    rows.append(("IK solves/s (verified, <2 mm)", ik_ours, ik_raw, "one raw pybullet IK call, unverified"))
+    ik_raw = _rate(lambda: kin.model.solve(GRASP_LINK, *next(it2), HOME, HOME, LOWER, UPPER), len(goals))
+    rows.append(("IK solves/s (verified, <2 mm)", ik_ours, ik_raw, "one raw IK solve of the model, unverified"))
     env.close()
     with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()

@@ -6,9 +6,12 @@ import sys
 from harness import commands
 from harness.errors import InputError, Parser, fail
 from harness.inputs import variation_args
+from tasks.sim import RendererUnavailable
 
 
 def _parser() -> Parser:
+    from tasks.sim import BACKENDS
+    sims = list(BACKENDS)
     p = Parser(prog="python -m harness", description="Rerun the VoxAct-B paper's bimanual experiments.")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
 
@@ -70,6 +73,7 @@ def _parser() -> Parser:
     sh.add_argument("--detector", default="sim_mask")
     sh.add_argument("--voxel-size", type=int, default=50)
     sh.add_argument("--out", default="runs/show")
+    sh.add_argument("--sim", default="pybullet", choices=sims, help="the simulator backend")
 
     k = sub.add_parser("keyframe-error", help="a voxel policy's errors on the keyframes of demos (no rollout)")
     k.add_argument("demos", nargs="+", help="HDF5 demo files (e.g. a validation split)")
@@ -130,7 +134,7 @@ def main(argv=None) -> int:
             p.print_help()
             return 0
         return commands.COMMANDS[args.command](args)
-    except InputError as e:
+    except (InputError, RendererUnavailable) as e:
         return fail(str(e))
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

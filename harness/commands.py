@@ -59,7 +59,8 @@ def cmd_demos(args) -> int:
         raise InputError(f"--num must be positive, got {args.num}")
     writable_dir(args.out, "--out")
     spec = DemoSpec(task=args.task, split=args.split, num=args.num, seed=args.seed, fas=args.fas, nsv=args.nsv,
-                    appearance=args.appearance, spawn=args.spawn, cameras=cams, image_size=args.image_size)
+                    appearance=args.appearance, spawn=args.spawn, cameras=cams, image_size=args.image_size,
+                    sim=args.sim)
     path = record_demos(spec, args.out)
     import h5py
     with h5py.File(path, "r") as f:
@@ -84,7 +85,7 @@ def cmd_eval(args) -> int:
     load_checkpoints(runner, args.checkpoint)
     res = evaluate(runner, args.task, args.episodes, args.split, args.seed, fas=args.fas, nsv=args.nsv,
                    appearance=args.appearance, spawn=args.spawn, cameras=cams, image_size=args.image_size,
-                   progress=not args.json)
+                   progress=not args.json, sim=args.sim)
     if args.expert_skip:
         res["method"] = f"{res['method']} (skip {args.expert_skip})"
     res["failures"] = failure_counts(res["per_episode"])
@@ -115,7 +116,8 @@ def cmd_show(args) -> int:
     if args.voxel_size <= 0:
         raise InputError(f"--voxel-size must be positive, got {args.voxel_size}")
     writable_dir(args.out, "--out")
-    for p in show(args.task, args.seed, args.out, alpha=args.alpha, detector=args.detector, voxel_size=args.voxel_size):
+    for p in show(args.task, args.seed, args.out, alpha=args.alpha, detector=args.detector, voxel_size=args.voxel_size,
+                  sim=args.sim):
         print(p)
     return 0
 
@@ -262,7 +264,8 @@ def cmd_oracle(args) -> int:
         raise InputError(f"--alpha must be in (0, 1], got {args.alpha}")
     writable_dir(args.out, "--out")
     spec = DemoSpec(task=args.task, split=args.split, num=args.demos, seed=args.seed, fas=args.fas, nsv=args.nsv,
-                    appearance=args.appearance, spawn=args.spawn, cameras=cams, image_size=args.image_size)
+                    appearance=args.appearance, spawn=args.spawn, cameras=cams, image_size=args.image_size,
+                    sim=args.sim)
     path = record_demos(spec, args.out, progress=not args.json)
     from methods.voxact_b.oracle import replay_keyframes
     voxel_size, crop, rot = SNAPS[args.snap]
@@ -314,8 +317,7 @@ def cmd_train(args) -> int:
     datasets = []
     for t in tasks:
         spec = DemoSpec(task=t, split="train", num=args.demos, fas=args.fas, nsv=args.nsv, appearance=args.appearance,
-                        spawn=args.spawn,
-                        cameras=cams, image_size=args.image_size)
+                        spawn=args.spawn, cameras=cams, image_size=args.image_size, sim=args.sim)
         datasets.append(record_demos(spec, os.path.join(out, "datasets"), progress=not args.json))
     got = runner.train(datasets, os.path.join(out, "checkpoints"), policy=args.policy, progress=not args.json)
     rows = [{"policy": c.policy, "step": c.step, "path": c.path} for lst in got.values() for c in lst]
@@ -503,7 +505,7 @@ def cmd_status(args) -> int:
         print(f"  {k:<7} {v['done']}/{v['total']} done, {v['running']} running, {v['failed']} failed")
     print(f"  validation evaluations recorded: {out['evaluations_recorded']}"
           + (f" (+ {out['evaluation_shards_recorded']} shards)" if out["evaluation_shards_recorded"] else "")
-          + (f"; ETA {fmt_duration(out['eta_s'])}" if out["eta_s"] else ""))
+          + (f"; {live['eta']}" if live and live.get("eta") and not live.get("final") else ""))
     for r in out["running"]:
         print(f"  running {r['id']} ({r['kind']}, {r['cell']}, attempt {r.get('attempt', 1)})")
     for s, e in out["failed"].items():

@@ -9,17 +9,18 @@ from tasks.base import episode_arm, episode_seed
 def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | None = None, *,
              fas: bool = False, nsv: bool = False, appearance: str | None = None, spawn: str = "official",
              cameras=None, image_size: int = 128, max_steps: int | None = None, progress: bool = True,
-             episode_range: tuple[int, int] | None = None) -> dict:
+             episode_range: tuple[int, int] | None = None, sim: str = "pybullet") -> dict:
     """Runs ``episodes`` episodes: the first half favour the left arm, the second half the right
     (FAS: all right). Episode i's seed is ``split_seed * 100000 + i``. ``episode_range`` (start,
     stop) runs just those of the ``episodes`` (a shard); seeds and arms are the same as in a full run."""
     from tqdm import tqdm
 
+    from methods.runner import EpisodeResult
     from tasks.env import BimanualEnv
     from tasks.scene import CAMERA_NAMES
 
     env = BimanualEnv(task, fas=fas, nsv=nsv, appearance=appearance, spawn=spawn, cameras=cameras or CAMERA_NAMES,
-                      image_size=image_size)
+                      image_size=image_size, sim=sim)
     per = []
     start, stop = episode_range or (0, episodes)
     if not 0 <= start <= stop <= episodes:
@@ -29,11 +30,14 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
         for i in bar:
             arm = episode_arm(i, episodes, fas)
             r = runner.run_episode(env, episode_seed(split, i, seed), acting_arm=arm, max_steps=max_steps)
-            per.append(r)
+            if not isinstance(r, EpisodeResult):
+                raise TypeError(f"{type(runner).__name__}.run_episode returned {type(r).__name__}, "
+                                f"not methods.runner.EpisodeResult")
+            per.append(r.as_record())
             bar.set_postfix(success=f"{sum(p['success'] for p in per)}/{len(per)}")
     finally:
         env.close()
-    return {"task": task, "method": runner.name, "split": split, "episodes": episodes,
+    return {"task": task, "method": runner.name, "split": split, "episodes": episodes, "sim": sim,
             "success_rate": (sum(p["success"] for p in per) / len(per)) if per else 0.0,
             "per_episode": [{k: p[k] for k in ("seed", "acting_arm", "success", "failure", "steps", "keyframes") if k in p}
                             for p in per]}

@@ -27,3 +27,10 @@ def paper_hyperparameters() -> dict[str, dict[str, Any]]:
             rows[key] = getattr(cfg, fieldname)
         out[name] = rows
     return out
+
+
+def method_labels() -> dict[str, str]:
+    """Every registered method's report label (``Runner.label``): the reports name rows with it."""
+    from methods.runner import REGISTRY, known_methods
+    known_methods()          # imports every method package, so that each has registered
+    return {name: cls.label or name for name, cls in REGISTRY.items()}

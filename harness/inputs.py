@@ -12,6 +12,8 @@ def variation_args(p) -> None:
     p.add_argument("--appearance", default=None)
     p.add_argument("--spawn", default="official", choices=["official", "reduced"],
                    help="spawn boundaries: the official ones, or this project's earlier reduced areas")
+    from tasks.sim import BACKENDS
+    p.add_argument("--sim", default="pybullet", choices=list(BACKENDS), help="the simulator backend")
     p.add_argument("--cameras", default="front,left_wrist,right_wrist", help="comma-separated camera set")
     p.add_argument("--image-size", type=int, default=128)
 

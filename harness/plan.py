@@ -28,7 +28,7 @@ from typing import Any
 
 from harness.provenance import stage_versions
 from harness.resolve import resolve_config
-from harness.spec import Spec, Variation, method_status, option_combos
+from harness.spec import Spec, Variation, method_status, option_combos, sim_axis, variation_dict
 
 
 def digest(obj: Any, n: int = 12) -> str:
@@ -53,12 +53,13 @@ class Cell:
     key: str                  # content hash
     method: str               # runner name (or import path)
     label: str                # method key in reports
+    method_label: str         # how reports name the method: the runner's ``label``
     tasks: tuple[str, ...]
     demos: int
     seed: int
     variant: str
     table: str
-    variation: dict           # fas, nsv, appearance, cameras
+    variation: dict           # fas, nsv, appearance, cameras, sim, test_sim
     options: dict             # method options as the sweep gave them (+ sweep combo)
     config: dict              # the resolved method config (or options + seed when not built)
     profile: str
@@ -145,13 +146,12 @@ def build_plan(spec: Spec) -> Plan:
             tasks = (task_entry,) if isinstance(task_entry, str) else tuple(task_entry)
             for combo in option_combos(m):
                 for demos in (m.demos or g.demos):
-                    for var in g.variations:
+                    for var, sim in ((v, s) for s in sim_axis(spec) for v in g.variations):
                         for seed in g.seeds:
                             if _excluded(spec, label, m.name, tasks, demos, seed, var.name):
                                 continue
                             opts = {**m.options, **combo}
-                            variation = {"fas": var.fas, "nsv": var.nsv, "appearance": var.appearance,
-                                         "cameras": list(var.cameras)}
+                            variation = variation_dict(var, sim)
                             if cls is not None:
                                 config, policies, tags, image_size = resolve_config(
                                     cls, spec.profile, opts, seed, variation, ev.image_size)
@@ -164,8 +164,10 @@ def build_plan(spec: Spec) -> Plan:
                                 strategy = "best" if len(policies) <= 1 else "coordinate"
                             cell = Cell(
                                 id="/".join([label, "+".join(tasks), f"d{demos}", f"s{seed}"] +
+                                            ([f"sim={sim}"] if sim != "pybullet" else []) +
                                             ([variant] if variant else [])),
-                                key="", method=m.name, label=label, tasks=tasks, demos=demos, seed=seed,
+                                key="", method=m.name, label=label,
+                                method_label=(cls.label if cls is not None else "") or m.name, tasks=tasks, demos=demos, seed=seed,
                                 variant=variant, table=m.table or var.table or spec.table, variation=variation,
                                 options=opts, config=config, profile=spec.profile, strategy=strategy,
                                 policies=policies, available=status == "available", reason=reason,
@@ -198,7 +200,7 @@ def _stages(c: Cell, ev) -> None:
         for t in c.tasks:
             spec = dict(task=t, split="train", num=c.demos, seed=ev.demo_seed, fas=c.variation["fas"],
                         nsv=c.variation["nsv"], appearance=c.variation["appearance"],
-                        cameras=tuple(c.variation["cameras"]), image_size=c.image_size)
+                        cameras=tuple(c.variation["cameras"]), image_size=c.image_size, sim=c.variation["sim"])
             from tasks.demos import DemoSpec
             fname = DemoSpec(**spec).filename()
             dv = c.versions["demos"][t]

@@ -36,6 +36,9 @@ PROVENANCE_COLUMNS: tuple[str, ...] = (
     "git_dirty",     # any of the cell's records was made from a tree with uncommitted changes
     "tags",          # the runner's tags() as JSON
     "failures",      # per-episode outcome counts as JSON: {"success": n, "ik_failed": m, ...}
+    "method_label",  # the runner's report label (``Runner.label``)
+    "sim",           # the simulator the test episodes ran on
+    "train_sim",     # the simulator of the training demos and the validation episodes
 )
 CHECKPOINT_COLUMNS: tuple[str, ...] = ("cell", "policy", "checkpoint_step", "success")
 EVALUATION_COLUMNS: tuple[str, ...] = ("cell", "candidate", "success")

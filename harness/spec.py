@@ -14,6 +14,12 @@ values are parsed as YAML, so ``grid.seeds=[0,1]`` is a list).
 Methods: a registered runner name, ``package.module:ClassName`` (a runner outside this project),
 or one of the paper's methods that is not built yet (:data:`PAPER_METHODS`): such cells are
 planned but skipped, with the reason in the summary. Anything else is an error.
+
+A method's options may come from a tuning study (``harness tune``): ``{name: act, options_from:
+runs/tune_act/best.yaml}`` takes the best trial's options, under the entry's own ``options`` (and
+its ``sweep`` axes). The file is read once, when the spec is validated: what it gave is kept in the
+entry's ``tuned`` (the study, its best value, the options), so the run folder's resolved spec
+says which study the values came from and stays the same when the file later changes.
 """
 from __future__ import annotations
 
@@ -57,6 +63,7 @@ class Variation(Strict):
     nsv: bool = False                 # no size variation
     appearance: str | None = None     # a task appearance, or "random"
     cameras: list[str] = Field(default_factory=lambda: ["front", "left_wrist", "right_wrist"])
+    test_sim: str | None = None       # test on this simulator (default: the one the cell trains on)
     table: str | None = None          # report table override for this variation
 
 
@@ -64,6 +71,8 @@ class MethodEntry(Strict):
     name: str
     label: str | None = None          # the method key in reports (default: name)
     options: dict[str, Any] = Field(default_factory=dict)         # the method config's fields
+    options_from: str | None = None   # a tune study's best.yaml: its options, under ``options``
+    tuned: dict[str, Any] | None = None   # filled from options_from: {study, value, options, ...}
     sweep: dict[str, list[Any]] = Field(default_factory=dict)     # option -> values (a grid axis)
     demos: list[int] | None = None    # restrict this method to these demo counts
     tasks: list[str | list[str]] | None = None   # restrict / replace the task list
@@ -77,6 +86,7 @@ class Grid(Strict):
     demos: list[int] = Field(default_factory=lambda: [10])
     seeds: list[int] = Field(default_factory=lambda: [0])
     variations: list[Variation] = Field(default_factory=lambda: [Variation()])
+    sims: list[str] | None = None     # simulator axis: demos, training and validation on each (default: [spec.sim])
 
 
 class Exclusion(Strict):
@@ -121,6 +131,7 @@ class Spec(Strict):
     name: str
     description: str = ""
     profile: Literal["smoke", "cpu", "paper"] = "smoke"
+    sim: str = "pybullet"             # the simulator backend (grid.sims makes it an axis)
     table: str = "sim-results"
     grid: Grid
     exclude: list[Exclusion] = Field(default_factory=list)
@@ -146,10 +157,10 @@ def fmt_path(loc) -> str:
     return out or "(top level)"
 
 
-def _known_keys(loc) -> list[str] | None:
-    """The keys allowed at ``loc`` (for 'unknown key' messages)."""
+def _known_keys(loc, root: type[BaseModel] | None = None) -> list[str] | None:
+    """The keys allowed at ``loc`` of model ``root`` (default :class:`Spec`), for 'unknown key' messages."""
     import typing
-    cls: Any = Spec
+    cls: Any = root or Spec
     for part in loc:
         if isinstance(part, int):
             continue
@@ -226,9 +237,9 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 
 # ------------------------------------------------------------------ loading
-def read_yaml(path: str) -> dict:
+def read_yaml(path: str, kind: str = "sweep") -> dict:
     if not os.path.isfile(path):
-        raise InputError(f"{path}: sweep file not found")
+        raise InputError(f"{path}: {kind} file not found")
     try:
         with open(path) as f:
             doc = yaml.safe_load(f)
@@ -237,7 +248,7 @@ def read_yaml(path: str) -> dict:
         where = f" line {mark.line + 1}" if mark else ""
         raise InputError(f"{path}:{where} not valid YAML ({getattr(e, 'problem', None) or e})") from None
     if not isinstance(doc, dict):
-        raise InputError(f"{path}: a sweep file is a mapping (name, grid, ...), got {type(doc).__name__}")
+        raise InputError(f"{path}: a {kind} file is a mapping (name, ...), got {type(doc).__name__}")
     return doc
 
 
@@ -296,26 +307,63 @@ def validate_doc(doc: dict, origin: dict | None = None) -> Spec:
     try:
         spec = Spec.model_validate(doc)
     except ValidationError as e:
-        err = e.errors()[0]
-        loc = [p for p in err["loc"] if isinstance(p, int) or re.fullmatch(r"[A-Za-z_][A-Za-z0-9_-]*", str(p))
-               and not (str(p) in ("str", "int", "list", "dict", "float", "bool", "literal_error"))]
-        path = fmt_path(loc)
-        if err["type"] == "extra_forbidden":
-            known = _known_keys(loc[:-1])
-            msg = f"unknown key {loc[-1]!r}" + (f"; known: {', '.join(known)}" if known else "")
-        elif err["type"] == "missing":
-            msg = "required key is missing"
-        else:
-            msg = f"{err['msg']}, got {err.get('input')!r}"
-        src = _origin_of(path, origin)
-        raise InputError(f"{src}{path}: {msg}") from None
+        raise InputError(validation_message(e, origin)) from None
     try:
+        resolve_options_from(spec)
         check_meaning(spec)
     except InputError as e:
         path = str(e).split(":", 1)[0]
         src = _origin_of(path, origin)
         raise InputError(f"{src}{e}") from None
     return spec
+
+
+def validation_message(e: ValidationError, origin: dict, root: type[BaseModel] | None = None) -> str:
+    """A pydantic error of model ``root`` (default :class:`Spec`) as one line naming the path."""
+    err = e.errors()[0]
+    loc = [p for p in err["loc"] if isinstance(p, int) or re.fullmatch(r"[A-Za-z_][A-Za-z0-9_-]*", str(p))
+           and not (str(p) in ("str", "int", "list", "dict", "float", "bool", "literal_error"))]
+    path = fmt_path(loc)
+    if err["type"] == "extra_forbidden":
+        known = _known_keys(loc[:-1], root)
+        msg = f"unknown key {loc[-1]!r}" + (f"; known: {', '.join(known)}" if known else "")
+    elif err["type"] == "missing":
+        msg = "required key is missing"
+    else:
+        msg = f"{err['msg']}, got {err.get('input')!r}"
+    return f"{_origin_of(path, origin)}{path}: {msg}"
+
+
+def resolve_options_from(spec: Spec) -> None:
+    """Each method entry's ``options_from`` (a tune study's best.yaml) read into ``tuned`` (once:
+    an entry that has ``tuned`` keeps it) and merged under its ``options``; a ``sweep`` axis wins."""
+    for i, m in enumerate(spec.grid.methods):
+        where = f"grid.methods[{i}]"
+        if m.tuned is None and m.options_from is None:
+            continue
+        if m.tuned is None:
+            m.tuned = read_best(m.options_from, f"{where}.options_from", m.name)
+        tuned = m.tuned.get("options")
+        if not isinstance(tuned, dict):
+            raise InputError(f"{where}.tuned.options: expected a mapping of the method's options")
+        m.options = {**{k: v for k, v in tuned.items() if k not in m.sweep}, **m.options}
+
+
+def read_best(path: str, where: str, method: str) -> dict:
+    """A tune study's best.yaml (harness/tune.py writes it): {study, method, value, options, ...}."""
+    if not os.path.isfile(path):
+        raise InputError(f"{where}: no such file {path!r} (python -m harness tune writes it)")
+    try:
+        with open(path) as f:
+            doc = yaml.safe_load(f)
+    except (OSError, yaml.YAMLError) as e:
+        raise InputError(f"{where}: {path!r} is not readable YAML ({' '.join(str(e).split())})") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("options"), dict) or "method" not in doc:
+        raise InputError(f"{where}: {path!r} is not a tune study's best.yaml (no method and options)")
+    if doc["method"] != method:
+        raise InputError(f"{where}: {path!r} holds options tuned for {doc['method']!r}, not {method!r}")
+    return {"file": path, **{k: doc[k] for k in ("study", "tune_file", "profile", "value", "trial", "trials")
+                             if k in doc}, "options": doc["options"]}
 
 
 # ------------------------------------------------------------------ meaning
@@ -341,13 +389,33 @@ def option_combos(m: MethodEntry) -> list[dict]:
     return [dict(zip(keys, vals)) for vals in itertools.product(*(m.sweep[k] for k in keys))]
 
 
+def sim_axis(spec: Spec) -> list[str]:
+    """The simulators a sweep's cells train (and validate) on."""
+    return list(spec.grid.sims) if spec.grid.sims else [spec.sim]
+
+
+def variation_dict(v: Variation, sim: str) -> dict:
+    """What a cell's stages need of its variation: the data knobs and the simulators."""
+    return {"fas": v.fas, "nsv": v.nsv, "appearance": v.appearance, "cameras": list(v.cameras),
+            "sim": sim, "test_sim": v.test_sim or sim}
+
+
 def check_meaning(spec: Spec) -> None:
     from methods.config import ConfigError
     from tasks.registry import TASK_NAMES, get_task
     from tasks.scene import CAMERA_NAMES
+    from tasks.sim import BACKENDS
 
     if not NAME_RE.match(spec.name):
         raise InputError(f"name: {spec.name!r} may hold only letters, digits, '_', '-', '.'")
+    if spec.sim not in BACKENDS:
+        raise InputError(f"sim: unknown simulator {spec.sim!r}; known: {', '.join(BACKENDS)}")
+    if spec.grid.sims is not None:
+        if not spec.grid.sims or len(set(spec.grid.sims)) != len(spec.grid.sims):
+            raise InputError(f"grid.sims: at least one simulator, none repeated; got {spec.grid.sims}")
+        for i, s in enumerate(spec.grid.sims):
+            if s not in BACKENDS:
+                raise InputError(f"grid.sims[{i}]: unknown simulator {s!r}; known: {', '.join(BACKENDS)}")
     if spec.table not in TABLE_IDS:
         raise InputError(f"table: unknown table {spec.table!r}; known: {', '.join(TABLE_IDS)}")
 
@@ -389,6 +457,8 @@ def check_meaning(spec: Spec) -> None:
                 raise InputError(f"{where}.cameras[{j}]: unknown camera {c!r}; known: {', '.join(CAMERA_NAMES)}")
         if v.table is not None and v.table not in TABLE_IDS:
             raise InputError(f"{where}.table: unknown table {v.table!r}; known: {', '.join(TABLE_IDS)}")
+        if v.test_sim is not None and v.test_sim not in BACKENDS:
+            raise InputError(f"{where}.test_sim: unknown simulator {v.test_sim!r}; known: {', '.join(BACKENDS)}")
         if v.appearance not in (None, "random"):
             for t in _all_tasks(g.tasks):
                 apps = get_task(t).appearances
@@ -422,7 +492,7 @@ def check_meaning(spec: Spec) -> None:
         policies: tuple = ()
         for combo in option_combos(m):
             for v in g.variations:
-                var = {"fas": v.fas, "nsv": v.nsv, "appearance": v.appearance, "cameras": list(v.cameras)}
+                var = variation_dict(v, sim_axis(spec)[0])
                 try:
                     _, policies, _, _ = resolve_config(cls, spec.profile, {**m.options, **combo}, g.seeds[0], var,
                                                        spec.evaluation.image_size)

@@ -57,10 +57,12 @@ def run_eval(method: str, profile: str, config: dict, checkpoints: dict[str, str
     t0 = time.perf_counter()
     runner = make_runner(method, profile, config)
     runner.load(checkpoints or None)
+    sim = variation["test_sim"] if split == "test" else variation["sim"]
     res = evaluate(runner, task, episodes, split, seed, fas=variation["fas"], nsv=variation["nsv"],
                    appearance=variation["appearance"], cameras=tuple(variation["cameras"]), image_size=image_size,
+                   sim=sim,
                    max_steps=max_steps, progress=False, episode_range=tuple(episode_range) if episode_range else None)
-    return {"episodes": res["per_episode"], "success_rate": res["success_rate"], "tags": runner.tags(),
+    return {"episodes": res["per_episode"], "success_rate": res["success_rate"], "tags": runner.tags(), "sim": sim,
             "wall_s": time.perf_counter() - t0}
 
 

@@ -217,6 +217,8 @@ class Store:
                     "git_commit": str(r.get("git_commit", "") or ""), **prov,
                     "tags": json.dumps(tags, sort_keys=True, default=str),
                     "failures": failures_json(per),
+                    "sim": c.variation["test_sim"], "train_sim": c.variation["sim"],
+                    "method_label": c.method_label,
                 })
             if c.select_stage:
                 sel = self.get(c.select_stage["id"])

@@ -23,12 +23,32 @@ from __future__ import annotations
 import importlib
 import time
 from abc import ABC
+from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
 
 from methods.checkpoint import Checkpoint
 from methods.config import MethodConfig
 
 REGISTRY: dict[str, type["Runner"]] = {}
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """What one evaluation episode gives the harness (``Runner.run_episode``)."""
+    seed: int
+    acting_arm: str
+    success: bool
+    failure: str               # "success", a motion failure that ended it, or the first unmet condition
+    steps: int                 # control steps
+    keyframes: int = 0         # keyframe actions executed (0 for methods that do not act in keyframes)
+    wall_s: float = 0.0
+
+    def __post_init__(self):
+        if self.success != (self.failure == "success"):
+            raise ValueError(f"episode {self.seed}: success={self.success} but failure={self.failure!r}")
+
+    def as_record(self) -> dict:
+        return asdict(self)
 
 
 def register(cls: type["Runner"]) -> type["Runner"]:
@@ -73,6 +93,8 @@ def get_runner(name: str) -> type["Runner"]:
 
 class Runner(ABC):
     name: ClassVar[str] = "runner"
+    #: how reports name the method (its row label); the name when not set
+    label: ClassVar[str] = ""
     config_cls: ClassVar[type[MethodConfig]] = MethodConfig
     policies: ClassVar[tuple[str, ...]] = ()
     #: bumped when the runner's behaviour changes (training, rollout): part of every stage's cache key
@@ -84,6 +106,8 @@ class Runner(ABC):
         super().__init_subclass__(**kw)
         if cls.act is Runner.act and cls.run_episode is Runner.run_episode:
             raise TypeError(f"{cls.__name__}: a Runner must implement act(obs) (or run_episode)")
+        if "label" not in cls.__dict__ and "name" in cls.__dict__:
+            cls.label = cls.name          # a subclass with its own name does not inherit its parent's label
 
     def __init__(self, config: MethodConfig | dict[str, Any] | None = None, profile: str = "smoke"):
         if isinstance(config, MethodConfig):
@@ -91,9 +115,10 @@ class Runner(ABC):
         else:
             self.config = self.config_cls.from_profile(profile, **(config or {}))
 
-    @property
-    def trains(self) -> bool:
-        return bool(self.policies)
+    @classmethod
+    def trains(cls) -> bool:
+        """Whether the method has policies to train (reports and plans ask the runner)."""
+        return bool(cls.policies)
 
     def tags(self) -> dict:
         """What results must carry about this run beyond the method's name (e.g. the detector,
@@ -121,7 +146,8 @@ class Runner(ABC):
         """The next action dict, or None to end the episode (every acting runner implements it)."""
         raise NotImplementedError
 
-    def run_episode(self, env, seed: int, acting_arm: str | None = None, max_steps: int | None = None) -> dict:
+    def run_episode(self, env, seed: int, acting_arm: str | None = None,
+                    max_steps: int | None = None) -> EpisodeResult:
         """One evaluation episode. The result's ``failure`` is ``"success"``, a motion failure that
         ended the episode (``ik_failed``, ``plan_failed``, ``invalid_action``), or the task's
         first unmet success condition when the budget ran out or the policy stopped."""
@@ -139,6 +165,6 @@ class Runner(ABC):
             if terminated or truncated:
                 break
         failure = env.failure or env.task.unmet() or "success"
-        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": failure == "success", "failure": failure,
-                "steps": int(env.scene.timestep), "keyframes": int(env.keyframe_steps),
-                "wall_s": time.perf_counter() - t0}
+        return EpisodeResult(seed=seed, acting_arm=env.task.acting_arm, success=failure == "success", failure=failure,
+                             steps=int(env.scene.timestep), keyframes=int(env.keyframe_steps),
+                             wall_s=time.perf_counter() - t0)

@@ -6,7 +6,7 @@ import time
 
 from dataclasses import dataclass
 from methods.config import MethodConfig
-from methods.runner import Runner, register
+from methods.runner import EpisodeResult, Runner, register
 
 
 @dataclass
@@ -24,29 +24,32 @@ class ExpertRunner(Runner):
     """Runs the task's scripted expert. ``config["skip"] = "stabilizing"`` drops that arm's
     waypoints (the check that the success predicates need both arms)."""
     name = "expert"
+    label = "Scripted expert"
     version = 2          # sequential arms, official task definitions
     config_cls = ExpertConfig
 
-    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> dict:
+    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> EpisodeResult:
         from tasks.env import run_expert
         t0 = time.perf_counter()
         env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
         outcome = run_expert(env, skip=self.config.skip)
-        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": outcome == "success", "failure": outcome,
-                "steps": int(env.scene.timestep), "wall_s": time.perf_counter() - t0}
+        return EpisodeResult(seed=seed, acting_arm=env.task.acting_arm, success=outcome == "success", failure=outcome,
+                             steps=int(env.scene.timestep), keyframes=int(env.keyframe_steps),
+                             wall_s=time.perf_counter() - t0)
 
 
 @register
 class NoopRunner(Runner):
     """Holds both arms still for ``config["steps"]`` control steps (default 40)."""
     name = "noop"
+    label = "No-op"
     config_cls = NoopConfig
 
-    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> dict:
+    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> EpisodeResult:
         t0 = time.perf_counter()
         env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
         for _ in range(self.config.steps):
             env.scene.step_control()
         outcome = env.task.unmet() or "success"
-        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": outcome == "success", "failure": outcome,
-                "steps": int(env.scene.timestep), "wall_s": time.perf_counter() - t0}
+        return EpisodeResult(seed=seed, acting_arm=env.task.acting_arm, success=outcome == "success", failure=outcome,
+                             steps=int(env.scene.timestep), wall_s=time.perf_counter() - t0)

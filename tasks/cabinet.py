@@ -107,8 +107,8 @@ class Cabinet(CabinetFrame):
         path, self.g = cabinet_urdf(v.scale, app)
         self.body = self.sim.load_urdf(path, self.origin, self.rot.as_quat(), fixed=True)
         for j in range(3):
-            self.sim.disable_motor(self.body, j, friction_force=3.0)
-            self.sim.set_dynamics(self.body, j, lateralFriction=1.0)   # the handles: held by friction
+            self.sim.free_joint(self.body, j, friction_force=3.0)
+            self.sim.set_friction(self.body, j, lateral=1.0)   # the handles: held by friction
 
     def opening(self, drawer: str) -> float:
         return float(self.sim.joint_states(self.body, [DRAWERS[drawer]])[0][0])

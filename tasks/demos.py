@@ -48,7 +48,7 @@ from tasks.keyframes import ACTING_BUFFER, STABILIZING_BUFFER, keyframes
 from tasks.scene import CAMERA_NAMES, CONTROL_HZ
 from tasks.types import ARMS, Observation
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4          # 4: the simulator backend in the attributes and the key
 MAX_RETRIES_PER_EPISODE = 10
 HAND_OVER_BUFFER = 15      # official: hand_over_item uses 15 for both arms
 
@@ -78,12 +78,13 @@ class DemoSpec:
     cameras: tuple[str, ...] = CAMERA_NAMES
     image_size: int = 128
     spawn: str = "official"
+    sim: str = "pybullet"          # the simulator backend that records them
 
     def key(self) -> str:
         from tasks.registry import get_task
         d = dict(task=self.task, split=self.split, num=self.num, seed=self.seed, fas=self.fas, nsv=self.nsv,
                  appearance=self.appearance, cameras=list(self.cameras), image_size=self.image_size,
-                 schema=SCHEMA_VERSION, task_version=get_task(self.task).version, spawn=self.spawn)
+                 schema=SCHEMA_VERSION, task_version=get_task(self.task).version, spawn=self.spawn, sim=self.sim)
         return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:10]
 
     def filename(self) -> str:
@@ -167,6 +168,7 @@ def record_demos(spec: DemoSpec, out_dir: str, progress: bool = True) -> str:
             f.attrs.update(schema_version=SCHEMA_VERSION, task=spec.task, split=spec.split, num=spec.num,
                            seed=-1 if spec.seed is None else spec.seed,
                            variations=json.dumps(dict(fas=spec.fas, nsv=spec.nsv, appearance=spec.appearance, spawn=spec.spawn)),
+                           sim=spec.sim,
                            cameras=json.dumps(list(spec.cameras)), control_hz=CONTROL_HZ, image_size=spec.image_size)
             bar = tqdm(range(spec.num), desc=f"demos {spec.task}/{spec.split}", unit="demo", disable=not progress,
                        file=sys.stderr)
@@ -177,7 +179,7 @@ def record_demos(spec: DemoSpec, out_dir: str, progress: bool = True) -> str:
                     seed = base + attempt * 1_000_000_007 % (2**31)
                     env = BimanualEnv(spec.task, seed=seed, acting_arm=arm, fas=spec.fas, nsv=spec.nsv,
                                       appearance=spec.appearance, spawn=spec.spawn, cameras=spec.cameras,
-                                      image_size=spec.image_size)
+                                      image_size=spec.image_size, sim=spec.sim)
                     env.reset()
                     try:
                         env.move_to_start(env.task.start_noise(np.random.default_rng([seed, 7])))

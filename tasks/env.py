@@ -31,7 +31,11 @@ class BimanualEnv(gym.Env):
 
     def __init__(self, task: str, seed: int = 0, acting_arm: str | None = None, *, fas: bool = False,
                  nsv: bool = False, appearance: str | None = None, spawn: str = "official", cameras=CAMERA_NAMES,
-                 image_size: int = 128, detailed_visuals: bool = False):
+                 image_size: int = 128, detailed_visuals: bool = False, sim: str = "pybullet"):
+        from tasks.sim import BACKENDS
+        if sim not in BACKENDS:
+            raise ValueError(f"unknown simulator {sim!r}; known: {', '.join(BACKENDS)}")
+        self.sim = sim
         self.task_cls: type[Task] = get_task(task)
         self.task_name = task
         self.cfg = dict(acting_arm=acting_arm, fas=fas, nsv=nsv, appearance=appearance, spawn=spawn)
@@ -63,7 +67,7 @@ class BimanualEnv(gym.Env):
         self.close()
         for v in self.task_cls.layouts(self._seed, cfg["acting_arm"], fas=cfg["fas"], nsv=cfg["nsv"],
                                        appearance=cfg["appearance"], spawn=cfg["spawn"]):
-            self.scene = BimanualScene(self.cameras, self.image_size, self.detailed_visuals)
+            self.scene = BimanualScene(self.cameras, self.image_size, self.detailed_visuals, backend=self.sim)
             self.task = self.task_cls(self.scene, v)
             self.task.build()
             if not self._arms_touch_objects():

@@ -92,7 +92,7 @@ class Executor:
     def _collision_free_fn(self, arm: str):
         s = self.scene
         body = s.arms[arm].body
-        others = [b for b in self._bodies() if b != body and b not in self.ignore_bodies]
+        others = [b for b in s.sim.bodies() if b != body and b not in self.ignore_bodies]
         held = s.holding(arm)
 
         def free(q) -> bool:
@@ -101,15 +101,10 @@ class Executor:
             for o in others:
                 if held is not None and o == held[0]:
                     continue
-                if any(c[3] > 0 for c in s.sim.closest(body, o, 0.005)):   # the base may touch the table
+                if any(c.link_a > 0 for c in s.sim.closest(body, o, 0.005)):   # the base may touch the table
                     return False
             return True
         return free
-
-    def _bodies(self) -> list[int]:
-        import pybullet as pb
-        c = self.scene.sim.client
-        return [pb.getBodyUniqueId(i, physicsClientId=c) for i in range(pb.getNumBodies(physicsClientId=c))]
 
     def plan(self, arm: str, action: PoseAction) -> tuple[list[np.ndarray], tuple[float, float], str]:
         """(joint trajectory, final IK error, how): ``how`` is a failure name when there is none."""

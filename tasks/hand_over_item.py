@@ -95,7 +95,7 @@ class HandOverItem(Task):
     def build(self) -> None:
         self.cube = self.sim.load_urdf(block_urdf((CUBE,) * 3, BLOCK_COLOURS[self.v.appearance], name="cube"),
                                        (self.v.position[0], self.v.position[1], CUBE / 2 + 0.001), (0, 0, 0, 1))
-        self.sim.set_dynamics(self.cube, -1, lateralFriction=1.0)
+        self.sim.set_friction(self.cube, -1, lateral=1.0)
         self.block = self.cube
         self.lifted = False
 

@@ -99,7 +99,7 @@ class OpenJar(Task):
         p = np.array([self.v.position[0], self.v.position[1], 0.0])
         self.jar = self.sim.load_urdf(jar_path, p, yaw_quat(self.v.yaw))
         self.lid = self.sim.load_urdf(lid_path, p + [0, 0, self.g.h], yaw_quat(self.v.yaw))
-        self.sim.set_dynamics(self.jar, -1, lateralFriction=1.0, spinningFriction=0.01)
+        self.sim.set_friction(self.jar, -1, lateral=1.0, spinning=0.01)
         self.angle = 0.0
         # constraint frames are centre-of-mass frames: identity on the jar, the inverse of the
         # lid's pose relative to the jar on the lid (see _set_screw)

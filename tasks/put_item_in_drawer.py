@@ -68,7 +68,7 @@ class PutItemInDrawer(Task):
         p = self.cab.to_world([g.s(ITEM_LOCAL[0]), g.s(ITEM_LOCAL[1]), g.height + ITEM / 2 + 0.001])
         self.item = self.sim.load_urdf(block_urdf((ITEM,) * 3, "0.2 0.7 0.3 1", name="item", mass=0.05), p,
                                        self.cab.rot.as_quat())
-        self.sim.set_dynamics(self.item, -1, lateralFriction=1.0)
+        self.sim.set_friction(self.item, -1, lateral=1.0)
         self.scene.attachable.add((self.item, -1))
 
     def object_position(self) -> np.ndarray:

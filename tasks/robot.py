@@ -1,4 +1,5 @@
-"""One Franka Panda arm: joint indices, gripper, and kinematics (IK / FK) on a shadow client.
+"""One Franka Panda arm: joint indices, gripper, and kinematics (IK / FK) on a kinematic model that
+never touches the simulation (``tasks.sim.make_kinematics``).
 
 The grasp frame is pybullet_data's ``panda_grasptarget`` link: 0.105 m in front of the hand, between
 the fingertips; its z axis points out of the gripper, its y axis is the fingers' closing direction.
@@ -6,9 +7,9 @@ the fingertips; its z axis points out of the gripper, its y axis is the fingers'
 from __future__ import annotations
 
 import numpy as np
-import pybullet as pb
 
 from tasks.assets import panda_urdf
+from tasks.sim import make_kinematics
 
 ARM_JOINTS = list(range(7))
 FINGER_JOINTS = [9, 10]
@@ -28,44 +29,36 @@ def quat_angle(q1, q2) -> float:
 
 
 class Kinematics:
-    """IK and FK for one arm at a fixed base pose, on its own PyBullet DIRECT client so that
-    solving never disturbs the simulation. ``Kinematics.shared(arm)`` is one per arm and process
-    (the scene's arms and the layout samplers' reach checks use it)."""
+    """Verified IK and FK for one arm at a fixed base pose. ``Kinematics.shared(arm)`` is one per
+    arm and process (the scene's arms and the layout samplers' reach checks use it). The model
+    (``model``: a name in ``tasks.sim.KINEMATICS``) is the same for every simulator backend, so a
+    seed gives the same layouts and plans on each."""
 
     _shared: dict = {}
 
     @classmethod
-    def shared(cls, arm: str) -> "Kinematics":
+    def shared(cls, arm: str, model: str = "pybullet") -> "Kinematics":
         from tasks.layout import BASES, base_quat
-        k = cls._shared.get(arm)
-        if k is None or k.client is None or not pb.isConnected(k.client):
-            k = cls._shared[arm] = cls(BASES[arm], base_quat(arm))
+        k = cls._shared.get((arm, model))
+        if k is None or not k.model.alive():
+            k = cls._shared[(arm, model)] = cls(BASES[arm], base_quat(arm), model)
         return k
 
-    def __init__(self, base_position, base_orientation):
-        self.client = pb.connect(pb.DIRECT)
-        self.robot = pb.loadURDF(panda_urdf(), list(base_position), list(base_orientation), useFixedBase=True,
-                                 physicsClientId=self.client)
+    def __init__(self, base_position, base_orientation, model: str = "pybullet"):
+        self.model = make_kinematics(model, panda_urdf(), base_position, base_orientation)
         self.base = np.asarray(base_position, dtype=np.float64)
         q = np.asarray(base_orientation, dtype=np.float64)
         self.base_yaw = float(np.arctan2(2 * (q[3] * q[2] + q[0] * q[1]), 1 - 2 * (q[1] ** 2 + q[2] ** 2)))
-        self.ll = list(LOWER) + [0.0, 0.0]
-        self.ul = list(UPPER) + [FINGER_OPEN, FINGER_OPEN]
-        self.jr = [u - l for u, l in zip(self.ul, self.ll)]
 
     def close(self) -> None:
-        if self.client is not None and pb.isConnected(self.client):
-            pb.disconnect(self.client)
-        self.client = None
-
-    def _set(self, q) -> None:
-        for j, v in zip(ARM_JOINTS, q):
-            pb.resetJointState(self.robot, j, float(v), physicsClientId=self.client)
+        self.model.close()
 
     def fk(self, q) -> tuple[np.ndarray, np.ndarray]:
-        self._set(q)
-        s = pb.getLinkState(self.robot, GRASP_LINK, computeForwardKinematics=True, physicsClientId=self.client)
-        return np.asarray(s[4]), np.asarray(s[5])
+        return self.model.fk(q, GRASP_LINK)
+
+    def table_distance(self, q, links=range(1, 7), up_to: float = 0.05) -> float:
+        """The smallest distance (m) of the arm's ``links`` to the table top at joints ``q``."""
+        return self.model.table_distance(q, links, up_to)
 
     def restart_seeds(self, position) -> list[np.ndarray]:
         """HOME turned towards ``position`` about joint 1, with wrist variants."""
@@ -108,17 +101,13 @@ class Kinematics:
     def ik_from(self, position, quaternion, seed, rest=None, tries: int = 6, tol_pos: float = 2e-3,
                 tol_rot: float = 2e-2) -> tuple[np.ndarray, float, float]:
         """Solve for joint positions reaching the grasp-frame pose; returns (q, pos_err, rot_err).
-        Iterates PyBullet's damped-least-squares solver from ``seed``, with a null-space pull
+        Iterates the model's damped-least-squares solver from ``seed``, with a null-space pull
         towards ``rest`` (the seed by default) so consecutive solutions stay continuous."""
-        rest = list(seed if rest is None else rest) + [0.02, 0.02]
+        rest = np.asarray(seed if rest is None else rest, dtype=np.float64)
         q = np.asarray(seed, dtype=np.float64)
         best = (q, np.inf, np.inf)
         for _ in range(tries):
-            self._set(q)
-            sol = pb.calculateInverseKinematics(
-                self.robot, GRASP_LINK, list(position), list(quaternion), lowerLimits=self.ll, upperLimits=self.ul,
-                jointRanges=self.jr, restPoses=rest, maxNumIterations=100, residualThreshold=1e-5,
-                physicsClientId=self.client)
+            sol = self.model.solve(GRASP_LINK, position, quaternion, q, rest, LOWER, UPPER)
             q = np.clip(np.asarray(sol[:7]), LOWER, UPPER)
             p, r = self.fk(q)
             ep, er = float(np.linalg.norm(p - np.asarray(position))), quat_angle(r, quaternion)

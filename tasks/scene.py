@@ -9,7 +9,7 @@ Layout (world frame, metres, z up; the table top is z = 0; ``tasks.layout`` has 
 - The full voxel scene cube for perception is 2 m a side centred at SCENE_CENTRE.
 
 Control: CONTROL_HZ = 20 control steps per second over 240 Hz physics (12 physics steps each).
-Each arm tracks joint position targets with PyBullet's position motors (physical).
+Each arm tracks joint position targets with the simulator's position motors (physical).
 
 What is physical and what is attached: arms, fingers, drawers (prismatic joints with friction),
 the jar, lid and blocks are simulated rigid bodies. Grasps are the official benchmark's: the
@@ -25,13 +25,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet as pb
+from scipy.spatial.transform import Rotation
 
 from tasks.assets import panda_urdf, table_urdf
 from tasks.layout import BASES, TABLE_SIZE, base_quat
 from tasks.robot import (ARM_JOINTS, FINGER_JOINTS, FINGER_LINKS, FINGER_OPEN, FORCES, GRASP_LINK, HAND_LINK, HOME,
                          Kinematics)
-from tasks.sim import make_sim
+from tasks.sim import Contact, make_sim
 from tasks.types import ARMS, ArmObs, CameraObs, Observation
 
 TABLE_Z = 0.0
@@ -48,10 +48,11 @@ NEAR, FAR = 0.02, 3.5
 
 
 def intrinsics(width: int, height: int, fov_deg: float) -> np.ndarray:
-    """K for PyBullet's perspective projection with vertical field of view ``fov_deg``, in the
-    array's pixel indices (column j has u = j, row i has v = i). The tiny renderer puts the optical
-    axis at column W/2 and row H/2 - 1 (measured: a sphere on the axis renders centred there, and
-    back-projected table pixels land on z = 0 to within 0.1 mm with this K)."""
+    """K of a camera with vertical field of view ``fov_deg``, in the array's pixel indices (column
+    j has u = j, row i has v = i). The optical axis is at column W/2 and row H/2 - 1, where
+    PyBullet's tiny renderer puts it (measured: a sphere on the axis renders centred there, and
+    back-projected table pixels land on z = 0 to within 0.1 mm with this K); every backend
+    renders with this K."""
     f = (height / 2.0) / np.tan(np.deg2rad(fov_deg) / 2.0)
     return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0 - 1.0], [0.0, 0.0, 1.0]])
 
@@ -70,10 +71,6 @@ def look_at(eye, target, up) -> tuple[np.ndarray, np.ndarray]:
     view[0, :3], view[1, :3], view[2, :3] = x, y_gl, -fwd
     view[:3, 3] = -view[:3, :3] @ eye
     return view, ext
-
-
-def projection(fov_deg: float, aspect: float, near: float, far: float) -> np.ndarray:
-    return np.asarray(pb.computeProjectionMatrixFOV(fov_deg, aspect, near, far)).reshape(4, 4).T
 
 
 @dataclass
@@ -103,7 +100,7 @@ class BimanualScene:
     """Owns the simulator, the table, both arms and the cameras. Tasks add their objects."""
 
     def __init__(self, cameras=CAMERA_NAMES, image_size: int = 128, detailed_visuals: bool = False,
-                 backend: str = "pybullet"):
+                 backend: str = "pybullet", kinematics: str = "pybullet"):
         for c in cameras:
             if c not in CAMERA_NAMES:
                 raise ValueError(f"unknown camera {c!r}; known: {', '.join(CAMERA_NAMES)}")
@@ -112,24 +109,23 @@ class BimanualScene:
         self.sim = make_sim(backend)
         self.substeps = self.sim.physics_hz // CONTROL_HZ
         self.table = self.sim.load_urdf(table_urdf((*TABLE_SIZE, 0.05)), (0.0, 0.0, 0.0), fixed=True)
-        self.sim.set_dynamics(self.table, -1, lateralFriction=0.8)
+        self.sim.set_friction(self.table, -1, lateral=0.8)
         self.arms: dict[str, ArmState] = {}
         for arm in ARMS:
             body = self.sim.load_urdf(panda_urdf(detailed_visuals), BASES[arm], base_quat(arm), fixed=True)
             self.sim.reset_joints(body, ARM_JOINTS, HOME)
             self.sim.reset_joints(body, FINGER_JOINTS, [FINGER_OPEN, FINGER_OPEN])
             for link in FINGER_LINKS:
-                self.sim.set_dynamics(body, link, lateralFriction=1.5)
+                self.sim.set_friction(body, link, lateral=1.5)
             # the Panda's fingers mimic each other (one motor): what they squeeze stays centred
             self.sim.couple_joints(body, FINGER_JOINTS[0], FINGER_JOINTS[1], ratio=-1.0)
-            self.arms[arm] = ArmState(body=body, kin=Kinematics.shared(arm))
+            self.arms[arm] = ArmState(body=body, kin=Kinematics.shared(arm, kinematics))
         self.attachable: set[tuple[int, int]] = set()   # (body, link) pairs a closing gripper attaches
         self.finger_force = FINGER_FORCE
         self.substep_hooks: list = []
         self.timestep = 0
         self._front_view, self._front_ext = look_at(FRONT_EYE, FRONT_TARGET, (0, 0, 1))
         s = self.image_size
-        self._proj = {c: projection(FRONT_FOV if c == "front" else WRIST_FOV, 1.0, NEAR, FAR) for c in CAMERA_NAMES}
         self._K = {c: intrinsics(s, s, FRONT_FOV if c == "front" else WRIST_FOV) for c in CAMERA_NAMES}
 
     def close(self) -> None:
@@ -149,20 +145,20 @@ class BimanualScene:
         a = self.arms[arm]
         out = []
         for fl in FINGER_LINKS:
-            cps = [c for c in self.sim.contacts(a.body, body, link_a=fl) if c[8] < 0.0005]
+            cps = [c for c in self.sim.contacts(a.body, body, link_a=fl) if c.distance < 0.0005]
             if link is not None:
-                cps = [c for c in cps if c[4] == link]
+                cps = [c for c in cps if c.link_b == link]
             out.append(len(cps) > 0)
         return out[0], out[1]
 
-    def touching(self, arm: str, body: int, link: int | None = None) -> list:
+    def touching(self, arm: str, body: int, link: int | None = None) -> list[Contact]:
         """Contacts between any link of the arm's hand (hand, fingers) and ``body``."""
         a = self.arms[arm]
         cps = []
         for hl in (HAND_LINK, *FINGER_LINKS, 7):
             cps += self.sim.contacts(a.body, body, link_a=hl)
         if link is not None:
-            cps = [c for c in cps if c[4] == link]
+            cps = [c for c in cps if c.link_b == link]
         return cps
 
     def holding(self, arm: str) -> tuple[int, int] | None:
@@ -241,7 +237,7 @@ class BimanualScene:
             return self._front_view, self._front_ext
         arm = name.split("_")[0]
         p, q = self.sim.get_pose(self.arms[arm].body, HAND_LINK)
-        R = np.asarray(pb.getMatrixFromQuaternion(q.tolist())).reshape(3, 3)
+        R = Rotation.from_quat(q).as_matrix()
         eye = p + R @ np.array([0.06, 0.0, 0.02])
         target = p + R @ np.array([0.0, 0.0, 0.16])
         return look_at(eye, target, -R[:, 0])
@@ -249,7 +245,7 @@ class BimanualScene:
     def render(self, name: str) -> CameraObs:
         view, ext = self.camera_pose(name)
         s = self.image_size
-        r = self.sim.render(s, s, view, self._proj[name], NEAR, FAR)
+        r = self.sim.render(s, s, self._K[name], ext, NEAR, FAR)
         depth = np.where(r.depth >= FAR * 0.999, 0.0, r.depth).astype(np.float32)
         return CameraObs(rgb=r.rgb, depth=depth, seg=r.seg, intrinsics=self._K[name].copy(), extrinsics=ext)
 

@@ -11,7 +11,7 @@ import torch
 
 from methods.checkpoint import read_header, save_checkpoint
 from methods.config import MethodConfig
-from methods.runner import Runner
+from methods.runner import EpisodeResult, Runner
 
 
 @dataclass
@@ -24,7 +24,7 @@ class CrashRunner(Runner):
     name = "crash"
     config_cls = CrashConfig
 
-    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> dict:
+    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> EpisodeResult:
         if self.config.how == "exit":
             os._exit(3)
         os.kill(os.getpid(), signal.SIGKILL)
@@ -61,12 +61,13 @@ class ToyTwoPolicyRunner(Runner):
     def load(self, checkpoints):
         self.steps = {p: read_header(checkpoints[p])["step"] for p in self.policies}
 
-    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> dict:
+    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> EpisodeResult:
         env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
         time.sleep(self.config.episode_sleep)
         q = QUALITY[self.steps["acting"]][self.steps["stabilizing"]]
-        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": (seed % 10) < q,
-                "steps": 0, "wall_s": 0.0}
+        ok = (seed % 10) < q
+        return EpisodeResult(seed=seed, acting_arm=env.task.acting_arm, success=ok,
+                             failure="success" if ok else env.task.unmet(), steps=0)
 
 
 @dataclass
@@ -79,8 +80,9 @@ class SlowNoopRunner(Runner):
     name = "slow_noop"
     config_cls = SlowNoopConfig
 
-    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> dict:
+    def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> EpisodeResult:
         env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
         time.sleep(self.config.episode_sleep)
-        return {"seed": seed, "acting_arm": env.task.acting_arm, "success": bool(env.task.success()),
-                "steps": int(env.scene.timestep), "wall_s": 0.0}
+        failure = env.task.unmet() or "success"
+        return EpisodeResult(seed=seed, acting_arm=env.task.acting_arm, success=failure == "success",
+                             failure=failure, steps=int(env.scene.timestep))

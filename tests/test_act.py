@@ -138,7 +138,7 @@ def test_smoke_rollout_through_run_episode(trained):
         res = runner.run_episode(env, seed=88, max_steps=25)
     finally:
         env.close()
-    assert res["steps"] == 25 and isinstance(res["success"], bool)
+    assert res.steps == 25 and isinstance(res.success, bool)
     # temporal aggregation: a chunk every step, averaged
     agg = ACTRunner(runner.config.replace(temporal_agg=True))
     agg.model, agg.cameras, agg.qpos_norm, agg.action_norm = runner.model, runner.cameras, runner.qpos_norm, runner.action_norm
@@ -146,7 +146,7 @@ def test_smoke_rollout_through_run_episode(trained):
     agg.executor = ChunkExecutor(agg.execute_steps, True)
     env = BimanualEnv("open_drawer", cameras=("front",), image_size=64)
     try:
-        assert agg.run_episode(env, seed=88, max_steps=5)["steps"] == 5
+        assert agg.run_episode(env, seed=88, max_steps=5).steps == 5
     finally:
         env.close()
 

@@ -3,6 +3,7 @@ evaluate 2 episodes; and named the way a sweep names an external method."""
 from __future__ import annotations
 
 import importlib
+import json
 import os
 import re
 import sys
@@ -72,3 +73,56 @@ def test_a_method_package_is_found_without_a_central_list(tmp_path, monkeypatch)
     finally:
         REGISTRY.pop("tiny_method", None)
         sys.modules.pop("methods.tiny_method", None)
+
+
+def test_readme_example_through_a_smoke_sweep_and_a_report(tmp_path):
+    """The example as a user adds it: one new package, one YAML line in a sweep; its results row
+    carries the runner's label and tags, and the report has a row for it under that label."""
+    import subprocess
+
+    import pandas as pd
+    import yaml
+    pkg = tmp_path / "my_methods"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "mean_keyframe.py").write_text(_example_source())
+    out = str(tmp_path / "run")
+    spec = {"name": "example", "output": out,
+            "grid": {"tasks": ["hand_over_item"], "demos": [2], "seeds": [0],
+                     "methods": [{"name": "my_methods.mean_keyframe:MeanKeyframeRunner"}],
+                     "variations": [{"cameras": ["front"]}]},
+            "evaluation": {"val_episodes": 1, "test_episodes": 2, "image_size": 32}}
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(spec))
+    env = dict(os.environ, PYTHONPATH=f"{ROOT}{os.pathsep}{tmp_path}", RAY_AUTH_MODE="disabled")
+    r = subprocess.run([sys.executable, "-m", "harness", "sweep", str(path), "--num-cpus", "2", "--no-progress"],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    rows = pd.read_parquet(os.path.join(out, "results", "results.parquet"))
+    assert len(rows) == 1, rows
+    row = rows.iloc[0]
+    assert row["method_label"] == "Mean keyframe" and row["runner"] == "my_methods.mean_keyframe:MeanKeyframeRunner"
+    assert json.loads(row["tags"]) == {"detector": "sim_mask"} and row["sim"] == "pybullet"
+    rep = subprocess.run([sys.executable, "-m", "harness", "report", out, "--no-pdf"], cwd=ROOT, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    tex = "".join(open(os.path.join(dp, f)).read() for dp, _, fs in os.walk(os.path.join(out, "report"))
+                  for f in fs if f.endswith(".tex"))
+    assert "Mean keyframe" in tex, "the new method's row is missing from the report"
+
+
+def test_run_episode_must_return_an_episode_result():
+    """A runner whose run_episode returns a plain dict is refused by the evaluation, naming the type."""
+    import pytest
+
+    from methods.runner import Runner
+
+    class Loose(Runner):
+        name = "loose"
+
+        def run_episode(self, env, seed, acting_arm=None, max_steps=None):
+            env.reset(seed=seed)
+            return {"seed": seed, "success": False}
+
+    with pytest.raises(TypeError, match="Loose.run_episode returned dict, not methods.runner.EpisodeResult"):
+        evaluate(Loose(), "open_drawer", 1, cameras=("front",), image_size=16, progress=False)

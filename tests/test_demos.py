@@ -75,7 +75,7 @@ def test_hdf5_schema(demo_file):
         for key in ("schema_version", "task", "split", "num", "seed", "variations", "cameras", "control_hz",
                     "image_size", "retries", "episodes"):
             assert key in a, f"root attr {key} missing"
-        assert a["schema_version"] == SCHEMA_VERSION == 3
+        assert a["schema_version"] == SCHEMA_VERSION == 4 and a["sim"] == "pybullet"
         assert a["task"] == "hand_over_item" and a["split"] == "train"
         assert a["num"] == a["episodes"] == 2 and a["retries"] >= 0 and a["seed"] == -1
         assert a["control_hz"] == CONTROL_HZ and a["image_size"] == s

@@ -181,7 +181,7 @@ def test_smoke_rollout_through_run_episode(trained):
         env.close()
         runner.config = runner.config.replace(execute_steps=None, inference_diffusion_steps=100)
         runner.executor.execute_steps = runner.config.horizon
-    assert res["steps"] == 20 and isinstance(res["success"], bool)
+    assert res.steps == 20 and isinstance(res.success, bool)
     # the sampling noise restarts per episode: an episode's actions do not depend on what ran before
     assert len(actions) == len(first) == 20
     assert all(a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a) for a, b in zip(first, actions))

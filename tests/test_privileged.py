@@ -207,7 +207,7 @@ def test_learned_runner_episode_touches_no_privileged_data(method, demo_file, tm
         log, res = run_checked(runner, env, stand_in_counts_as_privileged)
     finally:
         env.close()
-    assert res["failure"] and isinstance(res["success"], bool)
+    assert res.failure and isinstance(res.success, bool)
     check_log(method, runner, log)
 
 
@@ -220,7 +220,7 @@ def test_voxposer_episode_touches_no_privileged_data(stand_in_counts_as_privileg
         log, res = run_checked(runner, env, stand_in_counts_as_privileged)
     finally:
         env.close()
-    assert res["failure"] and isinstance(res["success"], bool)
+    assert res.failure and isinstance(res.success, bool)
     check_log("voxposer", runner, log)
 
 

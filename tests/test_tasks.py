@@ -440,7 +440,7 @@ def test_a_runner_episode_records_the_motion_failure(env_factory):
 
     env = env_factory("open_drawer", 0, "left")
     res = Reacher().run_episode(env, seed=0)
-    assert res["failure"] == "ik_failed" and res["success"] is False and res["keyframes"] == 1
+    assert res.failure == "ik_failed" and res.success is False and res.keyframes == 1
 
 
 def test_keyframe_budget_truncates_after_25_actions(env_factory):

@@ -7,7 +7,7 @@ import pytest
 
 from methods.config import ConfigError
 from methods.perception.voxel import bounds_for, point_to_voxel_index
-from methods.runner import get_runner, known_methods
+from methods.runner import EpisodeResult, get_runner, known_methods
 from methods.voxposer import VoxPoserConfig, VoxPoserRunner
 from methods.voxposer.lmp import PROGRAMS, LMPError, SubGoal, make_lmp
 from methods.voxposer.valuemap import ValueMaps, compose_value_maps, greedy_path, plan_waypoints
@@ -119,7 +119,7 @@ def test_scripted_lmp_yields_subgoals_for_both_arms(task):
 def test_registry_config_and_tags():
     assert "voxposer" in known_methods()
     cls = get_runner("voxposer")
-    assert cls is VoxPoserRunner and cls.policies == () and not cls().trains
+    assert cls is VoxPoserRunner and cls.policies == () and not cls.trains()
     from harness.spec import method_status
     assert method_status("voxposer")[0] == "available"
     for p in ("smoke", "cpu", "paper"):
@@ -149,7 +149,7 @@ def test_smoke_episode_completes(task):
     env = BimanualEnv(task, image_size=runner.config.image_size)
     try:
         r = runner.run_episode(env, 8_800_000, acting_arm="left")
-        assert set(r) >= {"success", "steps", "wall_s"} and r["steps"] > 0
+        assert isinstance(r, EpisodeResult) and r.steps > 0
         assert runner.acting == "left"        # the role rule on the detection agrees with the layout
         subgoals = [t for t in runner.trace if t["event"] == "subgoal"]
         assert subgoals and any(t["path_voxels"] > 1 for t in subgoals)

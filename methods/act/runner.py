@@ -17,6 +17,7 @@ class ACTRunner(JointChunkRunner):
     predicts ``chunk_size`` joint targets, executes ``execute_steps`` of them (default the whole
     chunk: temporal aggregation off, as the paper found best), re-plans."""
     name = "act"
+    label = "ACT w/Transformers"
     config_cls = ACTConfig
     norm_kind = "gaussian"
     log_fields = ["loss", "l1", "kl"]

@@ -34,6 +34,7 @@ class DiffusionPolicyRunner(JointChunkRunner):
     ``execute_steps`` of them (default the whole horizon), re-plans. Checkpoints hold the EMA
     weights (power 0.75), which is what Chi et al. evaluate."""
     name = "diffusion_policy"
+    label = "Diffusion Policy"
     config_cls = DiffusionPolicyConfig
     norm_kind = "minmax"
     log_fields = ["loss"]
@@ -131,4 +132,5 @@ class DiffusionPolicyRunner(JointChunkRunner):
 class DiffusionTransformerRunner(DiffusionPolicyRunner):
     """Diffusion Policy with the time-series diffusion transformer (``backbone: transformer``)."""
     name = "diffusion_policy_transformer"
+    label = "Diffusion Policy (transformer)"
     config_cls = DiffusionTransformerConfig

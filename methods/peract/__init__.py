@@ -22,6 +22,7 @@ class PerActsConfig(VoxActBConfig):
 @register
 class BimanualPerActsRunner(VoxActBRunner):
     name = "bimanual_peracts"
+    label = "Bimanual PerActs"
     config_cls = PerActsConfig
     policies: ClassVar[tuple[str, ...]] = ("left", "right")
     PRESET: ClassVar[dict] = {"policy_mode": "left_right", "crop": False, "arm_id_loss": True}

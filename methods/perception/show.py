@@ -29,7 +29,8 @@ def _voxel_figure(grid, title: str, path: str) -> None:
 
 
 def show(task: str, seed: int, out_dir: str, *, alpha: float | None = None, detector: str = "sim_mask",
-         voxel_size: int = 50, acting_arm: str | None = None, image_size: int = 128, detector_config=None) -> list[str]:
+         voxel_size: int = 50, acting_arm: str | None = None, image_size: int = 128, detector_config=None,
+         sim: str = "pybullet") -> list[str]:
     """Writes front.png (box + mask), voxels_full.png, voxels_crop.png; returns their paths."""
     import matplotlib
     matplotlib.use("Agg")
@@ -42,7 +43,7 @@ def show(task: str, seed: int, out_dir: str, *, alpha: float | None = None, dete
     from methods.perception.voxel import PAPER_ALPHA
 
     os.makedirs(out_dir, exist_ok=True)
-    env = tasks.make(task, seed=seed, acting_arm=acting_arm, image_size=image_size)
+    env = tasks.make(task, seed=seed, acting_arm=acting_arm, image_size=image_size, sim=sim)
     try:
         obs, _ = env.reset()
         det = make_detector(detector, stand_in=env.stand_in, **(detector_config or {})).detect(obs, TASK_QUERY[task])

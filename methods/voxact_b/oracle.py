@@ -53,7 +53,7 @@ def replay_keyframes(path: str, voxel_size: int | None = 50, crop: bool = True, 
     out = []
     with h5py.File(path, "r") as f:
         check_schema(f, path)
-        task = f.attrs["task"]
+        task, sim = f.attrs["task"], str(f.attrs["sim"])
         names = sorted(k for k in f if k.startswith("episode_"))
         if episodes is not None:
             names = [names[i] for i in episodes]
@@ -61,7 +61,8 @@ def replay_keyframes(path: str, voxel_size: int | None = 50, crop: bool = True, 
             ep = f[name]
             acting = ep.attrs["acting_arm"]
             stab = "right" if acting == "left" else "left"
-            env = BimanualEnv(task, seed=int(ep.attrs["seed"]), acting_arm=acting, cameras=("front",), image_size=32)
+            env = BimanualEnv(task, seed=int(ep.attrs["seed"]), acting_arm=acting, cameras=("front",), image_size=32,
+                              sim=sim)
             try:
                 env.reset()
                 b = bounds_for(alpha or PAPER_ALPHA[task], ep["object_position"][0]) if crop else bounds_for(1.0)

@@ -65,6 +65,7 @@ def _optimizer(cfg: VoxActBConfig, params):
 class VoxActBRunner(Runner):
     """VoxAct-B (the paper's method). Ablations are presets of the same runner's flags."""
     name = "voxact_b"
+    label = "VoxAct-B (ours)"
     version = 2          # the official rollout budget (25 actions in all); 32 goal tokens
     config_cls = VoxActBConfig
     policies: ClassVar[tuple[str, ...]] = ("acting", "stabilizing")
@@ -221,16 +222,16 @@ class VoxActBRunner(Runner):
         return action
 
 
-def _preset(name: str, doc: str, **preset):
-    cls = type(f"VoxActB_{name}", (VoxActBRunner,), {"name": name, "PRESET": preset, "__doc__": doc,
+def _preset(name: str, label: str, doc: str, **preset):
+    cls = type(f"VoxActB_{name}", (VoxActBRunner,), {"name": name, "label": label, "PRESET": preset, "__doc__": doc,
                                                       "__module__": __name__})
     cls.policies = ("left", "right") if preset.get("policy_mode") == "left_right" else ("acting", "stabilizing")
     return register(cls)
 
 
-WoVLM = _preset("voxact_b_wo_vlm", "w/o VLMs: no detection crop; the full 2 m scene with the same V.", crop=False)
-WoSAM = _preset("voxact_b_wo_sam", "w/o Segment Anything: the centroid from the detector's box (sim_box stand-in).",
+WoVLM = _preset("voxact_b_wo_vlm", "VoxAct-B w/o VLMs", "w/o VLMs: no detection crop; the full 2 m scene with the same V.", crop=False)
+WoSAM = _preset("voxact_b_wo_sam", "VoxAct-B w/o Segment Anything", "w/o Segment Anything: the centroid from the detector's box (sim_box stand-in).",
                 detector="sim_box")
-WoAS = _preset("voxact_b_wo_acting_stabilizing", "w/o acting and stabilizing: a left policy and a right policy.",
+WoAS = _preset("voxact_b_wo_acting_stabilizing", "VoxAct-B w/o acting and stabilizing", "w/o acting and stabilizing: a left policy and a right policy.",
                policy_mode="left_right")
-WoArmID = _preset("voxact_b_wo_arm_id", "w/o arm ID: the arm-ID loss is switched off.", arm_id_loss=False)
+WoArmID = _preset("voxact_b_wo_arm_id", "VoxAct-B w/o arm ID", "w/o arm ID: the arm-ID loss is switched off.", arm_id_loss=False)

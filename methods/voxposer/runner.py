@@ -43,42 +43,11 @@ TABLE_CLEARANCE = 0.005
 ENTITY_QUERIES = {"cabinet": ("drawer frame", "cabinet"), "jar": ("jar", "jar"), "lid": ("lid", "lid"),
                   "cube": ("cube", "block"), "item": ("item", "item")}
 
-_TABLE_MODELS: dict = {}
-
-
-def _table_model(arm: str):
-    """The arm's own kinematic model with the table top (the plane z = 0) in its client: a
-    private ``tasks.robot.Kinematics`` (not the shared one the executor solves with)."""
-    import pybullet as pb
-
-    from tasks.layout import BASES, base_quat
-    from tasks.robot import Kinematics
-    m = _TABLE_MODELS.get(arm)
-    if m is None or m[0].client is None or not pb.isConnected(m[0].client):
-        kin = Kinematics(BASES[arm], base_quat(arm))
-        box = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=[2.0, 2.0, 0.05], physicsClientId=kin.client)
-        table = pb.createMultiBody(0, box, basePosition=[0, 0, -0.05], physicsClientId=kin.client)
-        m = _TABLE_MODELS[arm] = (kin, table)
-    return m
-
-
-def _table_distance(arm: str, q, links=range(1, 7)) -> float:
-    """The smallest distance (m) of the arm's links 2 to 7 (elbow, forearm, wrist; the hand and
-    fingers go near the table on purpose) to the table top at joints ``q``, up to 5 cm."""
-    import pybullet as pb
-    kin, table = _table_model(arm)
-    kin._set(q)
-    d = 0.05
-    for j in links:
-        for c in pb.getClosestPoints(kin.robot, table, 0.05, linkIndexA=j, physicsClientId=kin.client):
-            d = min(d, c[8])
-    return d
-
-
 @register
 class VoxPoserRunner(Runner):
     """VoxPoser with scripted language-model programs over perceived value maps."""
     name = "voxposer"
+    label = "VoxPoser"
     config_cls = VoxPoserConfig
     policies: ClassVar[tuple[str, ...]] = ()
     #: 2: the official tasks (arms facing each other, one after the other, the new roles), the
@@ -220,7 +189,7 @@ class VoxPoserRunner(Runner):
         for t in np.linspace(0.0, 1.0, n + 1)[1:]:
             q1, ep, er = kin.ik(p0 + (p1 - p0) * t, slerp([t]).as_quat()[0], q)
             dev, jump, q = max(dev, ep), max(jump, float(np.max(np.abs(q1 - q)))), q1
-            low = min(low, _table_distance(arm, q))
+            low = min(low, Kinematics.shared(arm).table_distance(q))
         return bool(dev <= LINE_TOL and ep <= POS_TOL and er <= ROT_TOL and jump <= MAX_JOINT_STEP
                     and low >= TABLE_CLEARANCE)
 
