@@ -15,53 +15,75 @@ def _rate(fn, n: int) -> float:
     return n / (time.perf_counter() - t)
 
 
-def bench_sim(quick: bool = False) -> dict:
+def _sim_measures(sim: str, quick: bool) -> dict[str, float]:
+    """Throughputs of one simulator backend on open_drawer: physics, 3-camera observations with the
+    simplified and the detailed meshes (after one warm-up picture: SAPIEN's first compiles its
+    pipelines), verified IK, and a recorded demo beside the same expert episode unrecorded."""
     from tasks.demos import DemoSpec, record_demos
-    from tasks.env import BimanualEnv
+    from tasks.env import BimanualEnv, run_expert
     from tasks.robot import GRASP_LINK, HOME, LOWER, UPPER
 
     n = 10 if quick else 30
-    rows = []
-    env = BimanualEnv("open_drawer", seed=0, acting_arm="left")
+    out: dict[str, float] = {}
+    env = BimanualEnv("open_drawer", seed=0, acting_arm="left", sim=sim)
     env.reset()
-    s = env.scene
-    phys = _rate(lambda: s.sim.step(1), n * 40)
-    rows.append(("physics steps/s (240 Hz, both arms + cabinet)", phys, None, None))
-    obs_fast = _rate(lambda: env.observe(), n)
-    env.close()
-    env_d = BimanualEnv("open_drawer", seed=0, acting_arm="left", detailed_visuals=True)
-    env_d.reset()
-    obs_detail = _rate(lambda: env_d.observe(), max(3, n // 3))
-    env_d.close()
-    rows.append(("3-camera 128x128 observations/s", obs_fast, obs_detail, "pybullet_data's detailed visual meshes"))
-    env = BimanualEnv("open_drawer", seed=0, acting_arm="left")
-    env.reset()
+    out["physics"] = _rate(lambda: env.scene.sim.step(1), n * 40)
+    env.observe()
+    out["obs"] = _rate(lambda: env.observe(), n)
     kin = env.scene.arms["left"].kin
     target = kin.fk(HOME)
     rng = np.random.default_rng(0)
     goals = [(target[0] + rng.uniform(-0.1, 0.1, 3), target[1]) for _ in range(n * 10)]
     it = iter(goals)
-    ik_ours = _rate(lambda: kin.ik(*next(it), HOME), len(goals))
+    out["ik"] = _rate(lambda: kin.ik(*next(it), HOME), len(goals))
     it2 = iter(goals)
-    ik_raw = _rate(lambda: kin.model.solve(GRASP_LINK, *next(it2), HOME, HOME, LOWER, UPPER), len(goals))
-    rows.append(("IK solves/s (verified, <2 mm)", ik_ours, ik_raw, "one raw IK solve of the model, unverified"))
+    out["ik_raw"] = _rate(lambda: kin.model.solve(GRASP_LINK, *next(it2), HOME, HOME, LOWER, UPPER), len(goals))
     env.close()
+    env_d = BimanualEnv("open_drawer", seed=0, acting_arm="left", detailed_visuals=True, sim=sim)
+    env_d.reset()
+    env_d.observe()
+    out["obs_detailed"] = _rate(lambda: env_d.observe(), max(3, n // 3))
+    env_d.close()
     with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()
         k = 1 if quick else 2
-        record_demos(DemoSpec(task="open_drawer", num=k), d, progress=False)
-        per_demo = (time.perf_counter() - t) / k
-        t = time.perf_counter()
-        env = BimanualEnv("open_drawer", seed=0, acting_arm="left")
-        env.reset()
-        from tasks.env import run_expert
-        run_expert(env)
-        env.close()
-        expert_only = time.perf_counter() - t
-    rows.append(("seconds per recorded demo (open_drawer, 3 cameras)", per_demo, expert_only,
-                 "the same expert episode without recording"))
-    return {"what": "sim", "rows": [dict(metric=m, value=v, reference=r, reference_is=ri) for m, v, r, ri in rows],
-            "target": ">= 40 three-camera 128x128 observations/s on one core"}
+        record_demos(DemoSpec(task="open_drawer", num=k, sim=sim), d, progress=False)
+        out["per_demo"] = (time.perf_counter() - t) / k
+    t = time.perf_counter()
+    env = BimanualEnv("open_drawer", seed=0, acting_arm="left", sim=sim)
+    env.reset()
+    run_expert(env)
+    env.close()
+    out["expert_only"] = time.perf_counter() - t
+    return out
+
+
+SIM_METRICS = (("physics", "physics steps/s (240 Hz, both arms + cabinet)"),
+               ("obs", "3-camera 128x128 observations/s (simplified meshes)"),
+               ("obs_detailed", "3-camera 128x128 observations/s (detailed meshes)"),
+               ("ik", "IK solves/s (verified, <2 mm)"),
+               ("per_demo", "seconds per recorded demo (open_drawer, 3 cameras)"))
+
+
+def bench_sim(quick: bool = False, sim: str = "pybullet") -> dict:
+    """PyBullet alone: each figure beside a reference of the same run (the detailed meshes, a raw
+    IK solve, the expert episode unrecorded). Another backend: each of its figures beside
+    PyBullet's, measured in the same run."""
+    ours = _sim_measures(sim, quick)
+    if sim == "pybullet":
+        rows = [(SIM_METRICS[0][1], ours["physics"], None, None),
+                ("3-camera 128x128 observations/s", ours["obs"], ours["obs_detailed"],
+                 "pybullet_data's detailed visual meshes"),
+                (SIM_METRICS[3][1], ours["ik"], ours["ik_raw"], "one raw IK solve of the model, unverified"),
+                (SIM_METRICS[4][1], ours["per_demo"], ours["expert_only"], "the same expert episode without recording")]
+        target = ">= 40 three-camera 128x128 observations/s on one core"
+    else:
+        ref = _sim_measures("pybullet", quick)
+        rows = [(f"{label} [{sim}]", ours[k], ref[k], "pybullet, same run") for k, label in SIM_METRICS]
+        target = (f"{sim}'s 3-camera rate >= pybullet's with the same meshes, and >= 20 observations/s with "
+                  "the simplified meshes")
+    return {"what": "sim", "sim": sim, "rows": [dict(metric=m, value=v, reference=r, reference_is=ri)
+                                                for m, v, r, ri in rows], "target": target}
 
 
 def bench_perception(quick: bool = False) -> dict:
@@ -173,9 +195,10 @@ def bench_train(quick: bool = False) -> dict:
             "target": "the paper implies ~5.7 it/s at batch 1 on an RTX 3080 for VoxAct-B and ~5x slower for PerActs"}
 
 
-def run(what: str, quick: bool = False) -> dict:
-    return {"sim": bench_sim, "perception": bench_perception, "harness": bench_harness,
-            "train": bench_train}[what](quick)
+def run(what: str, quick: bool = False, sim: str = "pybullet") -> dict:
+    if what == "sim":
+        return bench_sim(quick, sim)
+    return {"perception": bench_perception, "harness": bench_harness, "train": bench_train}[what](quick)
 
 
 def format_table(res: dict) -> str:

@@ -61,6 +61,20 @@ def _parser() -> Parser:
     s.add_argument("--out", default=None, help="run folder (default: the spec's output, else runs/<name>)")
     s.add_argument("--no-progress", action="store_true")
 
+    tu = sub.add_parser("tune", help="an Optuna study of a method's hyperparameters, trials as Ray stages (resumes)")
+    tu.add_argument("file", help="a tune file (sweeps/tune_*.yaml)")
+    tu.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="dotted-path overrides, e.g. evaluation.val_episodes=5")
+    tu.add_argument("--trials", type=int, default=None, help="finished trials the study ends with (default: the file's)")
+    tu.add_argument("--storage", default=None, help="an Optuna storage URL (sqlite:///...) or a journal file "
+                                                    "(default: RUN/optuna_journal.log)")
+    tu.add_argument("--profile", default=None, choices=["smoke", "cpu", "paper"])
+    tu.add_argument("--dry-run", action="store_true", help="print the study, its search space and budget; run nothing")
+    tu.add_argument("--json", action="store_true", help="print one JSON object (the dry run, or the summary)")
+    tu.add_argument("--address", default=None, help="join this Ray cluster instead of starting a local one")
+    tu.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
+    tu.add_argument("--out", default=None, help="run folder (default: the file's output, else runs/<name>)")
+    tu.add_argument("--no-progress", action="store_true")
+
     st = sub.add_parser("status", help="progress of a sweep that is running or stopped")
     st.add_argument("run_dir")
     st.add_argument("--json", action="store_true")
@@ -112,6 +126,7 @@ def _parser() -> Parser:
     b.add_argument("what", choices=["sim", "perception", "harness", "train", "detection"])
     b.add_argument("--json", action="store_true")
     b.add_argument("--quick", action="store_true", help="fewer repetitions")
+    b.add_argument("--sim", default="pybullet", choices=sims, help="sim: this backend beside PyBullet")
     b.add_argument("--task", default=None, help="detection: the task")
     b.add_argument("--seeds", type=int, default=None, help="detection: seeds 0..N-1 (default 40)")
     b.add_argument("--detector", default=None, help="detection: sim_mask (default) or sim_box")

@@ -169,7 +169,9 @@ def cmd_bench(args) -> int:
     for flag, value in (("--task", args.task), ("--seeds", args.seeds), ("--detector", args.detector)):
         if value is not None:
             raise InputError(f"{flag}: only bench detection takes it")
-    res = bench.run(args.what, quick=args.quick)
+    if args.sim != "pybullet" and args.what != "sim":
+        raise InputError("--sim: only bench sim takes it")
+    res = bench.run(args.what, quick=args.quick, sim=args.sim)
     print(json.dumps(res) if args.json else bench.format_table(res))
     return 0
 
@@ -427,6 +429,34 @@ def summary_text(s: dict) -> str:
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------------ tune
+def cmd_tune(args) -> int:
+    """An Optuna study of a tune file (harness/tune.py)."""
+    from harness import tune
+    if args.trials is not None and args.trials < 1:
+        raise InputError(f"--trials must be positive, got {args.trials}")
+    spec = tune.load_tune(args.file, args.profile, args.overrides, trials=args.trials)
+    run_dir = args.out or spec.out_dir(os.getcwd())
+    if args.dry_run:
+        d = tune.dry_run(spec, run_dir, args.storage)
+        print(json.dumps(d, default=str) if args.json else tune.dry_run_text(d))
+        return 0
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)      # stdout carries only the summary: what Ray prints there goes to stderr meanwhile
+    try:
+        summary = tune.run_study(spec, run_dir, tune_file=os.path.relpath(args.file), storage=args.storage,
+                                 address=args.address, num_cpus=args.num_cpus, progress=not args.no_progress)
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+    print(json.dumps(summary, default=str) if args.json else tune.summary_text(summary))
+    if summary["stopped"]:
+        return 130
+    return 0 if summary["complete"] or summary["pruned"] else 1
+
+
 # ------------------------------------------------------------------ status
 def cmd_status(args) -> int:
     from harness.store import Store
@@ -536,4 +566,4 @@ def stale_records(store) -> dict[str, str]:
 
 COMMANDS = {"demos": cmd_demos, "eval": cmd_eval, "train": cmd_train, "sweep": cmd_sweep, "status": cmd_status,
             "show": cmd_show, "keyframe-error": cmd_keyframe_error, "bench": cmd_bench, "oracle": cmd_oracle,
-            "layouts": cmd_layouts}
+            "layouts": cmd_layouts, "tune": cmd_tune}

@@ -146,7 +146,7 @@ def build_plan(spec: Spec) -> Plan:
             tasks = (task_entry,) if isinstance(task_entry, str) else tuple(task_entry)
             for combo in option_combos(m):
                 for demos in (m.demos or g.demos):
-                    for var, sim in ((v, s) for s in sim_axis(spec) for v in g.variations):
+                    for var, sim in ((v, s) for v in g.variations for s in ([v.sim] if v.sim else sim_axis(spec))):
                         for seed in g.seeds:
                             if _excluded(spec, label, m.name, tasks, demos, seed, var.name):
                                 continue
@@ -189,7 +189,10 @@ def _versions(method: str | None, tasks: tuple[str, ...], trains: bool) -> dict:
 def _stages(c: Cell, ev) -> None:
     # the code versions are part of every key: a bumped task, demo schema or runner version
     # gives new stage ids, so a sweep redoes what it affects instead of reusing old records
-    c.eval_context = {"method": c.method, "config": c.config, "variation": c.variation,
+    # the test simulator keys the test stages only: a cross-simulator cell shares its training and
+    # validation (checkpoint selection) with the cell that tests where it trains
+    c.eval_context = {"method": c.method, "config": c.config,
+                      "variation": {k: v for k, v in c.variation.items() if k != "test_sim"},
                       "image_size": c.image_size, "versions": c.versions["run"]}
     trains = bool(c.policies)
     c.key = digest({"ctx": c.eval_context, "tasks": c.tasks, "demos": c.demos if trains else None,
@@ -222,7 +225,8 @@ def _stages(c: Cell, ev) -> None:
     else:
         base = digest(c.eval_context)
     for t in c.tasks:
-        sid = "test-" + digest({"base": base, "task": t, "test": [ev.test_episodes, ev.test_seed]})
+        sid = "test-" + digest({"base": base, "task": t, "test": [ev.test_episodes, ev.test_seed],
+                                "sim": c.variation["test_sim"]})
         c.test_stages.append({"id": sid, "task": t, "shards": shards(sid, ev.test_episodes, ev.shard_episodes)})
 
 

@@ -63,6 +63,7 @@ class Variation(Strict):
     nsv: bool = False                 # no size variation
     appearance: str | None = None     # a task appearance, or "random"
     cameras: list[str] = Field(default_factory=lambda: ["front", "left_wrist", "right_wrist"])
+    sim: str | None = None            # train and validate on this simulator only (default: each of grid.sims)
     test_sim: str | None = None       # test on this simulator (default: the one the cell trains on)
     table: str | None = None          # report table override for this variation
 
@@ -457,6 +458,8 @@ def check_meaning(spec: Spec) -> None:
                 raise InputError(f"{where}.cameras[{j}]: unknown camera {c!r}; known: {', '.join(CAMERA_NAMES)}")
         if v.table is not None and v.table not in TABLE_IDS:
             raise InputError(f"{where}.table: unknown table {v.table!r}; known: {', '.join(TABLE_IDS)}")
+        if v.sim is not None and v.sim not in BACKENDS:
+            raise InputError(f"{where}.sim: unknown simulator {v.sim!r}; known: {', '.join(BACKENDS)}")
         if v.test_sim is not None and v.test_sim not in BACKENDS:
             raise InputError(f"{where}.test_sim: unknown simulator {v.test_sim!r}; known: {', '.join(BACKENDS)}")
         if v.appearance not in (None, "random"):
@@ -492,7 +495,7 @@ def check_meaning(spec: Spec) -> None:
         policies: tuple = ()
         for combo in option_combos(m):
             for v in g.variations:
-                var = variation_dict(v, sim_axis(spec)[0])
+                var = variation_dict(v, v.sim or sim_axis(spec)[0])
                 try:
                     _, policies, _, _ = resolve_config(cls, spec.profile, {**m.options, **combo}, g.seeds[0], var,
                                                        spec.evaluation.image_size)

@@ -45,8 +45,9 @@ def run_train(method: str, profile: str, config: dict, datasets: list[str], out_
     ckpts = [c for c in got.get(policy, [])]
     if not ckpts:
         raise RuntimeError(f"{method}.train(policy={policy!r}) saved no checkpoints")
+    from methods.checkpoint import read_header
     return {"checkpoints": [{"policy": c.policy, "step": int(c.step), "path": os.path.abspath(c.path)} for c in ckpts],
-            "wall_s": time.perf_counter() - t0}
+            "training": read_header(ckpts[-1].path)["training"], "wall_s": time.perf_counter() - t0}
 
 
 def run_eval(method: str, profile: str, config: dict, checkpoints: dict[str, str] | None, task: str,

@@ -25,11 +25,13 @@ class Checkpoint:
 
 
 def save_checkpoint(path: str, state: dict[str, torch.Tensor], *, method: str, policy: str, step: int,
-                    config: dict) -> Checkpoint:
-    """Atomic write (temporary file, then rename)."""
+                    config: dict, training: dict | None = None) -> Checkpoint:
+    """Atomic write (temporary file, then rename). ``training``: facts of the training data a
+    reader should see (VoxAct-B: each demo's crop alpha), kept in the header."""
     from tasks.atomic import atomic_path
     meta = {"format": FORMAT, "method": method, "policy": policy, "step": str(step),
-            "config": json.dumps(config, sort_keys=True, default=str)}
+            "config": json.dumps(config, sort_keys=True, default=str),
+            "training": json.dumps(training or {}, sort_keys=True, default=str)}
     with atomic_path(path, suffix=".safetensors") as tmp:
         save_file({k: v.detach().contiguous().cpu() for k, v in state.items()}, tmp, metadata=meta)
     return Checkpoint(policy=policy, step=step, path=path)
@@ -49,6 +51,7 @@ def read_header(path: str) -> dict:
     meta = dict(meta)
     meta["step"] = int(meta["step"])
     meta["config"] = json.loads(meta["config"])
+    meta["training"] = json.loads(meta.get("training", "{}"))
     return meta
 
 

@@ -68,6 +68,9 @@ def with_(path: str, value):
     ("evaluation.shard_episodes", -1, "evaluation.shard_episodes: Input should be greater than or equal to 0"),
     ("evaluation.shard_episodes", True, "evaluation.shard_episodes: Input should be a valid integer"),
     ("evaluation.shard_episodes", "5", "evaluation.shard_episodes: Input should be a valid integer"),
+    ("sim", "mujoco", "sim: unknown simulator 'mujoco'; known: pybullet, sapien"),
+    ("grid.sims", ["pybullet", "gazebo"], "grid.sims[1]: unknown simulator 'gazebo'"),
+    ("grid.variations", [{"test_sim": "isaac"}], "grid.variations[0].test_sim: unknown simulator 'isaac'"),
 ])
 def test_errors_name_the_yaml_path(tmp_path, path, value, expect):
     msg = err(tmp_path, with_(path, value))
@@ -140,6 +143,29 @@ def test_alpha_axis_and_two_policy_datasets_are_shared(tmp_path):
     assert variant_name(Variation(), {"alpha": "auto"}) == "auto_alpha"
     assert variant_name(Variation(), {"alpha": 0.3}) == "alpha=0.3"
     assert variant_name(Variation(name="fas"), {}) == "fas"
+
+
+def test_simulator_axis_and_cross_simulator_cells_share_training(tmp_path):
+    """grid.sims multiplies the cells (demos per simulator, the simulator in the demo key and the
+    cell id); a variation with test_sim shares demos, training and selection with the cell that
+    tests where it trains, and only its test stage differs."""
+    toy = {"name": "tests.harness_helpers:ToyTwoPolicyRunner", "label": "toy2"}
+    doc = {**BASE, "grid": {"tasks": ["open_drawer"], "demos": [1], "seeds": [0], "methods": [toy],
+                            "sims": ["pybullet", "sapien"]}}
+    plan = build_plan(load_spec(write(tmp_path, doc)))
+    assert [c.id for c in plan.cells] == ["toy2/open_drawer/d1/s0", "toy2/open_drawer/d1/s0/sim=sapien"]
+    a, b = plan.cells
+    assert a.demo_stages[0]["spec"]["sim"] == "pybullet" and b.demo_stages[0]["spec"]["sim"] == "sapien"
+    assert a.demo_stages[0]["id"] != b.demo_stages[0]["id"]
+    assert {s["id"] for s in a.train_stages}.isdisjoint(s["id"] for s in b.train_stages)
+    doc["grid"] = {**doc["grid"], "sims": None,
+                   "variations": [{"name": "same"}, {"name": "cross", "test_sim": "sapien"}]}
+    same, cross = build_plan(load_spec(write(tmp_path, doc))).cells
+    assert cross.variation["sim"] == "pybullet" and cross.variation["test_sim"] == "sapien"
+    assert [s["id"] for s in same.demo_stages] == [s["id"] for s in cross.demo_stages]
+    assert [s["id"] for s in same.train_stages] == [s["id"] for s in cross.train_stages]
+    assert same.select_stage["id"] == cross.select_stage["id"]
+    assert same.test_stages[0]["id"] != cross.test_stages[0]["id"]
 
 
 def harness(*args, cwd=ROOT):

@@ -321,6 +321,8 @@ def test_auto_alpha_is_estimated_per_demo_and_never_falls_back(demos, tmp_path):
         crop_alpha(cfg, "open_drawer", np.zeros((0, 3)))
     R = get_runner("voxact_b")
     ck = R({"image_size": SIZE, "auto_alpha": True, "steps": 2, "checkpoint_every": 2}).train([demos], str(tmp_path))
+    from methods.checkpoint import read_header
+    assert read_header(ck["acting"][-1].path)["training"]["alphas"] == [round(a, 4) for a in data.alphas]
     r = R({"image_size": SIZE, "auto_alpha": True})
     r.load({k: v[-1].path for k, v in ck.items()})
     evaluate(r, "open_drawer", 1, image_size=SIZE, progress=False)

@@ -6,7 +6,7 @@ import csv
 import os
 import sys
 import time
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -84,6 +84,18 @@ class VoxActBRunner(Runner):
         c = self.config
         return {"detector": c.detector, "crop": bool(c.crop), "voxel_size": c.voxel_size}
 
+    @staticmethod
+    def search_space(trial) -> dict[str, Any]:
+        """Overrides for one Optuna trial (``harness tune``): the training choices the cpu profile
+        departs from the paper on (config.py), between PerAct's values and the cpu profile's."""
+        return {"lr": trial.suggest_float("lr", 1e-4, 3e-3, log=True),
+                "trans_label_sigma": trial.suggest_categorical("trans_label_sigma", [0.0, 1.0, 2.0]),
+                "aug_translation": trial.suggest_categorical("aug_translation", [0.0, 0.03, 0.125]),
+                "aug_yaw_deg": trial.suggest_categorical("aug_yaw_deg", [0.0, 10.0, 45.0]),
+                "dropout": trial.suggest_categorical("dropout", [0.0, 0.1]),
+                "merge_repeated_keyframes": trial.suggest_categorical("merge_repeated_keyframes", [False, True]),
+                "step_embedding": trial.suggest_categorical("step_embedding", [False, True])}
+
     # ------------------------------------------------------------------ training
     def train(self, datasets, out_dir, policy=None, progress=True) -> dict[str, list[Checkpoint]]:
         from tqdm import tqdm
@@ -131,7 +143,9 @@ class VoxActBRunner(Runner):
                     if step % cfg.checkpoint_every == 0 or step == cfg.steps:
                         path = os.path.join(out_dir, f"{pol}_step{step:07d}.safetensors")
                         ckpts.append(save_checkpoint(path, model.trainable_state(), method=self.name, policy=pol,
-                                                     step=step, config=cfg.to_dict()))
+                                                     step=step, config=cfg.to_dict(),
+                                                     training={"alphas": [round(a, 4) for a in data.alphas],
+                                                               "samples": len(data)}))
             result[pol] = ckpts
         return result
 
