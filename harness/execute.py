@@ -23,6 +23,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures import wait as fwait
 
 from harness import select as selection
+from harness.eta import Estimate, Measured, Unfinished, estimate, running_on_workers
 from harness.plan import Cell, Plan, cell_status, eval_id, shards
 from harness.schema import failure_counts
 from tasks.atomic import atomic_write
@@ -30,6 +31,8 @@ from harness.store import Store
 from harness.text import fmt_duration
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# the resources (spec.resources.<kind>) each planned stage kind holds; a selection's are its evaluations'
+RESOURCE_OF = {"demos": "demos", "train": "train", "select": "select", "shard": "test", "test": "test"}
 
 
 class Stopped(Exception):
@@ -154,7 +157,13 @@ class Sweep:
         self.done: set[str] = store.done_ids()
         self.failed: dict[str, str] = {}
         self.ran: dict[str, float] = {}        # sid -> seconds, stages executed this session
-        self.kind_times: dict[str, list[float]] = {}
+        # the ETA's data (harness/eta.py): the work of the stages finished this session, what the
+        # running selections' evaluations have done, when each running stage was seen on a worker
+        self.measured: list[Measured] = []
+        self.work_s: dict[str, float] = {}
+        self.select_done_s: dict[str, float] = {}     # cell id -> its finished validation evaluations' work
+        self.on_worker_since: dict[str, float] = {}
+        self._cpus = 1.0                               # the cluster's CPUs (run() asks Ray)
         self.cell_state: dict[str, str] = {}
         self.cell_errors: dict[str, str] = {}
         self.stop = threading.Event()
@@ -164,6 +173,9 @@ class Sweep:
         self.stage_meta = plan.stages()
         # sharded test stages: driver-side merges, whose work is their shards' (not counted in the ETA)
         self.merges = {t["id"] for c in plan.runnable for t in c.test_stages if t["shards"]}
+        # a planned stage's method for the ETA: its first cell's (a shared demos stage has several)
+        labels = {c.id: c.label for c in plan.runnable}
+        self.stage_method = {sid: labels[m["cells"][0]] for sid, m in self.stage_meta.items()}
         self._last_render = 0.0
         self._last_line = ""
         self.rebuilds = 0
@@ -197,7 +209,8 @@ class Sweep:
                 raise Stopped()
             t = time.time()
             with self.lock:
-                self.running[sid] = {"kind": kind, "cell": cell.id, "since": t, "attempt": 1, "ref": None}
+                self.running[sid] = {"kind": kind, "cell": cell.id, "since": t, "attempt": 1, "ref": None,
+                                     "cpus": self._res(res_kind).cpus if compute is None else 0.0}
             if compute is not None:      # a driver-side stage (select)
                 out, attempts = compute(), 1
             else:
@@ -212,11 +225,16 @@ class Sweep:
                 # ...); an evaluation's worker may return the tags of the runner it ran
                 body.update(config=cell.config, tags=out.get("tags", cell.tags) if isinstance(out, dict) else cell.tags)
             rec = self.store.put(sid, body)
+            work = self._work_s(kind, rec)
             with self.lock:
                 self.done.add(sid)
                 self.failed.pop(sid, None)
                 self.ran[sid] = time.time() - t
-                self.kind_times.setdefault(kind, []).append(time.time() - t)
+                self.work_s[sid] = work
+                if kind == "eval":
+                    self.select_done_s[cell.id] = self.select_done_s.get(cell.id, 0.0) + work
+                if sid in self.stage_meta and sid not in self.merges:
+                    self.measured.append(Measured(kind, self.stage_method[sid], work))
                 if self.stop_after is not None and len(self.ran) >= self.stop_after:
                     self.stop.set()
             f.set_result(rec)
@@ -368,6 +386,7 @@ class Sweep:
                                                                                    "path": self.store.rel(c["path"]),
                                                                                    "train": t["id"]} for c in out["checkpoints"]],
                                                                   "seeds": {"train_seed": cell.config.get("seed")},
+                                                                  "training": out.get("training", {}),
                                                                   "pid": out.get("pid"), "host": out.get("host")},
                                                 "train")
                                      for t in cell.train_stages])
@@ -443,28 +462,50 @@ class Sweep:
         return {"cells": cells, "stages": stages, "evals_running": evals_running,
                 "evals_done_session": sum(1 for s in self.ran if s.startswith("eval-"))}
 
-    def eta(self, counts: dict) -> float | None:
-        slots = max(1.0, float(self._slots))
-        work = 0.0
-        merges_left: dict[str, int] = {}
-        with self.lock:
-            for sid in self.merges - self.done - set(self.failed):
-                merges_left[self.stage_meta[sid]["kind"]] = merges_left.get(self.stage_meta[sid]["kind"], 0) + 1
-        for kind, k in counts["stages"].items():
-            times = self.kind_times.get(kind)
-            left = k["total"] - k["done"] - k["failed"] - merges_left.get(kind, 0)
-            if left <= 0:
-                continue
-            if not times:
-                return None
-            work += left * sum(times) / len(times)
-        return work / slots
+    def _work_s(self, kind: str, rec: dict) -> float:
+        """How long a finished stage ran on workers: its worker's ``wall_s``; a selection's, the sum
+        of its validation evaluations' (it only waits for them on the driver)."""
+        if kind != "select":
+            return float(rec.get("wall_s") or 0.0)
+        total = 0.0
+        for e in rec.get("evaluations", []):
+            for eid in e.get("records", []):
+                w = self.work_s.get(eid)
+                if w is None:             # an evaluation recorded by an earlier session
+                    w = float((self.store.get(eid) or {}).get("wall_s") or 0.0)
+                total += w
+        return total
 
-    _slots = 1.0
+    def eta(self) -> Estimate:
+        """The time the unfinished planned stages still need (harness/eta.py's model)."""
+        now = time.time()
+        with self.lock:
+            running = dict(self.running)
+            finished = self.done | set(self.failed)
+            measured = list(self.measured)
+            select_done = dict(self.select_done_s)
+        # the stages Ray runs now: the oldest submitted that fit in the CPUs; note when each started
+        queue = sorted(((sid, r["since"], r.get("cpus", 0.0)) for sid, r in running.items() if r.get("cpus", 0.0) > 0),
+                       key=lambda x: x[1])
+        for sid in running_on_workers([(sid, cpus) for sid, _, cpus in queue], self._cpus):
+            self.on_worker_since.setdefault(sid, now)
+        self.on_worker_since = {sid: t for sid, t in self.on_worker_since.items() if sid in running}
+        ended = {cid for cid, st in self.cell_state.items() if st in ("failed", "stopped")}
+        unfinished = []
+        for sid, meta in self.stage_meta.items():
+            if sid in finished or sid in self.merges or all(c in ended for c in meta["cells"]):
+                continue
+            kind = meta["kind"]
+            if kind == "select":
+                ran = select_done.get(meta["cells"][0], 0.0) if sid in running else 0.0
+            else:
+                ran = now - self.on_worker_since[sid] if sid in self.on_worker_since else 0.0
+            unfinished.append(Unfinished(kind, self.stage_method[sid], self._res(RESOURCE_OF[kind]).cpus, ran))
+        return estimate(measured, unfinished, self._cpus)
 
     def render(self, final: bool = False) -> None:
         c = self.counts()
-        eta = self.eta(c)
+        eta = self.eta()
         cl = c["cells"]
         stages = " ".join(f"{k} {v['done']}/{v['total']}" + (f" ({v['running']} running)" if v["running"] else "") +
                           (f" [{v['failed']} failed]" if v["failed"] else "")
@@ -473,9 +514,10 @@ class Sweep:
         line = (f"[{self.spec.name}] cells {cl['done']} done, {cl['running']} running, {cl['failed']} failed, "
                 f"{cl['queued']} queued, {cl['skipped']} skipped | {stages}"
                 + (f" | evals in flight {c['evals_running']}" if c["evals_running"] else "")
-                + f" | {fmt_duration(el)} elapsed" + (f", ETA {fmt_duration(eta)}" if eta is not None and not final else ""))
+                + f" | {fmt_duration(el)} elapsed" + ("" if final else f", {eta.text()}"))
         status = {"name": self.spec.name, "pid": os.getpid(), "session": self.session, "updated": time.time(),
-                  "started": self.t0, "elapsed_s": el, "eta_s": eta, "final": final, **c,
+                  "started": self.t0, "elapsed_s": el, "eta_s": eta.seconds, "eta_at_least_s": eta.at_least_s,
+                  "eta": eta.text(), "eta_unmeasured": [f"{k} of {m}" for k, m in eta.unmeasured], "final": final, **c,
                   "running": [{"id": s, **{k: v for k, v in r.items() if k != "ref"}} for s, r in list(self.running.items())],
                   "failed": dict(self.failed)}
         import json
@@ -509,7 +551,7 @@ class Sweep:
 
     def run(self) -> dict:
         import ray
-        self._slots = max(1.0, ray.cluster_resources().get("CPU", 1) / max(0.01, self.spec.resources.test.cpus))
+        self._cpus = max(1.0, float(ray.cluster_resources().get("CPU", 1)))
         cells = self.plan.runnable
         pool = ThreadPoolExecutor(max_workers=max(1, min(self.max_cells, len(cells))), thread_name_prefix="cell")
         futs = [pool.submit(self._cell_guard, c) for c in cells]

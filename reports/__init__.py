@@ -20,7 +20,9 @@ columns the module docstring of ``reports.data`` specifies), ``aggregate`` reduc
 one row per cell (mean, std, bootstrap CI, seed count), and ``reports.tables`` lays the cells out
 as in the paper: booktabs rules, the best value per column in bold and the VoxAct-B row shaded
 where the paper does so, "-" for a cell not run, a dagger on cells computed with a stand-in
-detector, a double dagger on cells with fewer seeds than asked.
+detector, a double dagger on cells with fewer seeds than asked. The reference methods
+(``expert``, ``noop``: the bounds, not in the paper) are italic rows below the paper's rows and
+grey lines in the figures.
 
 LaTeX needs (Debian)::
 

@@ -12,7 +12,8 @@ Every table generator reads one long-form pandas DataFrame, one row per
 ``method``
     Method key: ``voxact_b``, ``act``, ``diffusion_policy``, ``voxposer``,
     ``bimanual_peracts``, and the ablations ``voxact_b_wo_vlm``, ``voxact_b_wo_sam``,
-    ``voxact_b_wo_acting_stabilizing``, ``voxact_b_wo_arm_id``.
+    ``voxact_b_wo_acting_stabilizing``, ``voxact_b_wo_arm_id``; and the reference methods
+    :data:`REFERENCE_METHODS` (``expert``, ``noop``), the bounds, shown below the paper's rows.
 ``task``
     ``open_jar``, ``open_drawer``, ``put_item_in_drawer``, ``hand_over_item``.
 ``demos``
@@ -50,10 +51,15 @@ by :func:`load_results`. Its columns (more are allowed and ignored):
 The schema (columns, table ids, version) is defined once, in ``harness/schema.py``.
 
 Optionally ``RUN_DIR/results/checkpoints.parquet`` (:func:`load_checkpoints`) holds the
-checkpoint search: columns ``cell, policy (acting|stabilizing), checkpoint_step, success``.
+checkpoint search: columns ``cell, policy, checkpoint_step, success``, one row per validation
+evaluation of a policy's checkpoint; ``policy`` is whatever the method trains (``acting`` and
+``stabilizing`` for VoxAct-B, ``left`` and ``right`` for Bimanual PerActs, ``policy`` for the
+one-policy methods). :func:`load_checkpoints` adds ``chosen``: whether the cell's test record
+used that checkpoint (from results.parquet's optional ``cell`` and ``checkpoints`` columns).
 """
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -78,11 +84,16 @@ AGG_COLUMNS: tuple[str, ...] = (
     "git_commits", "git_dirty", "mixed_provenance",
 )
 
+# The reference methods: the scripted expert (the demonstrator, an upper bound) and noop (both arms
+# hold still, a lower bound). Not in the paper; the tables show them as reference rows below the
+# paper's rows, the figures as reference lines.
+REFERENCE_METHODS: tuple[str, ...] = ("expert", "noop")
+
 # Methods that do not train: their results do not depend on the number of demonstrations, and
 # the paper prints one run in both demo columns of Table 1 ("VoxPoser does not have training, so
 # its 10 and 100 results are identical"). A run that has such a method's result for one of a
 # table's demo columns only (the smoke profile runs the 10-demo column) shows it in the others.
-TRAINING_FREE_METHODS: tuple[str, ...] = ("voxposer",)
+TRAINING_FREE_METHODS: tuple[str, ...] = ("voxposer", *REFERENCE_METHODS)
 TRAINING_FREE_DEMOS: dict[str, tuple[int, ...]] = {"sim-results": (10, 100)}
 
 # Demonstrations of the appendix experiments: the paper's text trains them on 10 demos (the
@@ -280,7 +291,8 @@ def _version_text(value: object) -> str:
 
 
 def load_checkpoints(run_dir: Path | str) -> pd.DataFrame | None:
-    """``run_dir/results/checkpoints.parquet`` if present (columns :data:`CHECKPOINT_COLUMNS`)."""
+    """``run_dir/results/checkpoints.parquet`` if present (columns :data:`CHECKPOINT_COLUMNS`),
+    with a boolean column ``chosen``: the checkpoints the cells' test records used."""
     path = Path(run_dir) / "results" / "checkpoints.parquet"
     if not path.is_file():
         return None
@@ -291,7 +303,32 @@ def load_checkpoints(run_dir: Path | str) -> pd.DataFrame | None:
     missing = [c for c in CHECKPOINT_COLUMNS if c not in df.columns]
     if missing:
         raise ReportInputError(f"{path} lacks required columns: {', '.join(missing)}")
-    return df
+    chosen = chosen_checkpoints(Path(run_dir) / "results" / "results.parquet")
+    keys = zip(df["cell"].astype(str), df["policy"].astype(str), df["checkpoint_step"].astype(int), strict=True)
+    return df.assign(chosen=[k in chosen for k in keys])
+
+
+def chosen_checkpoints(results_path: Path) -> set[tuple[str, str, int]]:
+    """(cell, policy, step) of every checkpoint a test record used, from results.parquet's
+    ``cell`` and ``checkpoints`` (JSON: policy -> {"step", ...}) columns; empty without them."""
+    if not results_path.is_file():
+        return set()
+    try:
+        df = pd.read_parquet(results_path)
+    except Exception as exc:  # pyarrow raises several types; all mean "not a readable parquet"
+        raise ReportInputError(f"cannot read {results_path}: {str(exc).splitlines()[0]}") from exc
+    if "cell" not in df.columns or "checkpoints" not in df.columns:   # an older store: none marked
+        return set()
+    out: set[tuple[str, str, int]] = set()
+    for cell, text in zip(df["cell"], df["checkpoints"], strict=True):
+        try:
+            candidate = json.loads(text) if text else {}
+        except (TypeError, ValueError):
+            continue
+        for policy, ckpt in candidate.items():
+            if isinstance(ckpt, Mapping) and "step" in ckpt:
+                out.add((str(cell), str(policy), int(ckpt["step"])))
+    return out
 
 
 def provenance_warnings(agg: pd.DataFrame) -> list[str]:

@@ -1,13 +1,20 @@
 """Figures of a report (matplotlib's Agg canvas, no pyplot state), each written as PNG and PDF.
 
 - :func:`plot_success_vs_demos`: test success against the number of demos, per task and method
-  (from the ``sim-results`` cells).
+  (from the ``sim-results`` cells), with error bars over seeds where there are several.
 - :func:`plot_success_vs_alpha`: success against a fixed alpha (variants ``alpha=<x>``), with
   the VLM-estimated alpha (variant ``auto_alpha``) as a dashed line.
 - :func:`plot_checkpoint_curves`: the checkpoint search, validation success per checkpoint for
-  the acting and the stabilizing policy of each cell.
+  every policy of each cell (acting and stabilizing, left and right, or the one policy), the
+  checkpoint the test used marked.
 
-Each returns the files it wrote, or an empty list when the data it needs is absent.
+The reference methods (:data:`reports.data.REFERENCE_METHODS`: the scripted expert and noop, not in
+the paper) are grey horizontal lines on the panels of their task, labelled as references.
+Methods that share a value stay visible: each has its own marker, and in the success-vs-demos
+panels a small horizontal offset; the y axis leaves a margin beyond 0 and 100.
+
+Each ``plot_*`` returns the files it wrote, or an empty list when the data it needs is absent;
+each ``*_figure`` builds the same figure without writing it (None without data).
 """
 from __future__ import annotations
 
@@ -19,13 +26,23 @@ import pandas as pd
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from tasks.atomic import atomic_path
 
-from .data import CHECKPOINT_COLUMNS
+from .data import CHECKPOINT_COLUMNS, REFERENCE_METHODS
 from .tables import METHOD_LABELS, TASK_NAMES
 
 _ALPHA_VARIANT = re.compile(r"^alpha=([0-9]*\.?[0-9]+)$")
+MARKERS: tuple[str, ...] = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "h")
+# Policies in the order their lines are drawn (others follow in the data's order).
+POLICY_ORDER: tuple[str, ...] = ("acting", "stabilizing", "left", "right", "policy")
+REFERENCE_STYLES: dict[str, dict[str, str]] = {
+    "expert": {"color": "0.35", "linestyle": "--"},
+    "noop": {"color": "0.55", "linestyle": ":"},
+}
+Y_LIMITS = (-5.0, 105.0)          # success in percent, with room for markers at 0 and 100
+DEMO_OFFSET_DECADES = 0.04        # horizontal offset between methods on the log demos axis
 
 
 def _save(fig: Figure, stem: Path) -> list[Path]:
@@ -53,93 +70,186 @@ def _method_label(method: str) -> str:
     return METHOD_LABELS.get(method, method)
 
 
-def plot_success_vs_demos(agg: pd.DataFrame, stem: Path, *, table: str = "sim-results") -> list[Path]:
-    """Success against demos, one panel per task, one line per method (needs 2+ demo counts)."""
+def _reference_label(method: str) -> str:
+    return f"{_method_label(method)} (reference, not in the paper)"
+
+
+def _draw_references(ax: Axes, refs: pd.DataFrame) -> None:
+    """Grey horizontal lines at the reference methods' success: ``refs`` holds their rows of
+    one panel (their value does not depend on the demos or alpha, so their rows are averaged)."""
+    for method in REFERENCE_METHODS:
+        g = refs[refs["method"] == method]
+        if len(g):
+            ax.axhline(float(g["mean"].mean()), linewidth=1.2, label=_reference_label(method),
+                       **REFERENCE_STYLES[method])
+
+
+def _figure_legend(fig: Figure, axes: list[Axes]) -> None:
+    """One legend below the panels, each label once (a legend inside a panel hides its data)."""
+    entries: dict[str, object] = {}
+    for ax in axes:
+        for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            entries.setdefault(label, handle)
+    references = {_reference_label(m) for m in REFERENCE_METHODS}
+    entries = dict(sorted(entries.items(), key=lambda kv: kv[0] in references))   # references last
+    if entries:
+        fig.legend(list(entries.values()), list(entries), loc="upper center", bbox_to_anchor=(0.5, 0.0),
+                   ncol=max(1, min(4, len(entries), 2 * len(axes))), fontsize="small", frameon=False)
+
+
+def _seed_error(g: pd.DataFrame) -> pd.Series | None:
+    """Error bars: the standard deviation over seeds, where a point has more than one seed."""
+    several = (g["n_seeds"].astype(float) > 1) & g["std"].notna()   # the paper's means have no spread
+    if not several.any():
+        return None
+    return g["std"].where(several, 0.0).fillna(0.0)
+
+
+def success_vs_demos_figure(agg: pd.DataFrame, *, table: str = "sim-results") -> Figure | None:
+    """Success against demos, one panel per task, one line per method (needs 2+ demo counts).
+
+    Each method has its own marker and a small offset along the demos axis (so methods with the
+    same value stay visible), error bars over seeds where a point has several; the reference
+    methods are horizontal lines.
+    """
     data = agg[(agg["table"] == table) & (agg["variant"] == "")]
     if data.empty or data["demos"].nunique() < 2:
-        return []
+        return None
+    is_ref = data["method"].isin(REFERENCE_METHODS)
+    refs, compared = data[is_ref], data[~is_ref]
     tasks = list(dict.fromkeys(data["task"]))
-    colors = {m: f"C{i % 10}" for i, m in enumerate(dict.fromkeys(data["method"]))}
-    fig, axes = _grid(len(tasks))
+    methods = list(dict.fromkeys(compared["method"]))
     demos = sorted(int(d) for d in data["demos"].unique())
+    fig, axes = _grid(len(tasks))
     for ax, task in zip(axes, tasks, strict=True):
-        for method, g in data[data["task"] == task].groupby("method", sort=False):
-            g = g.sort_values("demos")
-            err = g["std"] if g["std"].notna().any() else None
-            ax.errorbar(g["demos"], g["mean"], yerr=err, marker="o", capsize=3,
-                        color=colors[method], label=_method_label(str(method)))
+        for i, method in enumerate(methods):
+            g = compared[(compared["task"] == task) & (compared["method"] == method)].sort_values("demos")
+            if g.empty:
+                continue
+            shift = 10.0 ** ((i - (len(methods) - 1) / 2.0) * DEMO_OFFSET_DECADES)
+            ax.errorbar(g["demos"].astype(float) * shift, g["mean"], yerr=_seed_error(g),
+                        marker=MARKERS[i % len(MARKERS)], markersize=6, capsize=3,
+                        color=f"C{i % 10}", label=_method_label(str(method)))
+        _draw_references(ax, refs[refs["task"] == task])
         ax.set_xscale("log")
         ax.minorticks_off()
         ax.set_xticks(demos, [str(d) for d in demos])
-        ax.set_ylim(0, 100)
+        ax.set_xlim(demos[0] / 10 ** 0.25, demos[-1] * 10 ** 0.25)
+        ax.set_ylim(*Y_LIMITS)
         ax.set_title(TASK_NAMES.get(task, task))
         ax.set_xlabel("training demonstrations")
         ax.set_ylabel("test success (%)")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize="small")
+    _figure_legend(fig, axes)
     fig.tight_layout()
-    return _save(fig, stem)
+    return fig
 
 
-def plot_success_vs_alpha(agg: pd.DataFrame, stem: Path) -> list[Path]:
-    """Success against alpha per (method, task, demos); auto-alpha as a dashed line."""
+def plot_success_vs_demos(agg: pd.DataFrame, stem: Path, *, table: str = "sim-results") -> list[Path]:
+    """:func:`success_vs_demos_figure` written as ``stem``.png and .pdf."""
+    fig = success_vs_demos_figure(agg, table=table)
+    return _save(fig, stem) if fig is not None else []
+
+
+def success_vs_alpha_figure(agg: pd.DataFrame) -> Figure | None:
+    """Success against alpha per (method, task, demos); auto-alpha as a dashed line, the
+    reference methods of the same task and demos as grey lines."""
     alpha = agg["variant"].astype(str).str.extract(_ALPHA_VARIANT, expand=False).astype(float)
     fixed = agg.assign(alpha=alpha)[alpha.notna()]
     if fixed.empty:
-        return []
+        return None
     auto = agg[agg["variant"] == "auto_alpha"]
+    refs = agg[agg["method"].isin(REFERENCE_METHODS) & (agg["variant"] == "")]
     keys = list(dict.fromkeys(zip(fixed["task"], fixed["demos"], strict=True)))
-    colors = {m: f"C{i % 10}" for i, m in enumerate(dict.fromkeys(fixed["method"]))}
+    methods = list(dict.fromkeys(fixed["method"]))
     fig, axes = _grid(len(keys))
     for ax, (task, demos) in zip(axes, keys, strict=True):
         panel = fixed[(fixed["task"] == task) & (fixed["demos"] == demos)]
         for method, g in panel.groupby("method", sort=False):
-            g = g.groupby("alpha", as_index=False).agg(mean=("mean", "mean"), std=("std", "mean"))
-            err = g["std"] if g["std"].notna().any() else None
-            ax.errorbar(g["alpha"], g["mean"], yerr=err, marker="o", capsize=3,
-                        color=colors[method], label=_method_label(str(method)))
+            i = methods.index(method)
+            color = f"C{i % 10}"
+            g = g.groupby("alpha", as_index=False).agg(mean=("mean", "mean"), std=("std", "mean"),
+                                                       n_seeds=("n_seeds", "min"))
+            ax.errorbar(g["alpha"], g["mean"], yerr=_seed_error(g), marker=MARKERS[i % len(MARKERS)],
+                        capsize=3, color=color, label=_method_label(str(method)))
             a = auto[(auto["task"] == task) & (auto["demos"] == demos) & (auto["method"] == method)]
             if len(a):
-                ax.axhline(float(a["mean"].mean()), linestyle="--", color=colors[method],
+                ax.axhline(float(a["mean"].mean()), linestyle="--", color=color,
                            label=f"{_method_label(str(method))}, auto $\\alpha$")
-        ax.set_ylim(0, 100)
+        _draw_references(ax, refs[(refs["task"] == task) & (refs["demos"] == demos)])
+        ax.set_ylim(*Y_LIMITS)
         ax.set_title(f"{TASK_NAMES.get(task, task)}, {demos} demos")
         ax.set_xlabel(r"$\alpha$")
         ax.set_ylabel("test success (%)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize="small")
     fig.tight_layout()
-    return _save(fig, stem)
+    return fig
 
 
-def plot_checkpoint_curves(ckpt: pd.DataFrame, stem: Path) -> list[Path]:
-    """Validation success per checkpoint, one panel per cell, acting and stabilizing lines.
+def plot_success_vs_alpha(agg: pd.DataFrame, stem: Path) -> list[Path]:
+    """:func:`success_vs_alpha_figure` written as ``stem``.png and .pdf."""
+    fig = success_vs_alpha_figure(agg)
+    return _save(fig, stem) if fig is not None else []
 
-    ``ckpt`` has the columns ``cell, policy (acting|stabilizing), checkpoint_step, success``;
-    repeated (cell, policy, step) rows are averaged. The best checkpoint of each line is starred.
+
+def _policy_rank(policy: str) -> tuple[int, str]:
+    return (POLICY_ORDER.index(policy) if policy in POLICY_ORDER else len(POLICY_ORDER), policy)
+
+
+def checkpoint_curves_figure(ckpt: pd.DataFrame) -> Figure | None:
+    """Validation success per checkpoint, one panel per cell, one line per policy of the cell
+    (acting and stabilizing, left and right, or the one ``policy``).
+
+    ``ckpt`` has the columns ``cell, policy, checkpoint_step, success`` and optionally ``chosen``
+    (:func:`reports.data.load_checkpoints`); repeated (cell, policy, step) rows are averaged.
+    A star marks the checkpoint the cell's test used, or, in a cell without ``chosen`` ones (its
+    test not recorded), each line's best validation checkpoint. Lines of a panel differ in
+    marker and line style, so equal curves stay visible.
     """
     missing = [c for c in CHECKPOINT_COLUMNS if c not in ckpt.columns]
     if missing:
         raise ValueError(f"checkpoint frame lacks columns: {', '.join(missing)}")
     if ckpt.empty:
-        return []
-    data = ckpt.groupby(["cell", "policy", "checkpoint_step"], as_index=False, sort=False)["success"].mean()
+        return None
+    frame = ckpt.assign(chosen=ckpt["chosen"].astype(bool) if "chosen" in ckpt.columns else False)
+    data = frame.groupby(["cell", "policy", "checkpoint_step"], as_index=False, sort=False).agg(
+        success=("success", "mean"), chosen=("chosen", "any"))
     cells = list(dict.fromkeys(data["cell"]))
     fig, axes = _grid(len(cells), width=4.0)
     for ax, cell in zip(axes, cells, strict=True):
-        for policy in ("acting", "stabilizing"):
-            g = data[(data["cell"] == cell) & (data["policy"] == policy)].sort_values("checkpoint_step")
-            if g.empty:
-                continue
-            line, = ax.plot(g["checkpoint_step"], g["success"], marker=".", label=policy)
-            top = g.loc[g["success"].idxmax()]
-            ax.plot([top["checkpoint_step"]], [top["success"]], marker="*", markersize=12,
-                    color=line.get_color(), linestyle="none")
-        ax.set_ylim(0, 100)
+        panel = data[data["cell"] == cell]
+        any_chosen = bool(panel["chosen"].any())
+        star_label = "chosen for the test" if any_chosen else "best validation"
+        policies = sorted(dict.fromkeys(panel["policy"].astype(str)), key=_policy_rank)
+        stars = []
+        for i, policy in enumerate(policies):
+            g = panel[panel["policy"] == policy].sort_values("checkpoint_step")
+            color = f"C{i % 10}"
+            ax.plot(g["checkpoint_step"], g["success"], color=color, label=policy,
+                    linestyle=("-", "--", "-.", ":")[i % 4], marker=MARKERS[i % len(MARKERS)],
+                    markersize=max(4.0, 9.0 - 2.5 * i), markerfacecolor="none" if i % 2 == 0 else color)
+            stars.append((g[g["chosen"]] if any_chosen else g.loc[[g["success"].idxmax()]], color))
+        for i, (marked, color) in enumerate(stars):   # after the lines; nested sizes where they meet
+            ax.plot(marked["checkpoint_step"], marked["success"], marker="*", markersize=max(7.0, 16.0 - 5.0 * i),
+                    color=color, markeredgecolor="black", linestyle="none",
+                    label=star_label if i == 0 else "_nolegend_")
+        steps = sorted(int(x) for x in panel["checkpoint_step"].unique())
+        if len(steps) <= 8:                 # the checkpoints themselves as ticks
+            ax.set_xticks(steps, [str(x) for x in steps])
+        else:
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_ylim(*Y_LIMITS)
         ax.set_title(str(cell), fontsize="small")
         ax.set_xlabel("checkpoint step")
         ax.set_ylabel("validation success (%)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize="small")
+        ax.legend(fontsize="x-small")
     fig.tight_layout()
-    return _save(fig, stem)
+    return fig
+
+
+def plot_checkpoint_curves(ckpt: pd.DataFrame, stem: Path) -> list[Path]:
+    """:func:`checkpoint_curves_figure` written as ``stem``.png and .pdf."""
+    fig = checkpoint_curves_figure(ckpt)
+    return _save(fig, stem) if fig is not None else []

@@ -15,12 +15,12 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Literal
 
 import pandas as pd
 
-from .data import APPENDIX_DEMOS
+from .data import APPENDIX_DEMOS, REFERENCE_METHODS
 
 Spread = Literal["none", "std", "ci"]
 CellKey = tuple[str, str, str, int, str]
@@ -37,6 +37,9 @@ FEW_SEEDS_NOTE = "fewer training seeds finished than the sweep asked for."
 PROVENANCE_MARK = r"\S"
 PROVENANCE_NOTE = ("its records come from more than one commit of the code, or from a tree with "
                    "uncommitted changes: not traceable to one commit.")
+REFERENCE_NOTE = ("Rows in italics are references, not in the paper: the scripted expert that records "
+                  "the demonstrations (an upper bound) and a policy whose arms hold still (a lower "
+                  "bound), on the same test episodes; never bold, not compared with the paper.")
 
 TASK_HEADERS: dict[str, tuple[str, str]] = {
     "open_jar": ("Open", "Jar"),
@@ -55,6 +58,8 @@ METHOD_LABELS: dict[str, str] = {
     "voxact_b_wo_sam": "VoxAct-B w/o Segment Anything",
     "voxact_b_wo_acting_stabilizing": "VoxAct-B w/o acting and stabilizing",
     "voxact_b_wo_arm_id": "VoxAct-B w/o arm ID",
+    "expert": "Scripted expert",
+    "noop": "No-op",
 }
 # The hyperparameter table's headers name the methods shorter ("ACT Value").
 HPARAM_METHOD_LABELS: dict[str, str] = {"act": "ACT", "diffusion_policy": "Diffusion Policy"}
@@ -120,6 +125,8 @@ class TableSpec:
     bold_best: bool = True
     shade_ours: bool = True
     in_paper: bool = True         # False: numbers from the appendix text, not a paper table
+    # rows below the paper's, not in the paper (the bounds): shown only when the data has them
+    reference_rows: tuple[RowSpec, ...] = ()
 
     @property
     def columns(self) -> tuple[Column, ...]:
@@ -130,7 +137,8 @@ class TableSpec:
         return (self.id, row.method, col.task, col.demos, variant)
 
     def cell_keys(self) -> list[CellKey]:
-        return [self.cell_key(r, c) for r in self.rows for c in self.columns]
+        """Every cell of the layout, the reference rows' included."""
+        return [self.cell_key(r, c) for r in (*self.rows, *self.reference_rows) for c in self.columns]
 
 
 @dataclass(frozen=True)
@@ -157,9 +165,11 @@ def _task_group(task: str, columns: Sequence[tuple[str, int, str]]) -> ColumnGro
 
 _TASKS_4 = ("open_jar", "open_drawer", "put_item_in_drawer", "hand_over_item")
 _TASKS_3 = _TASKS_4[:3]
+# The bounds of every table (data.REFERENCE_METHODS): below the paper's rows, where a run has them.
+REFERENCE_ROWS: tuple[RowSpec, ...] = tuple(_row(m) for m in REFERENCE_METHODS)
 
 TABLE_SPECS: dict[str, TableSpec] = {
-    spec.id: spec
+    spec.id: replace(spec, reference_rows=REFERENCE_ROWS)
     for spec in (
         TableSpec(
             id="sim-results",
@@ -375,20 +385,34 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
     used_marks: set[str] = set()
     filled = 0
     seeds_asked: list[int] = []
-    for row in spec.rows:
+
+    # the reference rows (the bounds) that have data, below the paper's rows after a rule
+    references = [r for r in spec.reference_rows if any(spec.cell_key(r, col) in cells for col in columns)]
+    for i, row in enumerate((*spec.rows, *references)):
+        reference = i >= len(spec.rows)
         texts = []
         for j, col in enumerate(columns):
             key = spec.cell_key(row, col)
             rec = cells.get(key)
-            bold = rec is not None and j in best and round(float(rec["mean"]), 1) == best[j]
-            text, marks = _cell_text(rec, paper_cells.get(key), bold=bold, options=options)
+            bold = (not reference and rec is not None and j in best
+                    and round(float(rec["mean"]), 1) == best[j])
+            # a reference row is not in the paper: nothing to compare it with
+            text, marks = _cell_text(rec, None if reference else paper_cells.get(key), bold=bold,
+                                     options=replace(options, compare_paper=False) if reference else options)
             texts.append(text)
             used_marks.update(marks)
             if rec is not None:
                 filled += 1
-                seeds_asked.append(int(rec["n_seeds_asked"]))
-        prefix = rf"\rowcolor{{{OURS_COLOR}}} " if (row.ours and spec.shade_ours) else ""
-        body.append(prefix + " & ".join([row.label, *texts]) + r" \\")
+                if not reference:      # the caption's training seeds: the reference rows train nothing
+                    seeds_asked.append(int(rec["n_seeds_asked"]))
+        if reference:
+            if i == len(spec.rows):
+                body.append(r"\midrule")
+            body.append(" & ".join([rf"\textit{{{row.label} (reference)}}", *texts]) + r" \\")
+        else:
+            prefix = rf"\rowcolor{{{OURS_COLOR}}} " if (row.ours and spec.shade_ours) else ""
+            body.append(prefix + " & ".join([row.label, *texts]) + r" \\")
+    n_rows = len(spec.rows) + len(references)
 
     tabular = [
         r"\begin{tabular}{l" + "c" * len(columns) + "}",
@@ -406,12 +430,14 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
         notes.append(f"$^{{{FEW_SEEDS_MARK}}}$ {FEW_SEEDS_NOTE}")
     if PROVENANCE_MARK in used_marks:
         notes.append(f"$^{{{PROVENANCE_MARK}}}$ {PROVENANCE_NOTE}")
+    if references:
+        notes.append(REFERENCE_NOTE)
 
     demos = sorted({c.demos for c in columns})
     caption = spec.caption.replace("{demos}", " or ".join(str(d) for d in demos))
-    caption += " " + _caption_tail(spec, seeds_asked, options, published, filled < len(body) * len(columns))
+    caption += " " + _caption_tail(spec, seeds_asked, options, published, filled < n_rows * len(columns))
     return RenderedTable(spec.id, _wrap_table(spec.id, tabular, notes, caption), filled,
-                         len(spec.rows) * len(columns))
+                         n_rows * len(columns))
 
 
 def _caption_tail(spec: TableSpec, seeds: Sequence[int], options: RenderOptions, published: bool,

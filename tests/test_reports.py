@@ -5,13 +5,19 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import subprocess
+import warnings
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 import pytest
+from matplotlib.container import ErrorbarContainer
 
+from harness.plan import build_plan
+from harness.spec import validate_doc
+from harness.store import Store
 from reports.build import TABLE_ORDER, build_report
 from reports.cli import main
 from reports.data import (
@@ -20,12 +26,19 @@ from reports.data import (
     aggregate,
     default_paper_path,
     default_paper_tex_path,
+    load_checkpoints,
     load_paper,
     load_results,
     paper_hyperparameters,
     read_paper_yaml,
 )
-from reports.figures import plot_checkpoint_curves, plot_success_vs_alpha, plot_success_vs_demos
+from reports.figures import (
+    checkpoint_curves_figure,
+    plot_checkpoint_curves,
+    plot_success_vs_alpha,
+    plot_success_vs_demos,
+    success_vs_demos_figure,
+)
 
 PAPER_TABLES = ("sim-results", "abl-results", "multi-task-results", "hparam_combined",
                 "ablation_act_diffusion")
@@ -437,3 +450,179 @@ def test_results_without_provenance_columns_are_not_marked(tmp_path: Path) -> No
     run = _write_run(tmp_path / "run", _synthetic_results())
     agg = aggregate(load_results(run))
     assert not agg["mixed_provenance"].any()
+
+
+# ----------------------------------------------------------------------------- issue 19: every policy, the bounds
+
+CKPT_STEPS = (10, 20, 30)
+CKPT_METHODS = ("act", "bimanual_peracts", "voxact_b")   # one policy; left and right; acting and stabilizing
+POLICIES = {"act": ["policy"], "bimanual_peracts": ["left", "right"], "voxact_b": ["acting", "stabilizing"]}
+
+
+def _curve(cell_index: int, policy_index: int, *, flat: bool) -> list[float]:
+    """Validation success (%) of one policy's checkpoints; ``flat``: all zero, as in a smoke run."""
+    if flat:
+        return [0.0] * len(CKPT_STEPS)
+    base = [20.0, 60.0, 40.0] if policy_index == 0 else [30.0, 35.0, 50.0]
+    return [v + 4.0 * cell_index for v in base]
+
+
+def _search(cell, cell_index: int, flat: bool) -> tuple[list[dict], dict[str, int]]:
+    """A selection's evaluations as harness/execute.py records them (one phase per policy; the
+    others at the latest checkpoint, then at the chosen one) and the chosen steps: the best
+    validation score, the latest checkpoint on ties."""
+    curves = {p: dict(zip(CKPT_STEPS, _curve(cell_index, i, flat=flat), strict=True))
+              for i, p in enumerate(cell.policies)}
+    chosen = {p: CKPT_STEPS[-1] for p in cell.policies}
+    evaluations: list[dict] = []
+    for p in cell.policies:
+        for step in CKPT_STEPS:
+            cand = {**chosen, p: step}
+            score = sum(curves[q][cand[q]] for q in cell.policies) / len(cell.policies) / 100.0
+            evaluations.append({"candidate": {q: {"step": s} for q, s in cand.items()}, "score": score,
+                                "phase": p, "records": [f"eval-{cell_index}-{p}-{step}"]})
+        best = max((e for e in evaluations if e["phase"] == p),
+                   key=lambda e: (round(e["score"], 9), e["candidate"][p]["step"]))
+        chosen[p] = best["candidate"][p]["step"]
+    return evaluations, chosen
+
+
+@pytest.fixture(scope="module")
+def recorded_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """A run folder written by the harness's own store (Store.put, Store.rebuild) from a plan of
+    a Table 1 sweep: ACT (one policy), Bimanual PerActs (left, right), VoxAct-B (acting,
+    stabilizing), expert and noop, on two tasks and two seeds. The open_jar seed-1 cells'
+    validation curves are flat zeros (as in the smoke run of `make run`)."""
+    run = tmp_path_factory.mktemp("recorded") / "run"
+    doc = {"name": "fig", "profile": "smoke", "output": str(run),
+           "grid": {"tasks": ["open_drawer", "open_jar"], "demos": [10], "seeds": [0, 1],
+                    "methods": [{"name": m} for m in (*CKPT_METHODS, "expert", "noop")]},
+           "evaluation": {"val_episodes": 4, "test_episodes": 4}}
+    plan = build_plan(validate_doc(doc))
+    store = Store(str(run))
+    os.makedirs(store.records_dir)
+    chosen_steps: dict[str, dict[str, int]] = {}
+    test_success = {"expert": [True] * 4, "noop": [False] * 4}
+    for i, cell in enumerate(plan.runnable):
+        candidate: dict[str, dict] = {}
+        if cell.policies:
+            flat = cell.tasks == ("open_jar",) and cell.seed == 1
+            evaluations, chosen = _search(cell, i, flat)
+            chosen_steps[cell.id] = chosen
+            candidate = {p: {"policy": p, "step": s, "train": f"train-{i}", "path": f"ckpt/{p}_{s}"}
+                         for p, s in chosen.items()}
+            store.put(cell.select_stage["id"], {
+                "stage": "select", "cell": cell.id, "strategy": cell.strategy, "chosen": candidate,
+                "checkpoints": {p: [{"policy": p, "step": s, "train": f"train-{i}", "path": f"ckpt/{p}_{s}"}
+                                    for s in CKPT_STEPS] for p in cell.policies},
+                "evaluations": evaluations, "evaluations_requested": len(evaluations), "wall_s": 1.0})
+        for t in cell.test_stages:
+            wins = test_success.get(cell.label, [True, False, False, (i % 2) == 0])
+            store.put(t["id"], {"stage": "test", "cell": cell.id, "split": "test", "task": t["task"],
+                                "checkpoints": candidate, "tags": {"detector": "sim_mask"}, "wall_s": 1.0,
+                                "episodes": [{"seed": k, "success": w} for k, w in enumerate(wins)]})
+    store.rebuild(plan)
+    return {"run": run, "plan": plan, "chosen": chosen_steps}
+
+
+def _policy_lines(ax: Any) -> list[Any]:
+    return [ln for ln in ax.get_lines() if not ln.get_label().startswith("_") and ln.get_marker() != "*"]
+
+
+def test_checkpoint_curves_draw_every_policy_with_the_chosen_checkpoint(recorded_run: dict[str, Any]) -> None:
+    ckpt = load_checkpoints(recorded_run["run"])
+    assert ckpt is not None and set(ckpt["policy"]) == {"policy", "left", "right", "acting", "stabilizing"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")          # "No artists with labels found to put in legend" was one
+        fig = checkpoint_curves_figure(ckpt)
+    assert fig is not None
+    cells = [c for c in recorded_run["plan"].runnable if c.policies]
+    assert [ax.get_title() for ax in fig.axes] == [c.id for c in cells]       # 12 panels, one per cell
+    n_lines = 0
+    for ax, cell in zip(fig.axes, cells, strict=True):
+        lines = _policy_lines(ax)
+        assert [ln.get_label() for ln in lines] == POLICIES[cell.label], cell.id
+        for ln in lines:
+            assert list(ln.get_xdata()) == list(CKPT_STEPS), cell.id
+        n_lines += len(lines)
+        # one star per policy, at the step the test used (the latest on the flat curves, where
+        # the best validation score would have been the first)
+        stars = [ln for ln in ax.get_lines() if ln.get_marker() == "*"]
+        chosen = recorded_run["chosen"][cell.id]
+        assert [list(s.get_xdata()) for s in stars] == [[chosen[p]] for p in POLICIES[cell.label]], cell.id
+        assert ax.get_legend() is not None
+    assert n_lines == 2 * 2 * (1 + 2 + 2)
+    flat = next(ax for ax, c in zip(fig.axes, cells, strict=True) if c.id == "voxact_b/open_jar/d10/s1")
+    assert [list(s.get_xdata()) for s in flat.get_lines() if s.get_marker() == "*"] == [[30], [30]]
+    low, high = flat.get_ylim()
+    assert low < 0.0 and high > 100.0               # the lines at 0 % clear of the frame
+
+
+def test_report_of_a_recorded_run_places_the_reference_rows(recorded_run: dict[str, Any], tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "report"
+    compile_latex = shutil.which("pdflatex") is not None
+    if not compile_latex and IN_CI:
+        pytest.fail("pdflatex is not installed (CI is set)")
+    argv = [str(recorded_run["run"]), "--compare-paper", "--out", str(out)] + ([] if compile_latex else ["--no-pdf"])
+    assert main(argv) == 0
+    stdout = capsys.readouterr().out
+    assert "fit no table cell" not in stdout                    # expert and noop have their rows
+    assert (out / "figures" / "checkpoint_curves.png").stat().st_size > 0
+    tex = (out / "sim-results.tex").read_text()
+    tabular = _tabular(tex)
+    body = tabular[tabular.index(r"\midrule") + len(r"\midrule"):tabular.index(r"\bottomrule")]
+    paper_rows, reference_rows = body.split(r"\midrule")        # a rule between the paper's rows and the bounds
+    assert r"\textit{Scripted expert (reference)}" in reference_rows and "VoxAct-B" in paper_rows
+    rows = {r.split("&")[0].strip(): [c.strip() for c in r.split("&")[1:]]
+            for r in reference_rows.split(r"\\") if r.strip()}
+    expert, noop = rows[r"\textit{Scripted expert (reference)}"], rows[r"\textit{No-op (reference)}"]
+    # Open Jar 10, 100, Open Drawer 10, 100 (training-free: both demo columns), then not run
+    assert [_number(_unwrap(c)) for c in expert] == [100.0] * 4 + [None] * 4
+    assert [_number(_unwrap(c)) for c in noop] == [0.0] * 4 + [None] * 4
+    assert not any(r"\textbf" in c or r"\scriptsize" in c for c in expert + noop)   # never bold, no paper value
+    assert "references, not in the paper" in tex
+    if compile_latex:
+        assert (out / "tables.pdf").is_file()
+        if shutil.which("pdftotext") is not None:
+            text = subprocess.run(["pdftotext", "-layout", str(out / "tables.pdf"), "-"], capture_output=True,
+                                  text=True, check=True).stdout
+            assert "Scripted expert (reference)" in text and "No-op (reference)" in text
+
+
+def test_paper_tables_have_no_reference_rows(paper_report: tuple[Path, int, str]) -> None:
+    out = paper_report[0]
+    for label in PAPER_TABLES:
+        assert "(reference)" not in (out / f"{label}.tex").read_text(), label
+
+
+def test_success_vs_demos_keeps_equal_methods_apart_with_seed_error_bars() -> None:
+    rows = []
+    for method, per_seed in (("diffusion_policy", [0.0]), ("act", [0.0]), ("bimanual_peracts", [0.0]),
+                             ("voxact_b", [0.0, 8.0, 4.0]), ("expert", [100.0]), ("noop", [0.0])):
+        for demos in (10, 100):
+            for seed, s in enumerate(per_seed):
+                rows.append({"table": "sim-results", "method": method, "task": "open_drawer", "demos": demos,
+                             "variant": "", "seed": seed, "success": s, "detector": "",
+                             "n_seeds_asked": len(per_seed)})
+    fig = success_vs_demos_figure(aggregate(pd.DataFrame(rows)))
+    assert fig is not None
+    ax, = fig.axes
+    bars = {c.get_label(): c for c in ax.containers if isinstance(c, ErrorbarContainer)}
+    learned = ["Diffusion Policy", "ACT w/Transformers", "Bimanual PerActs", "VoxAct-B (ours)"]
+    assert sorted(bars) == sorted(learned)
+    data_lines = {label: c.lines[0] for label, c in bars.items()}
+    # four methods at 0 % with 10 demos: four distinct positions and four distinct markers
+    xs = {label: float(ln.get_xdata()[0]) for label, ln in data_lines.items()}
+    assert len(set(xs.values())) == 4 and all(8.0 < x < 12.5 for x in xs.values())
+    assert len({ln.get_marker() for ln in data_lines.values()}) == 4
+    # error bars where there are several seeds only
+    assert bars["VoxAct-B (ours)"].has_yerr and not bars["ACT w/Transformers"].has_yerr
+    # the bounds as horizontal reference lines, named as not in the paper, in the figure's legend
+    refs = [ln for ln in ax.get_lines() if "reference, not in the paper" in ln.get_label()]
+    assert sorted((ln.get_label(), tuple(ln.get_ydata())) for ln in refs) == [
+        ("No-op (reference, not in the paper)", (0.0, 0.0)),
+        ("Scripted expert (reference, not in the paper)", (100.0, 100.0))]
+    legend_texts = [t.get_text() for lg in fig.legends for t in lg.get_texts()]
+    assert set(learned) <= set(legend_texts) and len(legend_texts) == 6
+    assert ax.get_ylim()[0] < 0.0

@@ -1,0 +1,96 @@
+"""The sweep's ETA: how long its unfinished stages still need, from the measured durations of
+finished stages of the same kind and method. Pure (no Ray, no clock), so that it can be checked
+on a recorded timeline (tests/test_eta.py); ``harness/execute.py`` feeds it the live sweep.
+
+The model. A stage's *work* is how long it ran on a worker: the stage function's own ``wall_s``,
+which leaves out the time it waited in Ray's queue (a ``select`` stage waits on the driver while
+its validation evaluations run on workers: its work is the sum of theirs). An unfinished stage
+will take the mean work of the finished stages of its kind and method, less what it has already
+run, and holds its CPUs that long; the sweep's CPUs share it all::
+
+    ETA = sum over unfinished stages of (mean work - work done) x CPUs / the sweep's CPUs
+
+This is a lower bound of the time left when the stages pack the CPUs perfectly; the order the
+stages must run in (demos, train, select, test) can only add to it. While some unfinished stage's
+kind and method has no finished stage yet, the ETA is unknown: the measured part alone is still a
+lower bound, shown as ``ETA unknown (at least 1m05s)``.
+
+What the earlier estimate got wrong: it averaged each kind's time from submission to finish
+(mostly queueing, when many stages wait for 2 cores) over every method (a ``noop`` test with a
+VoxAct-B test), then divided by the CPUs again: "ETA 35m00s" six minutes into a run of 23 min.
+"""
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+
+from harness.text import fmt_duration
+
+StageGroup = tuple[str, str]       # (kind, method): stages whose durations are alike
+
+
+@dataclass(frozen=True)
+class Measured:
+    """A finished stage: its kind, method and work (seconds it ran on a worker)."""
+    kind: str
+    method: str
+    work_s: float
+
+
+@dataclass(frozen=True)
+class Unfinished:
+    """A stage still to run or running: it holds ``cpus`` while it runs and has run ``ran_s``
+    seconds on a worker so far (0 while it waits in the queue)."""
+    kind: str
+    method: str
+    cpus: float
+    ran_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Estimate:
+    seconds: float | None          # None: some unfinished stage's kind and method is unmeasured
+    at_least_s: float              # the measured part alone (the ETA when nothing is unmeasured)
+    unmeasured: tuple[StageGroup, ...] = field(default=())
+
+    def text(self) -> str:
+        """``ETA 3m10s``, ``ETA unknown (at least 1m05s)`` or ``ETA unknown``."""
+        if self.seconds is not None:
+            return f"ETA {fmt_duration(self.seconds)}"
+        if self.at_least_s >= 1.0:
+            return f"ETA unknown (at least {fmt_duration(self.at_least_s)})"
+        return "ETA unknown"
+
+
+def estimate(measured: Iterable[Measured], unfinished: Iterable[Unfinished], total_cpus: float) -> Estimate:
+    """The time ``unfinished`` still needs on ``total_cpus`` CPUs (see the module's model)."""
+    works: dict[StageGroup, list[float]] = {}
+    for m in measured:
+        works.setdefault((m.kind, m.method), []).append(m.work_s)
+    cpu_s = 0.0
+    unmeasured: dict[StageGroup, None] = {}
+    for stage in unfinished:
+        group = (stage.kind, stage.method)
+        done = works.get(group)
+        if not done:
+            unmeasured[group] = None
+            continue
+        cpu_s += max(sum(done) / len(done) - stage.ran_s, 0.0) * stage.cpus
+    at_least = cpu_s / max(total_cpus, 1e-9)
+    return Estimate(None if unmeasured else at_least, at_least, tuple(unmeasured))
+
+
+def running_on_workers(queue: Sequence[tuple[str, float]], total_cpus: float) -> list[str]:
+    """Which submitted stages run now, for a scheduler that starts them in submission order.
+
+    ``queue``: (stage id, CPUs) of the submitted, unfinished worker stages, oldest first. The
+    driver does not see when Ray starts a task; with tasks of one shape Ray starts them in the
+    order they were submitted, so the oldest that fit in ``total_cpus`` are the running ones.
+    """
+    free = total_cpus
+    out = []
+    for sid, cpus in queue:
+        if cpus <= free + 1e-9:
+            out.append(sid)
+            free -= cpus
+    return out
