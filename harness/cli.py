@@ -139,9 +139,13 @@ def _parser() -> Parser:
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] == "report":
-        from harness.hparams import paper_hyperparameters
+        from harness.hparams import method_labels, paper_hyperparameters
         from reports.cli import main as report_main
-        return report_main(argv[1:], hparams=paper_hyperparameters())
+        hparams = paper_hyperparameters()
+        if "--paper" not in argv:        # a run's report: the values a tuning study found, where one exists
+            from harness.tune import tuned_hyperparameters
+            hparams = tuned_hyperparameters(hparams)
+        return report_main(argv[1:], hparams=hparams, labels=method_labels())
     p = _parser()
     try:
         args = p.parse_args(argv)

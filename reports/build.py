@@ -36,6 +36,7 @@ from .tables import (
     render_hparams,
     render_table,
     unplaced_cells,
+    with_other_methods,
 )
 
 # The order the tables come in the paper (the appendix-text ones where the text gives them).
@@ -141,12 +142,15 @@ def build_report(
     checkpoints: pd.DataFrame | None = None,
     compile_latex: bool = True,
     latex_timeout_s: float = 120.0,
+    labels: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
     """Render every table that has data in ``df`` (the long-form frame of :mod:`reports.data`).
 
     ``paper_df`` (default: :func:`reports.data.load_paper`) feeds ``compare_paper``; ``hparams``
     (method -> config) adds the ``hparam_combined`` table; ``checkpoints`` the checkpoint-search
-    figure. Returns ``{"out_dir", "files", "tables", "pages", "pdf", "unplaced"}``: ``pages`` is
+    figure; ``labels`` (method -> label: the runners' ``label``, and a run's ``method_label``
+    column) names the rows and curves. A method with results that a paper table does not name
+    gets a row of its own below the paper's, marked "not in the paper". Returns ``{"out_dir", "files", "tables", "pages", "pdf", "unplaced"}``: ``pages`` is
     the PDF's page count (None when pdflatex is absent or ``compile_latex`` is False) and
     ``unplaced`` the cells of ``df`` no table has a place for.
     """
@@ -161,10 +165,11 @@ def build_report(
 
     rendered: dict[str, RenderedTable] = {}
     present = set(agg["table"]) if len(agg) else set()
-    for table_id, spec in TABLE_SPECS.items():
+    specs = {table_id: with_other_methods(spec, agg, labels) for table_id, spec in TABLE_SPECS.items()}
+    for table_id, spec in specs.items():
         if table_id in present:
             rendered[table_id] = render_table(spec, agg, paper_agg=paper_agg, options=options,
-                                              published=published)
+                                              published=published, labels=labels)
     if hparams:
         rendered[HPARAM_TABLE_ID] = render_hparams(hparams)
     if not rendered:
@@ -185,8 +190,8 @@ def build_report(
 
     fig_dir = out / "figures"
     made: dict[str, list[Path]] = {
-        "success_vs_demos": plot_success_vs_demos(agg, fig_dir / "success_vs_demos"),
-        "success_vs_alpha": plot_success_vs_alpha(agg, fig_dir / "success_vs_alpha"),
+        "success_vs_demos": plot_success_vs_demos(agg, fig_dir / "success_vs_demos", labels=labels),
+        "success_vs_alpha": plot_success_vs_alpha(agg, fig_dir / "success_vs_alpha", labels=labels),
         "checkpoint_curves": (plot_checkpoint_curves(checkpoints, fig_dir / "checkpoint_curves")
                               if checkpoints is not None else []),
     }
@@ -210,6 +215,6 @@ def build_report(
         "tables": table_ids,
         "pages": pages,
         "pdf": pdf,
-        "unplaced": unplaced_cells(agg),
+        "unplaced": unplaced_cells(agg, specs),
         "provenance_warnings": provenance_warnings(agg),
     }

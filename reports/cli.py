@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from .build import ReportBuildError, build_report
-from .data import ReportInputError, load_checkpoints, load_paper, load_results, paper_hyperparameters
+from .data import ReportInputError, load_checkpoints, load_method_labels, load_paper, load_results, paper_hyperparameters
 
 PAPER_OUT_DIR = Path("reports_out") / "paper"
 
@@ -55,12 +55,15 @@ def build_parser() -> argparse.ArgumentParser:
 def run_report(run_dir: Path | None, *, paper: bool = False, out: Path | None = None,
                compare_paper: bool = False, std: bool = False, ci: bool = False,
                paper_yaml: Path | None = None, compile_latex: bool = True,
-               hparams: Mapping[str, Mapping[str, Any]] | None = None) -> dict[str, Any]:
+               hparams: Mapping[str, Mapping[str, Any]] | None = None,
+               labels: Mapping[str, str] | None = None) -> dict[str, Any]:
     """Load the input, then build the report; raises ReportInputError before writing anything.
 
     ``hparams`` (method -> paper config) adds the hyperparameter table; with ``paper`` it
-    defaults to the YAML's ``hyperparameters`` section.
+    defaults to the YAML's ``hyperparameters`` section. ``labels`` (method -> label) names the
+    rows; a run's own ``method_label`` column (the runners that made it) takes precedence.
     """
+    labels = dict(labels or {})
     checkpoints = None
     if paper:
         if run_dir is not None:
@@ -74,11 +77,12 @@ def run_report(run_dir: Path | None, *, paper: bool = False, out: Path | None = 
         if run_dir is None:
             raise ReportInputError("RUN_DIR is required (or --paper for the paper's numbers)")
         df = load_results(run_dir)
+        labels.update(load_method_labels(run_dir))
         checkpoints = load_checkpoints(run_dir)
         out_dir = out or Path(run_dir) / "report"
     paper_df = load_paper(paper_yaml) if compare_paper else None
     return build_report(df, out_dir, paper_df=paper_df, std=std, ci=ci, compare_paper=compare_paper,
-                        hparams=hparams, checkpoints=checkpoints, compile_latex=compile_latex)
+                        hparams=hparams, checkpoints=checkpoints, compile_latex=compile_latex, labels=labels)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -86,9 +90,11 @@ def _one_line(exc: BaseException) -> str:
 
 
 def main(argv: Sequence[str] | None = None,
-         hparams: Mapping[str, Mapping[str, Any]] | None = None) -> int:
+         hparams: Mapping[str, Mapping[str, Any]] | None = None,
+         labels: Mapping[str, str] | None = None) -> int:
     """``hparams``: the baselines' paper configurations (method -> {row key: value}) from the code;
-    the harness passes them so that the hyperparameter table is rendered, never retyped."""
+    the harness passes them so that the hyperparameter table is rendered, never retyped.
+    ``labels``: every method's report label (``Runner.label``), passed by the harness too."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -100,7 +106,8 @@ def main(argv: Sequence[str] | None = None,
     try:
         result = run_report(args.run_dir, paper=args.paper, out=args.out,
                             compare_paper=args.compare_paper, std=args.std, ci=args.ci,
-                            paper_yaml=args.paper_yaml, compile_latex=not args.no_pdf, hparams=hparams)
+                            paper_yaml=args.paper_yaml, compile_latex=not args.no_pdf, hparams=hparams,
+                            labels=labels)
     except ReportInputError as exc:
         print(f"error: {_one_line(exc)}", file=sys.stderr)
         return 2

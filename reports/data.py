@@ -263,6 +263,17 @@ def load_results(run_dir: Path | str) -> pd.DataFrame:
     return out[list(LONG_COLUMNS)].reset_index(drop=True)
 
 
+def load_method_labels(run_dir: Path | str) -> dict[str, str]:
+    """method -> the label its runner gave (results.parquet's optional ``method_label`` column);
+    empty for results written before the column existed."""
+    path = Path(run_dir) / "results" / "results.parquet"
+    df = pd.read_parquet(path)
+    if "method_label" not in df.columns:
+        return {}
+    pairs = df[["method", "method_label"]].dropna().drop_duplicates()
+    return {str(m): str(lbl) for m, lbl in zip(pairs["method"], pairs["method_label"]) if str(lbl)}
+
+
 def fill_training_free(df: pd.DataFrame) -> pd.DataFrame:
     """Copy the rows of :data:`TRAINING_FREE_METHODS` into the demo columns of
     :data:`TRAINING_FREE_DEMOS` that they lack (same table, task, variant and seed)."""

@@ -18,6 +18,8 @@ each ``*_figure`` builds the same figure without writing it (None without data).
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import math
 import re
 from pathlib import Path
@@ -31,7 +33,7 @@ from matplotlib.ticker import MaxNLocator
 from tasks.atomic import atomic_path
 
 from .data import CHECKPOINT_COLUMNS, REFERENCE_METHODS
-from .tables import METHOD_LABELS, TASK_NAMES
+from .tables import TASK_NAMES
 
 _ALPHA_VARIANT = re.compile(r"^alpha=([0-9]*\.?[0-9]+)$")
 MARKERS: tuple[str, ...] = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "h")
@@ -66,31 +68,32 @@ def _grid(n: int, *, width: float = 3.6, height: float = 3.0) -> tuple[Figure, l
     return fig, axes
 
 
-def _method_label(method: str) -> str:
-    return METHOD_LABELS.get(method, method)
+def _method_label(method: str, labels: Mapping[str, str] | None) -> str:
+    """The method's label (``Runner.label``, passed in as ``labels``), else its key."""
+    return (labels or {}).get(method, method)
 
 
-def _reference_label(method: str) -> str:
-    return f"{_method_label(method)} (reference, not in the paper)"
+def _reference_label(method: str, labels: Mapping[str, str] | None) -> str:
+    return f"{_method_label(method, labels)} (reference, not in the paper)"
 
 
-def _draw_references(ax: Axes, refs: pd.DataFrame) -> None:
+def _draw_references(ax: Axes, refs: pd.DataFrame, labels: Mapping[str, str] | None) -> None:
     """Grey horizontal lines at the reference methods' success: ``refs`` holds their rows of
     one panel (their value does not depend on the demos or alpha, so their rows are averaged)."""
     for method in REFERENCE_METHODS:
         g = refs[refs["method"] == method]
         if len(g):
-            ax.axhline(float(g["mean"].mean()), linewidth=1.2, label=_reference_label(method),
+            ax.axhline(float(g["mean"].mean()), linewidth=1.2, label=_reference_label(method, labels),
                        **REFERENCE_STYLES[method])
 
 
-def _figure_legend(fig: Figure, axes: list[Axes]) -> None:
+def _figure_legend(fig: Figure, axes: list[Axes], labels: Mapping[str, str] | None) -> None:
     """One legend below the panels, each label once (a legend inside a panel hides its data)."""
     entries: dict[str, object] = {}
     for ax in axes:
         for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
             entries.setdefault(label, handle)
-    references = {_reference_label(m) for m in REFERENCE_METHODS}
+    references = {_reference_label(m, labels) for m in REFERENCE_METHODS}
     entries = dict(sorted(entries.items(), key=lambda kv: kv[0] in references))   # references last
     if entries:
         fig.legend(list(entries.values()), list(entries), loc="upper center", bbox_to_anchor=(0.5, 0.0),
@@ -105,7 +108,8 @@ def _seed_error(g: pd.DataFrame) -> pd.Series | None:
     return g["std"].where(several, 0.0).fillna(0.0)
 
 
-def success_vs_demos_figure(agg: pd.DataFrame, *, table: str = "sim-results") -> Figure | None:
+def success_vs_demos_figure(agg: pd.DataFrame, *, table: str = "sim-results",
+                            labels: Mapping[str, str] | None = None) -> Figure | None:
     """Success against demos, one panel per task, one line per method (needs 2+ demo counts).
 
     Each method has its own marker and a small offset along the demos axis (so methods with the
@@ -129,8 +133,8 @@ def success_vs_demos_figure(agg: pd.DataFrame, *, table: str = "sim-results") ->
             shift = 10.0 ** ((i - (len(methods) - 1) / 2.0) * DEMO_OFFSET_DECADES)
             ax.errorbar(g["demos"].astype(float) * shift, g["mean"], yerr=_seed_error(g),
                         marker=MARKERS[i % len(MARKERS)], markersize=6, capsize=3,
-                        color=f"C{i % 10}", label=_method_label(str(method)))
-        _draw_references(ax, refs[refs["task"] == task])
+                        color=f"C{i % 10}", label=_method_label(str(method), labels))
+        _draw_references(ax, refs[refs["task"] == task], labels)
         ax.set_xscale("log")
         ax.minorticks_off()
         ax.set_xticks(demos, [str(d) for d in demos])
@@ -140,18 +144,19 @@ def success_vs_demos_figure(agg: pd.DataFrame, *, table: str = "sim-results") ->
         ax.set_xlabel("training demonstrations")
         ax.set_ylabel("test success (%)")
         ax.grid(alpha=0.3)
-    _figure_legend(fig, axes)
+    _figure_legend(fig, axes, labels)
     fig.tight_layout()
     return fig
 
 
-def plot_success_vs_demos(agg: pd.DataFrame, stem: Path, *, table: str = "sim-results") -> list[Path]:
+def plot_success_vs_demos(agg: pd.DataFrame, stem: Path, *, table: str = "sim-results",
+                          labels: Mapping[str, str] | None = None) -> list[Path]:
     """:func:`success_vs_demos_figure` written as ``stem``.png and .pdf."""
-    fig = success_vs_demos_figure(agg, table=table)
+    fig = success_vs_demos_figure(agg, table=table, labels=labels)
     return _save(fig, stem) if fig is not None else []
 
 
-def success_vs_alpha_figure(agg: pd.DataFrame) -> Figure | None:
+def success_vs_alpha_figure(agg: pd.DataFrame, labels: Mapping[str, str] | None = None) -> Figure | None:
     """Success against alpha per (method, task, demos); auto-alpha as a dashed line, the
     reference methods of the same task and demos as grey lines."""
     alpha = agg["variant"].astype(str).str.extract(_ALPHA_VARIANT, expand=False).astype(float)
@@ -171,12 +176,12 @@ def success_vs_alpha_figure(agg: pd.DataFrame) -> Figure | None:
             g = g.groupby("alpha", as_index=False).agg(mean=("mean", "mean"), std=("std", "mean"),
                                                        n_seeds=("n_seeds", "min"))
             ax.errorbar(g["alpha"], g["mean"], yerr=_seed_error(g), marker=MARKERS[i % len(MARKERS)],
-                        capsize=3, color=color, label=_method_label(str(method)))
+                        capsize=3, color=color, label=_method_label(str(method), labels))
             a = auto[(auto["task"] == task) & (auto["demos"] == demos) & (auto["method"] == method)]
             if len(a):
                 ax.axhline(float(a["mean"].mean()), linestyle="--", color=color,
-                           label=f"{_method_label(str(method))}, auto $\\alpha$")
-        _draw_references(ax, refs[(refs["task"] == task) & (refs["demos"] == demos)])
+                           label=f"{_method_label(str(method), labels)}, auto $\\alpha$")
+        _draw_references(ax, refs[(refs["task"] == task) & (refs["demos"] == demos)], labels)
         ax.set_ylim(*Y_LIMITS)
         ax.set_title(f"{TASK_NAMES.get(task, task)}, {demos} demos")
         ax.set_xlabel(r"$\alpha$")
@@ -187,9 +192,9 @@ def success_vs_alpha_figure(agg: pd.DataFrame) -> Figure | None:
     return fig
 
 
-def plot_success_vs_alpha(agg: pd.DataFrame, stem: Path) -> list[Path]:
+def plot_success_vs_alpha(agg: pd.DataFrame, stem: Path, labels: Mapping[str, str] | None = None) -> list[Path]:
     """:func:`success_vs_alpha_figure` written as ``stem``.png and .pdf."""
-    fig = success_vs_alpha_figure(agg)
+    fig = success_vs_alpha_figure(agg, labels)
     return _save(fig, stem) if fig is not None else []
 
 

@@ -37,6 +37,8 @@ FEW_SEEDS_NOTE = "fewer training seeds finished than the sweep asked for."
 PROVENANCE_MARK = r"\S"
 PROVENANCE_NOTE = ("its records come from more than one commit of the code, or from a tree with "
                    "uncommitted changes: not traceable to one commit.")
+OTHER_METHODS_NOTE = ("Rows marked ``not in the paper'' are methods added to this harness, on the same "
+                      "test episodes; never bold, not compared with the paper.")
 REFERENCE_NOTE = ("Rows in italics are references, not in the paper: the scripted expert that records "
                   "the demonstrations (an upper bound) and a policy whose arms hold still (a lower "
                   "bound), on the same test episodes; never bold, not compared with the paper.")
@@ -48,19 +50,8 @@ TASK_HEADERS: dict[str, tuple[str, str]] = {
     "hand_over_item": ("Hand Over", "Item"),
 }
 TASK_NAMES: dict[str, str] = {t: " ".join(h) for t, h in TASK_HEADERS.items()}
-METHOD_LABELS: dict[str, str] = {
-    "diffusion_policy": "Diffusion Policy",
-    "act": "ACT w/Transformers",
-    "voxposer": "VoxPoser",
-    "bimanual_peracts": "Bimanual PerActs",
-    "voxact_b": "VoxAct-B (ours)",
-    "voxact_b_wo_vlm": "VoxAct-B w/o VLMs",
-    "voxact_b_wo_sam": "VoxAct-B w/o Segment Anything",
-    "voxact_b_wo_acting_stabilizing": "VoxAct-B w/o acting and stabilizing",
-    "voxact_b_wo_arm_id": "VoxAct-B w/o arm ID",
-    "expert": "Scripted expert",
-    "noop": "No-op",
-}
+# Row labels come from the methods (``Runner.label``): the harness passes them (``labels``) and a
+# run's results carry them (``method_label``); a method without one is named by its key.
 # The hyperparameter table's headers name the methods shorter ("ACT Value").
 HPARAM_METHOD_LABELS: dict[str, str] = {"act": "ACT", "diffusion_policy": "Diffusion Policy"}
 # Row order and wording of the paper's hyperparameter table; other keys follow, in given order.
@@ -110,9 +101,13 @@ class ColumnGroup:
 @dataclass(frozen=True)
 class RowSpec:
     method: str
-    label: str
+    label: str | None = None     # None: the method's label (``labels``), else its key
     variant: str | None = None   # overrides the columns' variant (rows that are settings)
     ours: bool = False
+    note: str = "reference"      # below the paper's rows: "reference" (the bounds) or "not in the paper"
+
+    def text(self, labels: Mapping[str, str]) -> str:
+        return self.label or escape_latex(labels.get(self.method, self.method))
 
 
 @dataclass(frozen=True)
@@ -156,7 +151,7 @@ class RenderedTable:
 
 
 def _row(method: str, *, ours: bool = False, variant: str | None = None, label: str | None = None) -> RowSpec:
-    return RowSpec(method=method, label=label or METHOD_LABELS[method], variant=variant, ours=ours)
+    return RowSpec(method=method, label=label, variant=variant, ours=ours)
 
 
 def _task_group(task: str, columns: Sequence[tuple[str, int, str]]) -> ColumnGroup:
@@ -360,13 +355,28 @@ def _wrap_table(table_id: str, tabular: list[str], notes: list[str], caption: st
     return "\n".join(out)
 
 
+def with_other_methods(spec: TableSpec, agg: pd.DataFrame | None, labels: Mapping[str, str] | None) -> TableSpec:
+    """``spec`` with a row, below the paper's and the references, for each method ``agg`` has
+    results of for this table that the paper's layout does not name and that a runner labels (a
+    method a user added); a name no runner has (a typo) stays unplaced."""
+    if agg is None or agg.empty:
+        return spec
+    named = {r.method for r in (*spec.rows, *spec.reference_rows)}
+    others = sorted(({str(m) for m in agg.loc[agg["table"] == spec.id, "method"]} - named) & set(labels or {}))
+    return replace(spec, reference_rows=(*spec.reference_rows,
+                                         *(RowSpec(method=m, note="not in the paper") for m in others)))
+
+
 def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame | None = None,
-                 options: RenderOptions = RenderOptions(), published: bool = False) -> RenderedTable:
+                 options: RenderOptions = RenderOptions(), published: bool = False,
+                 labels: Mapping[str, str] | None = None) -> RenderedTable:
     """The LaTeX fragment (a ``table`` environment) of ``spec`` filled from ``agg``.
 
     ``agg`` is :func:`reports.data.aggregate`'s frame; ``paper_agg`` the same for the paper,
     needed for ``options.compare_paper``. ``published`` says the numbers are the paper's.
+    ``labels`` (method -> label) names the rows that give no label of their own.
     """
+    labels = labels or {}
     cells = _index(agg)
     paper_cells = _index(paper_agg)
     if options.compare_paper and paper_agg is None:
@@ -408,10 +418,10 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
         if reference:
             if i == len(spec.rows):
                 body.append(r"\midrule")
-            body.append(" & ".join([rf"\textit{{{row.label} (reference)}}", *texts]) + r" \\")
+            body.append(" & ".join([rf"\textit{{{row.text(labels)} ({row.note})}}", *texts]) + r" \\")
         else:
             prefix = rf"\rowcolor{{{OURS_COLOR}}} " if (row.ours and spec.shade_ours) else ""
-            body.append(prefix + " & ".join([row.label, *texts]) + r" \\")
+            body.append(prefix + " & ".join([row.text(labels), *texts]) + r" \\")
     n_rows = len(spec.rows) + len(references)
 
     tabular = [
@@ -430,8 +440,10 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
         notes.append(f"$^{{{FEW_SEEDS_MARK}}}$ {FEW_SEEDS_NOTE}")
     if PROVENANCE_MARK in used_marks:
         notes.append(f"$^{{{PROVENANCE_MARK}}}$ {PROVENANCE_NOTE}")
-    if references:
+    if any(r.note == "reference" for r in references):
         notes.append(REFERENCE_NOTE)
+    if any(r.note != "reference" for r in references):
+        notes.append(OTHER_METHODS_NOTE)
 
     demos = sorted({c.demos for c in columns})
     caption = spec.caption.replace("{demos}", " or ".join(str(d) for d in demos))
@@ -514,12 +526,12 @@ def render_hparams(hparams: Mapping[str, Mapping[str, Any]], *,
                          len(keys) * len(methods), len(keys) * len(methods))
 
 
-def layout_keys() -> set[CellKey]:
+def layout_keys(specs: Mapping[str, TableSpec] | None = None) -> set[CellKey]:
     """Every cell of every numeric table."""
-    return {k for spec in TABLE_SPECS.values() for k in spec.cell_keys()}
+    return {k for spec in (specs or TABLE_SPECS).values() for k in spec.cell_keys()}
 
 
-def unplaced_cells(agg: pd.DataFrame) -> list[CellKey]:
+def unplaced_cells(agg: pd.DataFrame, specs: Mapping[str, TableSpec] | None = None) -> list[CellKey]:
     """Aggregated cells no table layout has a place for (misnamed method, variant, ...)."""
-    known = layout_keys()
+    known = layout_keys(specs)
     return [key for key in _index(agg) if key not in known]

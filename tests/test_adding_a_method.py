@@ -88,7 +88,7 @@ def test_readme_example_through_a_smoke_sweep_and_a_report(tmp_path):
     (pkg / "mean_keyframe.py").write_text(_example_source())
     out = str(tmp_path / "run")
     spec = {"name": "example", "output": out,
-            "grid": {"tasks": ["hand_over_item"], "demos": [2], "seeds": [0],
+            "grid": {"tasks": ["hand_over_item"], "demos": [10], "seeds": [0],
                      "methods": [{"name": "my_methods.mean_keyframe:MeanKeyframeRunner"}],
                      "variations": [{"cameras": ["front"]}]},
             "evaluation": {"val_episodes": 1, "test_episodes": 2, "image_size": 32}}
@@ -108,7 +108,7 @@ def test_readme_example_through_a_smoke_sweep_and_a_report(tmp_path):
     assert rep.returncode == 0, rep.stderr[-3000:]
     tex = "".join(open(os.path.join(dp, f)).read() for dp, _, fs in os.walk(os.path.join(out, "report"))
                   for f in fs if f.endswith(".tex"))
-    assert "Mean keyframe" in tex, "the new method's row is missing from the report"
+    assert r"\textit{Mean keyframe (not in the paper)}" in tex, "the new method's row is missing from the report"
 
 
 def test_run_episode_must_return_an_episode_result():

@@ -19,7 +19,8 @@ from harness.plan import build_plan
 from harness.spec import validate_doc
 from harness.store import Store
 from reports.build import TABLE_ORDER, build_report
-from reports.cli import main
+from harness.hparams import method_labels
+from reports.cli import main as report_main
 from reports.data import (
     REPORT_SCHEMA_VERSION,
     ReportInputError,
@@ -43,6 +44,12 @@ from reports.figures import (
 PAPER_TABLES = ("sim-results", "abl-results", "multi-task-results", "hparam_combined",
                 "ablation_act_diffusion")
 IN_CI = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+
+LABELS = method_labels()     # what `python -m harness report` passes: every runner's label
+
+
+def main(argv: list[str]) -> int:
+    return report_main(argv, labels=LABELS)
 
 
 # ----------------------------------------------------------------------------- LaTeX parsing
@@ -241,7 +248,7 @@ def test_results_store_renders_dashes_and_markers(tmp_path: Path) -> None:
     run = _write_run(tmp_path / "run", _synthetic_results())
     df = load_results(run)
     assert set(df["method"]) == {"voxact_b", "act", "voxact_b_typo"}
-    result = build_report(df, tmp_path / "out", compile_latex=False)
+    result = build_report(df, tmp_path / "out", compile_latex=False, labels=LABELS)
     assert result["tables"] == ["sim-results"]
     assert result["unplaced"] == [("sim-results", "voxact_b_typo", "open_jar", 10, "")]
     tex = (tmp_path / "out" / "sim-results.tex").read_text()
@@ -369,7 +376,7 @@ def test_aggregate_is_deterministic_and_order_free() -> None:
 
 def test_hparam_table_takes_a_caller_mapping(tmp_path: Path) -> None:
     hp = {"voxact_b": {"learning_rate": 5e-4, "voxels": 50}, **paper_hyperparameters()}
-    result = build_report(load_paper(), tmp_path, hparams=hp, compile_latex=False)
+    result = build_report(load_paper(), tmp_path, hparams=hp, compile_latex=False, labels=LABELS)
     body = _parse(_tabular((tmp_path / "hparam_combined.tex").read_text()))["body"]
     rows = {r[0]: r[1:] for r in body}
     assert rows["learning rate"] == ["5e-4", "3e-5", "1e-4"]
@@ -605,7 +612,7 @@ def test_success_vs_demos_keeps_equal_methods_apart_with_seed_error_bars() -> No
                 rows.append({"table": "sim-results", "method": method, "task": "open_drawer", "demos": demos,
                              "variant": "", "seed": seed, "success": s, "detector": "",
                              "n_seeds_asked": len(per_seed)})
-    fig = success_vs_demos_figure(aggregate(pd.DataFrame(rows)))
+    fig = success_vs_demos_figure(aggregate(pd.DataFrame(rows)), labels=LABELS)
     assert fig is not None
     ax, = fig.axes
     bars = {c.get_label(): c for c in ax.containers if isinstance(c, ErrorbarContainer)}

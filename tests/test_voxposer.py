@@ -173,7 +173,7 @@ def test_report_shows_the_single_run_in_both_demo_columns(tmp_path):
     vp = df[df["method"] == "voxposer"]
     assert sorted(vp["demos"]) == [10, 100] and set(vp["success"]) == {80.0}
     assert sorted(df[df["method"] == "voxact_b"]["demos"]) == [10]      # trained methods: untouched
-    build_report(df, tmp_path / "out", compile_latex=False)
+    build_report(df, tmp_path / "out", compile_latex=False, labels={"voxposer": "VoxPoser"})
     tex = (tmp_path / "out" / "sim-results.tex").read_text()
     line = next(ln for ln in tex.splitlines() if ln.strip().startswith("VoxPoser"))
     assert line.count("80.0") == 2
