@@ -352,6 +352,8 @@ def dry_run_text(plan, done: set, failed: set, run_dir: str) -> str:
     st = ", ".join(f"{k} {v['done']}/{v['total']} done" for k, v in cnt["stages"].items())
     lines.append(f"stages: {st or 'none'} (select runs several validation evaluations)")
     lines += shards_text(plan)
+    from harness import cost
+    lines.append(cost.estimate(plan, done, cost.measured_rates(cost.record_dirs(run_dir))).text())
     reasons: dict[str, int] = {}
     for c in plan.skipped:
         reasons[c.reason] = reasons.get(c.reason, 0) + 1
@@ -385,7 +387,9 @@ def cmd_sweep(args) -> int:
         from harness.plan import plan_json
         done, failed = store.done_ids(), set(store.failed())
         if args.json:
-            print(json.dumps({"run_dir": run_dir, **plan_json(plan, done, failed)}, default=str))
+            from harness import cost
+            est = cost.estimate(plan, done, cost.measured_rates(cost.record_dirs(run_dir)))
+            print(json.dumps({"run_dir": run_dir, **plan_json(plan, done, failed), "cost": est.as_dict()}, default=str))
         else:
             print(dry_run_text(plan, done, failed, run_dir))
         return 0

@@ -1,0 +1,159 @@
+"""What a sweep will cost before it runs: CPU-hours and GPU-hours per stage kind, estimated from
+the stage timings that earlier runs measured (their records' ``wall_s``).
+
+Rates, each the mean over the records that measured it:
+- demos: seconds per recorded demo, by image size (what a demo's recording cost depends on);
+- train: seconds per training step, by method and profile (times the config's ``steps``);
+- evaluation: seconds per episode, by method and profile, from test, shard and validation records
+  (a selection costs its validation evaluations: counted by running the selection strategy itself
+  on the checkpoints the config will save, with a constant score).
+Records come from the run folder (a resumed sweep) and from the measured runs committed under
+``results/*/records``. A stage with no measured rate is reported as unmeasured, never guessed.
+A stage's hours are its seconds times the CPUs (GPUs) the sweep's ``resources`` give its kind.
+"""
+from __future__ import annotations
+
+import glob
+import json
+import os
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+from harness import select as selection
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+KINDS = ("demos", "train", "select", "test")
+
+
+@dataclass
+class Rates:
+    """Measured seconds per unit: key -> [(seconds, units), ...]."""
+    samples: dict[tuple, list[tuple[float, float]]] = field(default_factory=lambda: defaultdict(list))
+
+    def add(self, key: tuple, seconds: float, units: float) -> None:
+        if seconds > 0 and units > 0:
+            self.samples[key].append((seconds, units))
+
+    def per_unit(self, key: tuple) -> float | None:
+        got = self.samples.get(key)
+        if not got:
+            return None
+        return sum(s for s, _ in got) / sum(u for _, u in got)
+
+
+def record_dirs(run_dir: str | None) -> list[str]:
+    dirs = sorted(glob.glob(os.path.join(ROOT, "results", "*", "records")))
+    if run_dir and os.path.isdir(os.path.join(run_dir, "records")):
+        dirs.append(os.path.join(run_dir, "records"))
+    return dirs
+
+
+def measured_rates(dirs: list[str]) -> Rates:
+    rates = Rates()
+    for d in dirs:
+        for path in sorted(glob.glob(os.path.join(d, "*.json"))):
+            try:
+                r = json.load(open(path))
+            except (OSError, ValueError):
+                continue
+            stage, wall = r.get("stage"), float(r.get("wall_s") or 0.0)
+            if stage == "demos":
+                rates.add(("demos", int(r["spec"].get("image_size", 128))), wall, r.get("demos_recorded", 0))
+            elif stage == "train":
+                rates.add(("train", r.get("method"), r.get("profile")), wall, (r.get("config") or {}).get("steps", 0))
+            elif stage in ("test", "shard", "eval") and not r.get("shards"):   # a merged test: its shards count
+                rates.add(("episode", r.get("method"), r.get("profile")), wall, len(r.get("episodes") or []))
+    return rates
+
+
+def _checkpoints(config: dict) -> list[dict]:
+    """The steps a training run of ``config`` saves a checkpoint at (every ``checkpoint_every``
+    steps and the last)."""
+    steps, every = int(config.get("steps", 0)), int(config.get("checkpoint_every", 0) or 0)
+    if steps <= 0:
+        return []
+    got = list(range(every, steps + 1, every)) if every > 0 else []
+    if not got or got[-1] != steps:
+        got.append(steps)
+    return [{"step": s} for s in got]
+
+
+def validation_evaluations(strategy: str, config: dict, policies: tuple[str, ...]) -> int:
+    """How many validation evaluations the selection asks for (the strategy run with a constant
+    score: ties go to the later checkpoint, as they do in a real run)."""
+    if not policies or strategy == "latest":
+        return 0
+    ckpts = {p: _checkpoints(config) for p in policies}
+    return selection.select(strategy, ckpts, lambda cands: [0.0] * len(cands)).cost
+
+
+@dataclass
+class Estimate:
+    cpu_h: dict[str, float]
+    gpu_h: dict[str, float]
+    unmeasured: list[str]
+    stages: int
+
+    @property
+    def total_cpu_h(self) -> float:
+        return sum(self.cpu_h.values())
+
+    @property
+    def total_gpu_h(self) -> float:
+        return sum(self.gpu_h.values())
+
+    def text(self) -> str:
+        parts = ", ".join(f"{k} {self.cpu_h[k]:.2f}" for k in KINDS if self.cpu_h.get(k))
+        line = (f"cost estimate for the {self.stages} stages not done: {self.total_cpu_h:.2f} CPU-hours"
+                + (f" ({parts})" if parts else "") + f", {self.total_gpu_h:.2f} GPU-hours, from measured stage timings")
+        if self.unmeasured:
+            line += f"; not counted, no measured rate: {', '.join(self.unmeasured)}"
+        return line
+
+    def as_dict(self) -> dict:
+        return {"cpu_hours": self.cpu_h, "gpu_hours": self.gpu_h, "total_cpu_hours": self.total_cpu_h,
+                "total_gpu_hours": self.total_gpu_h, "unmeasured": self.unmeasured, "stages": self.stages}
+
+
+def estimate(plan, done: set[str], rates: Rates) -> Estimate:
+    spec, ev = plan.spec, plan.spec.evaluation
+    res = {"demos": spec.resources.demos, "train": spec.resources.train, "select": spec.resources.select,
+           "test": spec.resources.test}
+    cpu: dict[str, float] = defaultdict(float)
+    gpu: dict[str, float] = defaultdict(float)
+    missing: set[str] = set()
+    seen: set[str] = set()
+
+    def charge(kind: str, seconds: float | None, what: str) -> None:
+        if seconds is None:
+            missing.add(what)
+            return
+        cpu[kind] += seconds * res[kind].cpus / 3600.0
+        gpu[kind] += seconds * res[kind].gpus / 3600.0
+
+    for c in plan.runnable:
+        key = (c.method, c.profile)
+        for d in c.demo_stages:
+            if d["id"] in done or d["id"] in seen:
+                continue
+            seen.add(d["id"])
+            r = rates.per_unit(("demos", c.image_size))
+            charge("demos", None if r is None else r * d["spec"]["num"], f"demos at {c.image_size} px")
+        for t in c.train_stages:
+            if t["id"] in done or t["id"] in seen:
+                continue
+            seen.add(t["id"])
+            r = rates.per_unit(("train", *key))
+            charge("train", None if r is None else r * c.config.get("steps", 0), f"train {c.method} {c.profile}")
+        per_episode = rates.per_unit(("episode", *key))
+        what = f"evaluation {c.method} {c.profile}"
+        if c.select_stage and c.select_stage["id"] not in done and c.select_stage["id"] not in seen:
+            seen.add(c.select_stage["id"])
+            n = validation_evaluations(c.strategy, c.config, c.policies) * ev.val_episodes * len(c.tasks)
+            charge("select", 0.0 if n == 0 else None if per_episode is None else per_episode * n, what)
+        for t in c.test_stages:
+            if t["id"] in done or t["id"] in seen:
+                continue
+            seen.add(t["id"])
+            charge("test", None if per_episode is None else per_episode * ev.test_episodes, what)
+    return Estimate(dict(cpu), dict(gpu), sorted(missing), len(seen))

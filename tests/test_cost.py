@@ -1,0 +1,73 @@
+"""`harness sweep --dry-run`'s cost estimate: rates measured from records, scaled by the plan's
+demos, training steps and episodes, selections counted by the strategies themselves."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import yaml
+
+from harness import cost
+from harness.plan import build_plan
+from harness.spec import load_spec
+from tests.test_harness_spec import ROOT
+
+
+def test_validation_evaluations_are_the_strategies_own_counts():
+    cfg = {"steps": 10, "checkpoint_every": 2}              # checkpoints at 2, 4, 6, 8, 10
+    two = ("acting", "stabilizing")
+    assert cost.validation_evaluations("coordinate", cfg, two) == 5 + 5 - 1   # the shared pair once
+    assert cost.validation_evaluations("full_grid", cfg, two) == 25
+    assert cost.validation_evaluations("best", cfg, ("policy",)) == 5
+    assert cost.validation_evaluations("latest", cfg, two) == 0
+    assert cost.validation_evaluations("best", {"steps": 7, "checkpoint_every": 3}, ("policy",)) == 3   # 3, 6, 7
+
+
+def _spec(tmp_path):
+    doc = {"name": "c", "profile": "cpu",
+           "grid": {"tasks": ["open_drawer"], "demos": [4], "seeds": [0, 1],
+                    "methods": [{"name": "act"}, {"name": "noop"}]},
+           "evaluation": {"val_episodes": 3, "test_episodes": 5, "shard_episodes": 0},
+           "resources": {"train": {"cpus": 2, "gpus": 0.5}}}
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    return str(p)
+
+
+def _records(d, rows):
+    d.mkdir(parents=True)
+    for i, r in enumerate(rows):
+        (d / f"r{i}.json").write_text(json.dumps(r))
+
+
+def test_estimate_scales_measured_rates_and_names_what_was_never_measured(tmp_path):
+    plan = build_plan(load_spec(_spec(tmp_path)))
+    act = next(c for c in plan.runnable if c.method == "act")
+    steps, size = act.config["steps"], act.image_size
+    _records(tmp_path / "records", [
+        {"stage": "demos", "spec": {"image_size": size}, "demos_recorded": 10, "wall_s": 50.0},      # 5 s a demo
+        {"stage": "train", "method": "act", "profile": "cpu", "config": {"steps": 1000}, "wall_s": 100.0},  # 0.1 s a step
+        {"stage": "test", "method": "act", "profile": "cpu", "episodes": [{}] * 4, "wall_s": 8.0},   # 2 s an episode
+        {"stage": "test", "method": "act", "profile": "cpu", "episodes": [{}] * 4, "wall_s": 99.0,
+         "shards": ["x"]},                                                                        # merged: not a rate
+    ])
+    rates = cost.measured_rates([str(tmp_path / "records")])
+    est = cost.estimate(plan, set(), rates)
+    n_ckpt = len(cost._checkpoints(act.config))
+    assert abs(est.cpu_h["demos"] - 4 * 5.0 / 3600) < 1e-9                     # one dataset, shared by the seeds
+    assert abs(est.cpu_h["train"] - 2 * steps * 0.1 * 2 / 3600) < 1e-9          # two seeds, 2 CPUs each
+    assert abs(est.gpu_h["train"] - 2 * steps * 0.1 * 0.5 / 3600) < 1e-9
+    assert abs(est.cpu_h["select"] - 2 * n_ckpt * 3 * 2.0 / 3600) < 1e-9        # best: every checkpoint, 3 episodes
+    assert abs(est.cpu_h["test"] - 2 * 5 * 2.0 / 3600) < 1e-9
+    assert est.unmeasured == ["evaluation noop cpu"]
+    done = {s["id"] for s in act.train_stages}
+    assert cost.estimate(plan, done, rates).cpu_h["train"] < est.cpu_h["train"]   # done stages cost nothing
+
+
+def test_dry_run_prints_the_estimate(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "harness", "sweep", _spec(tmp_path), "--dry-run", "--json",
+                        "--out", str(tmp_path / "run")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    c = json.loads(r.stdout)["cost"]
+    assert set(c) >= {"cpu_hours", "gpu_hours", "total_cpu_hours", "unmeasured"}
