@@ -37,6 +37,7 @@ PROVENANCE_COLUMNS: tuple[str, ...] = (
     "tags",          # the runner's tags() as JSON
     "failures",      # per-episode outcome counts as JSON: {"success": n, "ik_failed": m, ...}
     "method_label",  # the runner's report label (``Runner.label``)
+    "trains",        # whether the runner trains (``Runner.trains()``): else its result holds for any demo count
     "sim",           # the simulator the test episodes ran on
     "train_sim",     # the simulator of the training demos and the validation episodes
 )

@@ -218,7 +218,7 @@ class Store:
                     "tags": json.dumps(tags, sort_keys=True, default=str),
                     "failures": failures_json(per),
                     "sim": c.variation["test_sim"], "train_sim": c.variation["sim"],
-                    "method_label": c.method_label,
+                    "method_label": c.method_label, "trains": bool(c.policies),
                 })
             if c.select_stage:
                 sel = self.get(c.select_stage["id"])

@@ -89,11 +89,11 @@ AGG_COLUMNS: tuple[str, ...] = (
 # paper's rows, the figures as reference lines.
 REFERENCE_METHODS: tuple[str, ...] = ("expert", "noop")
 
-# Methods that do not train: their results do not depend on the number of demonstrations, and
-# the paper prints one run in both demo columns of Table 1 ("VoxPoser does not have training, so
-# its 10 and 100 results are identical"). A run that has such a method's result for one of a
-# table's demo columns only (the smoke profile runs the 10-demo column) shows it in the others.
-TRAINING_FREE_METHODS: tuple[str, ...] = ("voxposer", *REFERENCE_METHODS)
+# Methods that do not train (results.parquet's ``trains`` column, from ``Runner.trains()``): their
+# results do not depend on the number of demonstrations, and the paper prints one run in both demo
+# columns of Table 1 ("VoxPoser does not have training, so its 10 and 100 results are identical").
+# A run that has such a method's result for one of a table's demo columns only (the smoke profile
+# runs the 10-demo column) shows it in the others. Results without the column fill nothing.
 TRAINING_FREE_DEMOS: dict[str, tuple[int, ...]] = {"sim-results": (10, 100)}
 
 # Demonstrations of the appendix experiments: the paper's text trains them on 10 demos (the
@@ -259,7 +259,9 @@ def load_results(run_dir: Path | str) -> pd.DataFrame:
     out["git_dirty"] = ([bool(v) if pd.notna(v) else False for v in df["git_dirty"]]
                         if "git_dirty" in df.columns else False)
     out["n_seeds"] = np.nan
-    out = fill_training_free(out)
+    training_free = (set(df.loc[~df["trains"].astype(bool), "method"].astype(str))
+                     if "trains" in df.columns else set())
+    out = fill_training_free(out, training_free)
     return out[list(LONG_COLUMNS)].reset_index(drop=True)
 
 
@@ -274,12 +276,12 @@ def load_method_labels(run_dir: Path | str) -> dict[str, str]:
     return {str(m): str(lbl) for m, lbl in zip(pairs["method"], pairs["method_label"]) if str(lbl)}
 
 
-def fill_training_free(df: pd.DataFrame) -> pd.DataFrame:
-    """Copy the rows of :data:`TRAINING_FREE_METHODS` into the demo columns of
+def fill_training_free(df: pd.DataFrame, training_free: set[str]) -> pd.DataFrame:
+    """Copy the rows of the ``training_free`` methods into the demo columns of
     :data:`TRAINING_FREE_DEMOS` that they lack (same table, task, variant and seed)."""
     extra = []
     for table, demos in TRAINING_FREE_DEMOS.items():
-        sel = df[(df["table"] == table) & df["method"].isin(TRAINING_FREE_METHODS)]
+        sel = df[(df["table"] == table) & df["method"].isin(sorted(training_free))]
         if sel.empty:
             continue
         for _, group in sel.groupby(["method", "task", "variant", "seed"], sort=False, dropna=False):

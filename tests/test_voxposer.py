@@ -159,13 +159,15 @@ def test_smoke_episode_completes(task):
 
 
 def test_report_shows_the_single_run_in_both_demo_columns(tmp_path):
-    """The smoke sweep runs VoxPoser's 10-demo cell only; Table 1 shows it under 10 and 100."""
+    """The smoke sweep runs VoxPoser's 10-demo cell only; Table 1 shows it under 10 and 100
+    (VoxPoser's runner says it does not train)."""
     import pandas as pd
 
     from reports.build import build_report
     from reports.data import REPORT_SCHEMA_VERSION, load_results
     rows = [dict(schema_version=REPORT_SCHEMA_VERSION, table="sim-results", method=m, task="open_drawer",
-                 demos=10, variant="", seed=0, success=s, detector="sim_mask", n_seeds_asked=1, split="test")
+                 demos=10, variant="", seed=0, success=s, detector="sim_mask", n_seeds_asked=1, split="test",
+                 trains=get_runner(m).trains())        # the store writes Runner.trains() with every row
             for m, s in (("voxposer", 80.0), ("voxact_b", 40.0))]
     (tmp_path / "run" / "results").mkdir(parents=True)
     pd.DataFrame(rows).to_parquet(tmp_path / "run" / "results" / "results.parquet")
