@@ -2,6 +2,7 @@
 measured in the same run (ManiSkill-style tables)."""
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 
@@ -195,9 +196,11 @@ def bench_train(quick: bool = False) -> dict:
             "target": "the paper implies ~5.7 it/s at batch 1 on an RTX 3080 for VoxAct-B and ~5x slower for PerActs"}
 
 
-def run(what: str, quick: bool = False, sim: str = "pybullet") -> dict:
+def run(what: str, quick: bool = False, sim: str = "pybullet", method: str | None = None) -> dict:
     if what == "sim":
         return bench_sim(quick, sim)
+    if what == "profile":
+        return bench_profile(quick, method or "voxact_b")
     return {"perception": bench_perception, "harness": bench_harness, "train": bench_train}[what](quick)
 
 
@@ -291,3 +294,84 @@ def bench_harness(quick: bool = False) -> dict:
     return {"what": "harness", "rows": rows, "raw": passes, "cells": cells, "episodes_per_cell": episodes,
             "shard_episodes": per_shard, "cpu_count": os.cpu_count(), "load_average": os.getloadavg(),
             "target": "overhead < 2% of stage time; speed-up >= 1.8x on 2 cores"}
+
+
+# ------------------------------------------------------------------ where the time goes
+PROFILE_METHODS = ("voxact_b", "act", "diffusion_policy")
+# (bucket, how a profiled function is recognised: path fragment, function name)
+TRAIN_BUCKETS = (("backward", ("", "run_backward")),
+                 ("optimizer step", ("torch/optim/optimizer.py", "wrapper")),
+                 ("batch building (incl. voxelization)", ("methods/", "batch")),
+                 ("batch building (incl. voxelization)", ("methods/", "_batch")),
+                 ("checkpoint saving", ("methods/checkpoint.py", "save_checkpoint")))
+EVAL_BUCKETS = (("IK", ("tasks/robot.py", "ik_from")),
+                ("rendering", ("tasks/sim/", "render")),
+                ("physics steps", ("tasks/sim/", "step")),
+                ("policy act (incl. perception)", ("methods/", "act")),
+                ("scene building (reset)", ("tasks/scene.py", "__init__")))
+
+
+def _cumulative(stats, path: str, name: str) -> float:
+    """Cumulative seconds of the functions matching (path, name) (cProfile counts a recursive
+    function's time once, at its outermost call)."""
+    total = 0.0
+    for (file, _, fn), (_, _, _, ct, _) in stats.stats.items():
+        builtin = not path and f"'{name}'" in fn        # a C function: "<method 'run_backward' of ...>"
+        if builtin or (fn == name and path and path in file.replace("\\", "/")):
+            total += ct
+    return total
+
+
+def _buckets(stats, buckets, total: float) -> list[tuple[str, float]]:
+    got: dict[str, float] = {}
+    for label, (path, name) in buckets:
+        got[label] = got.get(label, 0.0) + _cumulative(stats, path, name)
+    rest = total - sum(got.values())
+    return [*got.items(), ("the rest (forward, loss, loop)" if buckets is TRAIN_BUCKETS else "the rest", rest)]
+
+
+def bench_profile(quick: bool = False, method: str = "voxact_b") -> dict:
+    """A cpu-profile training run and evaluation episodes of one method under cProfile (one
+    thread), with the time split into buckets: where a sweep's hours go."""
+    import cProfile
+    import pstats
+
+    import torch
+
+    from harness.evaluate import evaluate
+    from methods.runner import get_runner
+    from tasks.demos import DemoSpec, record_demos
+    torch.set_num_threads(1)
+    cls = get_runner(method)
+    steps, episodes = (30, 1) if quick else (200, 3)
+    size = getattr(cls(profile="cpu").config, "image_size", 128)
+    rows = []
+    with tempfile.TemporaryDirectory() as d:
+        demos = record_demos(DemoSpec(task="open_drawer", num=2, image_size=size), d, progress=False)
+        ckpts = {}
+        for pol in cls.policies:
+            runner = cls({"steps": steps, "checkpoint_every": steps}, profile="cpu")
+            prof = cProfile.Profile()
+            t = time.perf_counter()
+            prof.enable()
+            got = runner.train([demos], os.path.join(d, "ck"), policy=pol, progress=False)
+            prof.disable()
+            total = time.perf_counter() - t
+            ckpts[pol] = got[pol][-1].path
+            for label, s in _buckets(pstats.Stats(prof), TRAIN_BUCKETS, total):
+                rows.append(dict(metric=f"train {pol}: {label} (% of {total / steps * 1000:.0f} ms a step)",
+                                 value=100.0 * s / total, reference=s / steps * 1000, reference_is="ms a step"))
+        runner = cls({}, profile="cpu")
+        runner.load(ckpts)
+        prof = cProfile.Profile()
+        t = time.perf_counter()
+        prof.enable()
+        evaluate(runner, "open_drawer", episodes, image_size=size, progress=False)
+        prof.disable()
+        total = time.perf_counter() - t
+        for label, s in _buckets(pstats.Stats(prof), EVAL_BUCKETS, total):
+            rows.append(dict(metric=f"evaluation: {label} (% of {total / episodes:.1f} s an episode)",
+                             value=100.0 * s / total, reference=s / episodes, reference_is="s an episode"))
+    return {"what": "profile", "method": method, "rows": rows,
+            "target": "the time of a cpu-profile training step and evaluation episode, by part "
+                      f"({steps} steps on 2 demos, {episodes} episodes; buckets may nest: IK inside act)"}

@@ -35,6 +35,12 @@ def _parser() -> Parser:
     e.add_argument("--expert-skip", choices=["stabilizing", "acting"], default=None,
                    help="run the expert without one arm's waypoints")
     e.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    e.add_argument("--video", default=None, metavar="DIR",
+                   help="write MP4s of episodes (front camera with keyframe targets, wrist cameras) into DIR")
+    e.add_argument("--video-episodes", type=int, default=None, metavar="K",
+                   help="with --video: K episodes, failures first (default: all)")
+    e.add_argument("--video-no-voxels", action="store_true",
+                   help="with --video: skip the voxel methods' crop-grid pictures (slow at 50^3)")
     variation_args(e)
 
     t = sub.add_parser("train", help="record (or reuse) demos and train a method; prints the checkpoints")
@@ -79,6 +85,8 @@ def _parser() -> Parser:
     st.add_argument("run_dir")
     st.add_argument("--json", action="store_true")
     st.add_argument("--rebuild", action="store_true", help="also rebuild results/*.parquet from the records")
+    st.add_argument("--tensorboard", action="store_true",
+                    help="print the `tensorboard --logdir` line for the run's training curves")
 
     sh = sub.add_parser("show", help="PNGs of what a voxel policy sees: detection, full and cropped grids")
     sh.add_argument("--task", required=True)
@@ -123,7 +131,8 @@ def _parser() -> Parser:
     lay.add_argument("--json", action="store_true")
 
     b = sub.add_parser("bench", help="throughput benchmarks beside same-run references; detection accuracy")
-    b.add_argument("what", choices=["sim", "perception", "harness", "train", "detection"])
+    b.add_argument("what", choices=["sim", "perception", "harness", "train", "detection", "profile"])
+    b.add_argument("--method", default=None, help="profile: voxact_b (default), act or diffusion_policy")
     b.add_argument("--json", action="store_true")
     b.add_argument("--quick", action="store_true", help="fewer repetitions")
     b.add_argument("--sim", default="pybullet", choices=sims, help="sim: this backend beside PyBullet")

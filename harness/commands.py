@@ -82,10 +82,18 @@ def cmd_eval(args) -> int:
         runner = cls(config, profile=args.profile)
     except ConfigError as e:
         raise InputError(f"--profile: {e}") from None
+    k = args.episodes if args.video_episodes is None else args.video_episodes
+    if args.video is not None:
+        if k <= 0:
+            raise InputError(f"--video-episodes must be positive, got {k}")
+        writable_dir(args.video, "--video")
+    elif args.video_episodes is not None:
+        raise InputError("--video-episodes: give --video DIR too")
     load_checkpoints(runner, args.checkpoint)
     res = evaluate(runner, args.task, args.episodes, args.split, args.seed, fas=args.fas, nsv=args.nsv,
                    appearance=args.appearance, spawn=args.spawn, cameras=cams, image_size=args.image_size,
-                   progress=not args.json, sim=args.sim)
+                   progress=not args.json, sim=args.sim, video_dir=args.video, video_episodes=k if args.video else 0,
+                   video_voxels=not args.video_no_voxels)
     if args.expert_skip:
         res["method"] = f"{res['method']} (skip {args.expert_skip})"
     res["failures"] = failure_counts(res["per_episode"])
@@ -100,6 +108,9 @@ def cmd_eval(args) -> int:
         print(f"{res['method']} on {res['task']} ({res['split']}): {res['success_rate'] * 100:.1f}% "
               f"over {res['episodes']} episodes")
         print("outcomes: " + ", ".join(f"{k} {n}" for k, n in res["failures"].items()))
+        for v in res.get("videos", []):
+            print(f"video: {v['video']} (episode {v['episode']}, {episode_outcome(v)}, {v['frames']} frames"
+                  + (f", {len(v['voxels'])} voxel grids" if v["voxels"] else "") + ")")
     return 0
 
 
@@ -171,7 +182,12 @@ def cmd_bench(args) -> int:
             raise InputError(f"{flag}: only bench detection takes it")
     if args.sim != "pybullet" and args.what != "sim":
         raise InputError("--sim: only bench sim takes it")
-    res = bench.run(args.what, quick=args.quick, sim=args.sim)
+    if args.method is not None:
+        if args.what != "profile":
+            raise InputError("--method: only bench profile takes it")
+        if args.method not in bench.PROFILE_METHODS:
+            raise InputError(f"--method: bench profile knows {', '.join(bench.PROFILE_METHODS)}, not {args.method!r}")
+    res = bench.run(args.what, quick=args.quick, sim=args.sim, method=args.method)
     print(json.dumps(res) if args.json else bench.format_table(res))
     return 0
 
@@ -530,8 +546,19 @@ def cmd_status(args) -> int:
         from harness.spec import validate_doc
         with open(store.path("spec.yaml")) as f:
             out["rebuilt"] = store.rebuild(build_plan(validate_doc(yaml.safe_load(f))))
+    if args.tensorboard:
+        out["tensorboard"] = tensorboard_runs(store, planned)
     if args.json:
         print(json.dumps(out, default=str))
+        return 0
+    if args.tensorboard:
+        tb = out["tensorboard"]
+        if not tb["runs"]:
+            print(f"no TensorBoard logs in {store.path('checkpoints')} yet (train stages write them)")
+        else:
+            print(tb["command"])
+            for r in tb["runs"]:
+                print(f"  {r['dir']}: {r['cell']} {r['policy']}")
         return 0
     print(f"sweep {out['name']} ({out['state']}{', pid ' + str(holder) if holder else ''}): " +
           ", ".join(f"{v} {k}" for k, v in cells.items()) + " cells")
@@ -550,6 +577,22 @@ def cmd_status(args) -> int:
         for s, why in out["stale"].items():
             print(f"    stale {s}: {why}")
     return 0
+
+
+def tensorboard_runs(store, planned: dict) -> dict:
+    """The run's TensorBoard logs (``checkpoints/<train id>/tensorboard/<policy>/``, one run per
+    policy, written by the methods' training loops) and the command that shows them all."""
+    import shlex
+    cells = {s["id"]: c["id"] for c in planned["cells"] for s in c["stages"] if s["kind"] == "train"}
+    root = store.path("checkpoints")
+    runs = []
+    for tid in sorted(os.listdir(root)) if os.path.isdir(root) else []:
+        tb = os.path.join(root, tid, "tensorboard")
+        for pol in sorted(os.listdir(tb)) if os.path.isdir(tb) else []:
+            if any(f.startswith("events.out.tfevents") for f in os.listdir(os.path.join(tb, pol))):
+                runs.append({"dir": os.path.join(tid, "tensorboard", pol), "train": tid, "policy": pol,
+                             "cell": cells.get(tid, "(not in the plan)")})
+    return {"logdir": root, "runs": runs, "command": f"tensorboard --logdir {shlex.quote(root)}"}
 
 
 def stale_records(store) -> dict[str, str]:

@@ -71,3 +71,34 @@ def test_dry_run_prints_the_estimate(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     c = json.loads(r.stdout)["cost"]
     assert set(c) >= {"cpu_hours", "gpu_hours", "total_cpu_hours", "unmeasured"}
+
+
+def test_profile_buckets_count_outermost_calls_once():
+    """`harness bench profile`'s split: a bucket's seconds are its outermost calls' cumulative
+    time (a recursive call is not counted twice); the rest is what no bucket holds."""
+    import cProfile
+    import pstats
+    import time
+
+    from harness import bench
+
+    def batch(n):                   # recursion: only the outer call counts
+        if n:
+            return batch(n - 1)
+        time.sleep(0.05)
+
+    def loop():
+        batch(3)
+        time.sleep(0.05)
+
+    prof = cProfile.Profile()
+    prof.runcall(loop)
+    stats = pstats.Stats(prof)
+    got = dict(bench._buckets(stats, (("batch", ("tests/test_cost.py", "batch")),), 0.1))
+    assert 0.045 < got["batch"] < 0.07 and abs(got["the rest"] - (0.1 - got["batch"])) < 1e-9
+
+
+def test_bench_profile_rejects_an_unknown_method():
+    r = subprocess.run([sys.executable, "-m", "harness", "bench", "profile", "--method", "perceiver"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--method: bench profile knows voxact_b, act, diffusion_policy" in r.stderr
