@@ -219,7 +219,8 @@ def test_shards_slice_the_episodes_and_leave_evaluation_ids_alone(tmp_path):
 
 
 def test_every_sweep_file_plans_at_every_profile():
-    files = sorted(glob.glob(os.path.join(ROOT, "sweeps", "*.yaml")))
+    files = sorted(f for f in glob.glob(os.path.join(ROOT, "sweeps", "*.yaml"))
+                   if not os.path.basename(f).startswith("tune_"))    # tune files: tests/test_tune.py
     assert {os.path.basename(f) for f in files} >= {"table1.yaml", "ablations.yaml", "multitask.yaml",
                                                     "act_dp_ablation.yaml", "alpha.yaml", "appearance.yaml",
                                                     "single_camera.yaml"}
