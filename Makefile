@@ -3,7 +3,7 @@
 # CPU wheel torch==2.13.0; an unpinned torch would pull a multi-GB CUDA build).
 PY := .venv/bin/python
 
-.PHONY: setup run test clean
+.PHONY: setup run test clean vulkan
 
 .venv/.installed: requirements.txt pyproject.toml
 	python3 -m venv .venv
@@ -13,7 +13,31 @@ PY := .venv/bin/python
 	$(PY) -m pip install --quiet --no-deps -e .
 	touch $@
 
-setup: .venv/.installed
+setup: .venv/.installed vulkan
+
+# SAPIEN renders through Vulkan; without a GPU that is Mesa's lavapipe, and SAPIEN refuses Debian
+# 12's (22.3: no descriptorBindingPartiallyBound). bookworm-backports has Mesa 25. Only as root on
+# Debian 12 and only while the installed Mesa is older than 25; anywhere else, or when apt fails,
+# this does nothing (SAPIEN then simulates without rendering; PyBullet, the default, renders).
+# VULKAN_STRICT=1 (CI) makes a failed install an error.
+VULKAN_STRICT ?= 0
+vulkan:
+	@if [ "$$(id -u)" = 0 ] && grep -qs '^VERSION_CODENAME=bookworm' /etc/os-release; then \
+	  v=$$(dpkg-query -W -f='$${Version}' mesa-vulkan-drivers 2>/dev/null); \
+	  if [ -z "$$v" ] || dpkg --compare-versions "$$v" lt 25; then \
+	    uri=$$(sed -n 's/^URIs:[[:space:]]*//p' /etc/apt/sources.list.d/debian.sources 2>/dev/null | head -n1); \
+	    key=$$(sed -n 's/^Signed-By:[[:space:]]*//p' /etc/apt/sources.list.d/debian.sources 2>/dev/null | head -n1); \
+	    printf 'Types: deb\nURIs: %s\nSuites: bookworm-backports\nComponents: main\nSigned-By: %s\n' \
+	      "$${uri:-http://deb.debian.org/debian}" "$${key:-/usr/share/keyrings/debian-archive-keyring.gpg}" \
+	      > /etc/apt/sources.list.d/bookworm-backports.sources; \
+	    echo "installing Mesa's Vulkan driver (lavapipe) from bookworm-backports for SAPIEN's renderer"; \
+	    ( export DEBIAN_FRONTEND=noninteractive; apt-get update -qq && \
+	      apt-get install -y -qq --no-install-recommends -t bookworm-backports mesa-vulkan-drivers >/dev/null && \
+	      apt-get install -y -qq --no-install-recommends libvulkan1 >/dev/null ) || \
+	    { echo "warning: could not install Mesa 25 (SAPIEN will simulate without rendering)"; \
+	      [ "$(VULKAN_STRICT)" = 0 ]; }; \
+	  fi; \
+	fi
 
 # The main job: the Table 1 sweep at its smoke profile on local Ray (PyBullet, CPU), then its
 # report (LaTeX, and PDF/PNG when pdflatex is installed). Bigger: PROFILE=cpu or PROFILE=paper.

@@ -13,7 +13,8 @@ Failures are the official benchmark's (its ``IKError``, ``ConfigurationPathError
 ``InvalidActionError``, each of which ends an episode as a failure): ``MotionReport.failure`` is
 ``invalid_action`` (a target outside ``tasks.layout.ACTION_BOUNDS``, a non-unit quaternion, a NaN),
 ``ik_failed`` (no IK solution within ``tasks.robot.POS_TOL`` / ``ROT_TOL`` of the target) or
-``plan_failed`` (a straight line the arm cannot follow). Nothing moves after a failed plan. A
+``plan_failed`` (a straight line the arm cannot follow: its IK strays from the line, or jumps to
+another branch, a joint moving more than MAX_LINE_JOINT_STEP in one control step). Nothing moves after a failed plan. A
 collision-checked plan (``collide=True``) that RRT-Connect cannot find is retried ignoring
 collisions, as officially (a straight joint-space path to the IK goal).
 """
@@ -26,7 +27,8 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from tasks.layout import ACTION_BOUNDS
 from tasks.planner import rrt_connect
-from tasks.robot import ARM_JOINTS, FINGER_LINKS, GRASP_LINK, HAND_LINK, LOWER, POS_TOL, ROT_TOL, UPPER
+from tasks.robot import (ARM_JOINTS, FINGER_LINKS, GRASP_LINK, HAND_LINK, LOWER, MAX_LINE_JOINT_STEP, POS_TOL, ROT_TOL,
+                         UPPER)
 from tasks.scene import CONTROL_HZ, BimanualScene
 from tasks.types import ARMS, JointAction, PoseAction
 
@@ -79,11 +81,20 @@ class Executor:
         slerp = Slerp([0.0, 1.0], rots)
         q = s.arm_q(arm)
         traj, err = [], (0.0, 0.0)
-        self._line_dev = 0.0
+        self._line_dev, self._line_jump = 0.0, 0.0
+        kin = s.arms[arm].kin
         for t in np.linspace(0.0, 1.0, n + 1)[1:]:
             pos = p0 + (p1 - p0) * t
             quat = slerp([t]).as_quat()[0]
-            q, ep, er = s.arms[arm].kin.ik(pos, quat, q)
+            q_next, ep, er = kin.ik(pos, quat, q)
+            if float(np.max(np.abs(q_next - q))) > MAX_LINE_JOINT_STEP:
+                # the restarted solve found another IK branch: the arm would swing through it in one
+                # control step. The seeded solve alone stays on the branch when it can.
+                near = kin.ik(pos, quat, q, restart=False)
+                if near[1] <= POS_TOL and near[2] <= ROT_TOL:
+                    q_next, ep, er = near
+            self._line_jump = max(self._line_jump, float(np.max(np.abs(q_next - q))))
+            q = q_next
             traj.append(q)
             err = (ep, er)
             self._line_dev = max(self._line_dev, ep)
@@ -115,7 +126,7 @@ class Executor:
             traj, err = self.line(arm, action)
             if err[0] > POS_TOL or err[1] > ROT_TOL:
                 return [], err, "ik_failed"
-            if self._line_dev > LINE_TOL:
+            if self._line_dev > LINE_TOL or self._line_jump > MAX_LINE_JOINT_STEP:
                 return [], err, "plan_failed"
             return traj, err, "line"
         q_start = s.arm_q(arm)

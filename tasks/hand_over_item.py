@@ -46,7 +46,7 @@ def side(arm: str) -> float:
 
 class HandOverItem(Task):
     name = "hand_over_item"
-    version = 2
+    version = 3          # 3: a Cartesian line whose IK jumps branches is plan_failed
     causes = ("not_picked", "dropped", "not_handed_over", "not_at_start")
     query = "cube"
     goal_template = "grasp the block with {S} hand and hand it over to the {A} hand"

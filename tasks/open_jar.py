@@ -23,11 +23,12 @@ LID_CLEAR from the rim's centre.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from tasks.assets import JAR_APPEARANCES, JarGeometry, jar_urdf
 from tasks.base import Task, Variation, down_quat, gripper_quat, sample_in_boundary, yaw_quat
 from tasks.layout import nearer_arm, official_to_world
+from tasks.robot import HOME, MAX_LINE_JOINT_STEP, POS_TOL, ROT_TOL
 
 # official spawn_boundary: 0.433 (official x) x 0.485 m (official y) centred (0, -0.089)
 BOUNDARY_SIZE = (0.485, 0.433)                       # along world x, y
@@ -35,6 +36,7 @@ BOUNDARY_CENTRE = official_to_world(0.0, -0.089)
 REDUCED_AREA = 0.65        # spawn="reduced": this project's earlier 0.28 x 0.31 m
 STAB_PRE_GRASP = 0.15      # metres back from the jar along the stabilizing gripper's approach
 LID_ABOVE = 0.10           # official: 0.10 m above the lid
+LIFT = 0.15                # the acting arm lifts the lid this far above the jar after the twist
 LID_CLEAR = 0.05
 BOTTLE_BOX = 0.10          # official success_bottle: 0.10 x 0.10 m
 RELEASE_ANGLE = np.deg2rad(120.0)
@@ -45,7 +47,7 @@ GRIP_RANGE = (0.5, 0.93)
 
 class OpenJar(Task):
     name = "open_jar"
-    version = 2
+    version = 3          # 3: branch jumps fail a line; the twist grasp is one the wrist can follow
     causes = ("lid_on", "jar_not_held")
     query = "jar"
     goal_template = ("grasp the jar with {S} hand and grasp the lid of the jar with {A} hand to unscrew it in an "
@@ -169,15 +171,43 @@ class OpenJar(Task):
         yield {S: self.pose(self._pre_grasp(grasp_s, qs), qs, True, collide=True)}
         yield {S: self.pose(grasp_s, qs, True)}
         yield {S: self.pose(grasp_s, qs, False)}
-        qa0 = self.best_quat(A, lid_c, qas)
-        R = Rotation.from_quat(qa0).as_matrix()
-        yaw0 = float(np.arctan2(R[1, 1], R[0, 1]))
-        qa1 = down_quat(yaw0 + TWIST)
+        qa0, qa1 = self._twist_grasp(A, lid_c, qas)
         yield {A: self.pose(lid_c + [0, 0, LID_ABOVE], qa0, True, collide=True)}
         yield {A: self.pose(lid_c, qa0, True)}
         yield {A: self.pose(lid_c, qa0, False)}
         yield {A: self.pose(lid_c + [0, 0, 0.004], qa1, False)}
-        yield {A: self.pose(lid_c + [0, 0, 0.15], qa1, False)}
+        yield {A: self.pose(lid_c + [0, 0, LIFT], qa1, False)}
+
+    def _twist_grasp(self, arm: str, lid_c, quats) -> tuple[np.ndarray, np.ndarray]:
+        """(grasp, end of the twist) quaternions of the acting arm: the first of the equivalent
+        lid grasps whose approach, descent and twist the arm's wrist can follow from where it is
+        now as the executor will plan them (no joint at its limit forcing another IK branch on a
+        straight line), else the best-reached one."""
+        def end(q):
+            R = Rotation.from_quat(q).as_matrix()
+            return down_quat(float(np.arctan2(R[1, 1], R[0, 1])) + TWIST)
+        for q in quats:
+            if self._twist_followable(arm, lid_c, np.asarray(q), end(q)):
+                return np.asarray(q), end(q)
+        q = self.best_quat(arm, lid_c, quats)
+        return q, end(q)
+
+    def _twist_followable(self, arm: str, lid_c, q0, q1) -> bool:
+        kin = self.scene.arms[arm].kin
+        above = lid_c + [0, 0, LID_ABOVE]
+        q, ep, er = kin.ik(above, q0, self.scene.arm_q(arm))       # the collision-checked approach's goal
+        if ep > POS_TOL or er > ROT_TOL:
+            return False
+        descent = [(above + (lid_c - above) * t, q0) for t in np.linspace(0, 1, 8)[1:]]
+        slerp = Slerp([0.0, 1.0], Rotation.from_quat(np.stack([q0, q1])))
+        twist = [(lid_c + [0, 0, 0.004 * t], slerp([t]).as_quat()[0]) for t in np.linspace(0, 1, 25)[1:]]
+        lift = [(lid_c + [0, 0, 0.004 + (LIFT - 0.004) * t], q1) for t in np.linspace(0, 1, 11)[1:]]
+        for p, quat in descent + twist + lift:
+            nxt, ep, er = kin.ik(p, quat, q, restart=False)
+            if ep > POS_TOL or er > ROT_TOL or float(np.max(np.abs(nxt - q))) > MAX_LINE_JOINT_STEP:
+                return False
+            q = nxt
+        return True
 
     def grasp_on_jar(self, arm: str) -> bool:
         """Official DetectedGrasped on success_bottle: the grasp point inside the box around the

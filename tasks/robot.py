@@ -120,6 +120,9 @@ class Kinematics:
 
 POS_TOL = 0.01    # an IK solution farther than this from the target position is a failure (m)
 ROT_TOL = 0.10    # ... or than this from its orientation (rad)
+# a joint moving more than this in one control step (1/20 s) of a Cartesian line means the IK
+# jumped to another branch (the Panda's joints top out at 2.2-2.6 rad/s: 0.11-0.13 rad a step)
+MAX_LINE_JOINT_STEP = 0.3
 
 
 def reach(arm: str, position, quats, seed=None) -> tuple[np.ndarray | None, np.ndarray | None]:

@@ -5,7 +5,9 @@ Conventions every backend keeps (the PyBullet backend defines them):
 - Bodies are integer ids the backend hands out (``load_urdf``); ``bodies()`` lists them.
 - Links are numbered as PyBullet numbers them: -1 is the base (root) link, and link ``i`` is the
   child link of the URDF's ``i``-th joint (fixed joints included, in URDF order); joint ``i`` is
-  that joint. A link's pose is its URDF frame (not its centre of mass).
+  that joint. A link's pose is its URDF frame, except the base's (link -1): PyBullet reports the
+  base's centre-of-mass frame (the URDF's ``<inertial><origin>``), and so does every backend
+  (``tasks.open_jar`` relies on it); constraint frames are centre-of-mass frames too.
 - Quaternions are (x, y, z, w); positions in metres; world z up; the table top is z = 0.
 - Cameras: ``render`` takes OpenCV-style intrinsics K (pixel (u, v) = (column, row) of the array)
   and camera-to-world extrinsics with OpenCV axes (x right, y down, z forward); depth is metres
@@ -69,7 +71,8 @@ class Sim(ABC):
 
     @abstractmethod
     def get_pose(self, body: int, link: int = -1) -> tuple[np.ndarray, np.ndarray]:
-        """(position, quaternion) of the link's URDF frame in the world."""
+        """(position, quaternion) of the link's URDF frame in the world (the base: its
+        centre-of-mass frame)."""
 
     @abstractmethod
     def set_pose(self, body: int, position, orientation) -> None:
