@@ -201,6 +201,9 @@ def run(what: str, quick: bool = False, sim: str = "pybullet", method: str | Non
         return bench_sim(quick, sim)
     if what == "profile":
         return bench_profile(quick, method or "voxact_b")
+    if what == "video":
+        from harness.video import bench_video
+        return bench_video(quick)
     return {"perception": bench_perception, "harness": bench_harness, "train": bench_train}[what](quick)
 
 

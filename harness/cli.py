@@ -130,8 +130,16 @@ def _parser() -> Parser:
     lay.add_argument("--picture", default=None, help="write the front camera's view of episode 0 to this PNG")
     lay.add_argument("--json", action="store_true")
 
+    rn = sub.add_parser("render", help="one episode's cameras on several simulators, side by side (PNG)")
+    rn.add_argument("--task", required=True)
+    rn.add_argument("--seed", type=int, default=0)
+    rn.add_argument("--sims", default="pybullet,sapien", help="comma-separated simulator backends")
+    rn.add_argument("--image-size", type=int, default=128)
+    rn.add_argument("--out", required=True, help="the PNG to write")
+    rn.add_argument("--json", action="store_true")
+
     b = sub.add_parser("bench", help="throughput benchmarks beside same-run references; detection accuracy")
-    b.add_argument("what", choices=["sim", "perception", "harness", "train", "detection", "profile"])
+    b.add_argument("what", choices=["sim", "perception", "harness", "train", "detection", "profile", "video"])
     b.add_argument("--method", default=None, help="profile: voxact_b (default), act or diffusion_policy")
     b.add_argument("--json", action="store_true")
     b.add_argument("--quick", action="store_true", help="fewer repetitions")

@@ -173,6 +173,35 @@ def cmd_keyframe_error(args) -> int:
     return 0
 
 
+def cmd_render(args) -> int:
+    """The same episode on each simulator, its cameras side by side, and where each object's
+    segmentation lands in the front camera."""
+    from tasks.registry import TASK_NAMES
+    from tasks.sim import BACKENDS
+    from tasks.stats import render_side_by_side
+    if args.task not in TASK_NAMES:
+        raise InputError(f"--task: unknown task {args.task!r}; known: {', '.join(TASK_NAMES)}")
+    sims = tuple(s for s in args.sims.split(",") if s)
+    bad = [s for s in sims if s not in BACKENDS]
+    if bad or not sims:
+        raise InputError(f"--sims: unknown simulator {bad[0] if bad else '(none)'!r}; known: {', '.join(BACKENDS)}")
+    if args.image_size <= 0:
+        raise InputError(f"--image-size must be positive, got {args.image_size}")
+    if not args.out.endswith(".png"):
+        raise InputError(f"--out: a .png path, got {args.out!r}")
+    writable_dir(os.path.dirname(os.path.abspath(args.out)), "--out")
+    res = render_side_by_side(args.task, args.seed, sims, args.out, image_size=args.image_size)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(f"wrote {args.out}")
+        for sim, cents in res["centroids_px"].items():
+            print(f"{sim}: front-camera centroids (u, v) " + ", ".join(f"{k} {v}" for k, v in cents.items()))
+        if "centroid_shift_px" in res:
+            print("shift between them (px): " + ", ".join(f"{k} {v}" for k, v in res["centroid_shift_px"].items()))
+    return 0
+
+
 def cmd_bench(args) -> int:
     from harness import bench
     if args.what == "detection":
@@ -612,5 +641,5 @@ def stale_records(store) -> dict[str, str]:
 
 
 COMMANDS = {"demos": cmd_demos, "eval": cmd_eval, "train": cmd_train, "sweep": cmd_sweep, "status": cmd_status,
-            "show": cmd_show, "keyframe-error": cmd_keyframe_error, "bench": cmd_bench, "oracle": cmd_oracle,
+            "show": cmd_show, "keyframe-error": cmd_keyframe_error, "bench": cmd_bench, "render": cmd_render, "oracle": cmd_oracle,
             "layouts": cmd_layouts, "tune": cmd_tune}

@@ -320,9 +320,13 @@ class Sweep:
                  episode_range: list[int] | None = None) -> dict:
         ck = {p: self.store.path(c["path"]) for p, c in candidate.items()} if candidate else None
         episodes, seed = self._split(split)
-        return dict(method=cell.method, profile=cell.profile, config=cell.config, checkpoints=ck, task=task,
-                    variation=cell.variation, split=split, episodes=episodes, seed=seed, image_size=cell.image_size,
-                    max_steps=self.spec.evaluation.max_steps, episode_range=episode_range)
+        kw = dict(method=cell.method, profile=cell.profile, config=cell.config, checkpoints=ck, task=task,
+                  variation=cell.variation, split=split, episodes=episodes, seed=seed, image_size=cell.image_size,
+                  max_steps=self.spec.evaluation.max_steps, episode_range=episode_range)
+        if split == "test" and self.spec.evaluation.videos:     # the test stage's videos (harness/video.py)
+            kw.update(videos=self.spec.evaluation.videos, video_dir=self.store.path("videos", *cell.id.split("/"), task),
+                      video_root=self.store.root)
+        return kw
 
     @staticmethod
     def _eval_record(split: str, candidate: dict | None, task: str, seed, extra: dict | None = None):
@@ -334,6 +338,8 @@ class Sweep:
                    "seeds": {"episodes": [p["seed"] for p in per]}, **(extra or {})}
             if "tags" in out:
                 rec["tags"] = out["tags"]
+            if "videos" in out:
+                rec.update(videos=out["videos"], video_write_s=out.get("video_write_s", 0.0))
             if "shards" in out:
                 rec["shards"] = out["shards"]
             else:
@@ -360,6 +366,12 @@ class Sweep:
                    "wall_s": sum(r["wall_s"] for r in recs)}
             if recs and "tags" in recs[0]:
                 out["tags"] = recs[0]["tags"]
+            if any("videos" in r for r in recs):      # K of all the shards' videos, failures first
+                from harness.video import remove_video, select_videos
+                kept, dropped = select_videos([v for r in recs for v in r.get("videos", [])], self.spec.evaluation.videos)
+                for v in dropped:
+                    remove_video(v, self.store.root)
+                out.update(videos=kept, video_write_s=sum(r.get("video_write_s", 0.0) for r in recs))
             return out
         return self.stage(sid, kind, cell, None, None, self._eval_record(split, candidate, task, seed), res_kind,
                           compute=merge, merge=True)

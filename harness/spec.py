@@ -109,6 +109,8 @@ class Evaluation(Strict):
     # episodes per Ray stage: a longer evaluation (test or validation) runs as near-equal contiguous
     # shards of the episode seeds, merged into one record (0: one stage per evaluation)
     shard_episodes: int = Field(5, ge=0, strict=True)
+    # MP4s of this many test episodes per cell and task, failures first (harness/video.py), under RUN/videos/
+    videos: int = Field(0, ge=0, strict=True)
 
 
 class Selection(Strict):

@@ -8,6 +8,8 @@ Layout of ``out_dir``::
     tables.pdf, tables.log  compiled by pdflatex when it is on PATH
     tables-p<N>.png         page N at 80 dpi, when pdftoppm is on PATH
     figures/<name>.png|pdf  figures whose data is present
+    index.html              with a run folder: the tables as HTML, every figure, every video
+    gallery.html            per cell and task one success and one failure (first/last frame, video)
 
 Every file is written under a temporary name and renamed into place.
 """
@@ -27,7 +29,8 @@ import pandas as pd
 from tasks.atomic import atomic_write
 
 from .data import ReportInputError, aggregate, load_paper, provenance_warnings
-from .figures import plot_checkpoint_curves, plot_success_vs_alpha, plot_success_vs_demos
+from .figures import (plot_checkpoint_curves, plot_failure_breakdown, plot_success_vs_alpha, plot_success_vs_demos,
+                      plot_training_curves)
 from .tables import (
     HPARAM_TABLE_ID,
     TABLE_SPECS,
@@ -44,7 +47,15 @@ TABLE_ORDER: tuple[str, ...] = (
     "sim-results", "abl-results", "multi-task-results", "auto-alpha", "new-appearances",
     "single-camera", HPARAM_TABLE_ID, "ablation_act_diffusion",
 )
-FIGURE_NAMES: tuple[str, ...] = ("success_vs_demos", "success_vs_alpha", "checkpoint_curves")
+FIGURE_NAMES: tuple[str, ...] = ("success_vs_demos", "success_vs_alpha", "checkpoint_curves", "training_curves",
+                                 "failure_breakdown")
+FIGURE_CAPTIONS: dict[str, str] = {
+    "success_vs_demos": "test success against the number of demos",
+    "success_vs_alpha": "test success against the crop fraction alpha",
+    "checkpoint_curves": "validation success against the checkpoint step (the checkpoint search)",
+    "training_curves": "training loss per method and task (dotted: translation error in voxels)",
+    "failure_breakdown": "outcome of every test episode per cell (success or the failure cause)",
+}
 PREAMBLE = r"""\documentclass{article}
 \usepackage[margin=2cm]{geometry}
 \usepackage[table]{xcolor}
@@ -143,6 +154,7 @@ def build_report(
     compile_latex: bool = True,
     latex_timeout_s: float = 120.0,
     labels: Mapping[str, str] | None = None,
+    run_dir: Path | str | None = None,
 ) -> dict[str, Any]:
     """Render every table that has data in ``df`` (the long-form frame of :mod:`reports.data`).
 
@@ -152,7 +164,9 @@ def build_report(
     column) names the rows and curves. A method with results that a paper table does not name
     gets a row of its own below the paper's, marked "not in the paper". Returns ``{"out_dir", "files", "tables", "pages", "pdf", "unplaced"}``: ``pages`` is
     the PDF's page count (None when pdflatex is absent or ``compile_latex`` is False) and
-    ``unplaced`` the cells of ``df`` no table has a place for.
+    ``unplaced`` the cells of ``df`` no table has a place for. ``run_dir`` (the run folder the
+    results come from) adds the training curves, the failure breakdown and the pages
+    ``index.html`` / ``gallery.html`` with the run's evaluation videos (reports/html.py).
     """
     if std and ci:
         raise ValueError("std and ci are exclusive")
@@ -195,6 +209,15 @@ def build_report(
         "checkpoint_curves": (plot_checkpoint_curves(checkpoints, fig_dir / "checkpoint_curves")
                               if checkpoints is not None else []),
     }
+    videos: list[dict] = []
+    if run_dir is not None:
+        from .runfolder import load_failures, load_training_logs, load_videos
+        made["training_curves"] = plot_training_curves(load_training_logs(run_dir), fig_dir / "training_curves",
+                                                       labels=labels)
+        made["failure_breakdown"] = plot_failure_breakdown(load_failures(run_dir), fig_dir / "failure_breakdown")
+        videos = load_videos(run_dir)
+    else:
+        made.update(training_curves=[], failure_breakdown=[])
     for name, paths in made.items():
         files += paths
         if not paths:
@@ -209,6 +232,12 @@ def build_report(
             compiled, pages = result
             files += compiled
             pdf = out / "tables.pdf"
+    if run_dir is not None:
+        from .html import run_title, write_pages
+        pngs = {n: p for n in FIGURE_NAMES for p in made.get(n, []) if p.suffix == ".png"}
+        files += write_pages(out, run_dir, agg=agg, table_ids=[t for t in table_ids if t != HPARAM_TABLE_ID],
+                             figures=pngs, videos=videos, labels=labels, title=run_title(run_dir),
+                             captions=FIGURE_CAPTIONS)
     return {
         "out_dir": out,
         "files": files,

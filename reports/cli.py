@@ -82,7 +82,8 @@ def run_report(run_dir: Path | None, *, paper: bool = False, out: Path | None = 
         out_dir = out or Path(run_dir) / "report"
     paper_df = load_paper(paper_yaml) if compare_paper else None
     return build_report(df, out_dir, paper_df=paper_df, std=std, ci=ci, compare_paper=compare_paper,
-                        hparams=hparams, checkpoints=checkpoints, compile_latex=compile_latex, labels=labels)
+                        hparams=hparams, checkpoints=checkpoints, compile_latex=compile_latex, labels=labels,
+                        run_dir=None if paper else run_dir)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -129,6 +130,8 @@ def main(argv: Sequence[str] | None = None,
     figures = [f for f in result["files"] if f.parent.name == "figures" and f.suffix == ".png"]
     for fig in figures:
         print(f"  figure: {fig}")
+    if (out / "index.html") in result["files"]:
+        print(f"  index.html: {out / 'index.html'} (tables, figures and videos; gallery.html beside it)")
     if result["unplaced"]:
         shown = "; ".join("/".join(str(v) for v in key) for key in result["unplaced"][:5])
         more = f" (+{len(result['unplaced']) - 5} more)" if len(result["unplaced"]) > 5 else ""

@@ -258,3 +258,91 @@ def plot_checkpoint_curves(ckpt: pd.DataFrame, stem: Path) -> list[Path]:
     """:func:`checkpoint_curves_figure` written as ``stem``.png and .pdf."""
     fig = checkpoint_curves_figure(ckpt)
     return _save(fig, stem) if fig is not None else []
+
+
+def training_curves_figure(logs: pd.DataFrame, labels: Mapping[str, str] | None = None) -> Figure | None:
+    """Training loss against step, one panel per (method, task), one line per policy and cell
+    (seed, demos) of that panel; the voxel methods' translation error in voxels (dotted, right
+    axis) where the logs have it. ``logs``: :func:`reports.runfolder.load_training_logs`."""
+    if logs is None or logs.empty:
+        return None
+    tasks = list(TASK_NAMES)
+    groups = sorted(dict.fromkeys(zip(logs["method"], logs["task"])),
+                    key=lambda g: (str(g[0]), tasks.index(g[1]) if g[1] in tasks else len(tasks), str(g[1])))
+    fig, axes = _grid(len(groups), width=4.2, height=3.2)
+    for ax, (method, task) in zip(axes, groups, strict=True):
+        panel = logs[(logs["method"] == method) & (logs["task"] == task)]
+        err_ax = None
+        lines = list(dict.fromkeys(zip(panel["cell"], panel["policy"])))
+        for i, (cell, policy) in enumerate(lines):
+            g = panel[(panel["cell"] == cell) & (panel["policy"] == policy)].sort_values("step")
+            tail = "/".join(str(cell).split("/")[2:])
+            name = f"{policy} {tail}".strip() if len(set(panel["cell"])) > 1 else str(policy)
+            ax.plot(g["step"], g["loss"], color=f"C{i % 10}", marker=MARKERS[i % len(MARKERS)], markersize=3,
+                    label=name)
+            err = pd.to_numeric(g["trans_err_voxels"], errors="coerce")
+            if err.notna().any():
+                err_ax = err_ax or ax.twinx()
+                err_ax.plot(g["step"], err, color=f"C{i % 10}", linestyle=":", linewidth=1.0)
+        if err_ax is not None:
+            err_ax.set_ylabel("translation error (voxels, dotted)", fontsize="x-small")
+        if (panel["loss"] > 0).all() and panel["loss"].max() > 20 * panel["loss"].min():
+            ax.set_yscale("log")
+        ax.set_title(f"{_method_label(str(method), labels)}: {TASK_NAMES.get(task, task)}", fontsize="small")
+        ax.set_xlabel("step")
+        ax.set_ylabel("total loss")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="x-small")
+    fig.tight_layout()
+    return fig
+
+
+def plot_training_curves(logs: pd.DataFrame, stem: Path, labels: Mapping[str, str] | None = None) -> list[Path]:
+    """:func:`training_curves_figure` written as ``stem``.png and .pdf."""
+    fig = training_curves_figure(logs, labels)
+    return _save(fig, stem) if fig is not None else []
+
+
+def failure_breakdown_figure(failures: pd.DataFrame) -> Figure | None:
+    """Test episodes per outcome, one stacked horizontal bar per (cell, task): success first (green),
+    then each failure cause in a colour of its own (the same cause the same colour in every bar).
+    ``failures``: :func:`reports.runfolder.load_failures`."""
+    if failures is None or failures.empty:
+        return None
+    bars = list(dict.fromkeys(zip(failures["cell"], failures["task"])))
+    totals = failures.groupby("cause")["episodes"].sum()
+    causes = ["success"] * ("success" in totals.index) + sorted((c for c in totals.index if c != "success"),
+                                                                 key=lambda c: (-totals[c], c))
+    colours = {"success": "#2ca02c"}
+    palette = ["#d62728", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf",
+               "#1f77b4", "#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5"]
+    for i, c in enumerate(x for x in causes if x != "success"):
+        colours[c] = palette[i % len(palette)]
+    fig = Figure(figsize=(9.0, 1.2 + 0.28 * len(bars)))
+    ax = fig.add_subplot(1, 1, 1)
+    left = [0.0] * len(bars)
+    for cause in causes:
+        vals = []
+        for cell, task in bars:
+            sel = failures[(failures["cell"] == cell) & (failures["task"] == task) & (failures["cause"] == cause)]
+            vals.append(float(sel["episodes"].sum()))
+        if any(vals):
+            ax.barh(range(len(bars)), vals, left=left, color=colours[cause], label=cause.replace("_", " "),
+                    edgecolor="white", linewidth=0.5)
+        left = [a + b for a, b in zip(left, vals)]
+    names = [f"{cell} [{task}]" if "+" in "".join(str(cell).split("/")[1:2]) else str(cell) for cell, task in bars]
+    ax.set_yticks(range(len(bars)), names, fontsize="x-small")
+    ax.invert_yaxis()
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("test episodes")
+    ax.set_title("outcome of every test episode, per cell", fontsize="small")
+    ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    ax.grid(axis="x", alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def plot_failure_breakdown(failures: pd.DataFrame, stem: Path) -> list[Path]:
+    """:func:`failure_breakdown_figure` written as ``stem``.png and .pdf."""
+    fig = failure_breakdown_figure(failures)
+    return _save(fig, stem) if fig is not None else []

@@ -56,3 +56,53 @@ def layout_stats(task: str, episodes: int = 40, split: str = "test", spawn: str 
             "draws_mean": float(d.mean()), "episodes_redrawn": float((d > 1).mean()),
             "draws_rejected": float(1.0 - len(d) / d.sum()), "redrawn_by": reasons,
             "official": OFFICIAL.get(task, {}), "picture": picture}
+
+
+def render_side_by_side(task: str, seed: int, sims: tuple[str, ...], path: str, image_size: int = 128,
+                        acting_arm: str = "left") -> dict:
+    """The same episode (task, seed, arm) reset on each simulator and its three cameras rendered:
+    a PNG with one row per simulator (RGB of each camera, then the front depth and segmentation),
+    and per simulator the pixel centroid of each object's segmentation in the front camera, so the
+    two renderers' geometry can be compared in numbers, not only by eye."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tasks.atomic import atomic_path
+    from tasks.env import BimanualEnv
+    from tasks.scene import CAMERA_NAMES
+    rows, centroids = [], {}
+    for sim in sims:
+        env = BimanualEnv(task, seed=seed, acting_arm=acting_arm, image_size=image_size, sim=sim)
+        try:
+            obs, _ = env.reset()
+            cams = {c: obs.cameras[c] for c in CAMERA_NAMES}
+            ids = env.task.object_ids()
+            seg = cams["front"].seg
+            centroids[sim] = {name: (np.argwhere(seg == b).mean(0)[::-1].round(2).tolist() if (seg == b).any() else None)
+                              for name, b in ids.items()}
+            rows.append((sim, cams))
+        finally:
+            env.close()
+    fig, axes = plt.subplots(len(rows), 5, figsize=(15, 3.2 * len(rows)), squeeze=False)
+    for r, (sim, cams) in enumerate(rows):
+        for c, name in enumerate(CAMERA_NAMES):
+            axes[r][c].imshow(cams[name].rgb)
+            axes[r][c].set_title(f"{sim}: {name}", fontsize=9)
+        axes[r][3].imshow(cams["front"].depth, cmap="viridis")
+        axes[r][3].set_title(f"{sim}: front depth (m)", fontsize=9)
+        axes[r][4].imshow(cams["front"].seg % 17, cmap="tab20", interpolation="nearest")
+        axes[r][4].set_title(f"{sim}: front segmentation", fontsize=9)
+        for ax in axes[r]:
+            ax.set_axis_off()
+    fig.suptitle(f"{task}, seed {seed}, {acting_arm} arm acting", fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+    out = {"task": task, "seed": seed, "acting_arm": acting_arm, "picture": path, "centroids_px": centroids}
+    if len(sims) == 2:
+        a, b = (centroids[s] for s in sims)
+        out["centroid_shift_px"] = {k: (round(float(np.linalg.norm(np.subtract(a[k], b[k]))), 2)
+                                        if a[k] is not None and b[k] is not None else None) for k in a}
+    return out

@@ -85,3 +85,14 @@ def test_ctrl_c_stops_cleanly_and_a_rerun_resumes(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     summary = json.loads(r.stdout)
     assert summary["cells"]["done"] == 4 and summary["stages_run"] == 4 - done_before
+
+
+def test_render_side_by_side_refuses_unknown_simulators_and_renders_one(tmp_path):
+    assert "--sims: unknown simulator 'mujoco'" in error_line(
+        harness("render", "--task", "open_drawer", "--sims", "pybullet,mujoco", "--out", str(tmp_path / "a.png")))
+    assert "--out: a .png path" in error_line(harness("render", "--task", "open_drawer", "--out", str(tmp_path / "a")))
+    r = harness("render", "--task", "open_jar", "--sims", "pybullet", "--image-size", "32", "--out",
+                str(tmp_path / "p.png"), "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    d = json.loads(r.stdout)
+    assert os.path.getsize(tmp_path / "p.png") > 1000 and set(d["centroids_px"]["pybullet"]) == {"jar", "lid"}

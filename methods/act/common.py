@@ -314,12 +314,15 @@ class TrainLog:
 
 def train_loop(*, steps: int, checkpoint_every: int, log_every: int, out_dir: str, desc: str,
                step_fn: Callable[[int], dict[str, float]], save_fn: Callable[[int], Checkpoint],
-               fields: list[str], progress: bool = True) -> list[Checkpoint]:
+               fields: list[str], progress: bool = True, policy: str = "policy") -> list[Checkpoint]:
     """Runs ``step_fn(step)`` for steps 1..``steps`` (it returns the step's loss terms), writes
-    ``out_dir/train_log.csv``, and saves via ``save_fn`` every ``checkpoint_every`` steps and at the end."""
+    ``out_dir/train_log.csv`` and the same values as TensorBoard scalars (``out_dir/tensorboard/
+    <policy>/``), and saves via ``save_fn`` every ``checkpoint_every`` steps and at the end."""
+    from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
     os.makedirs(out_dir, exist_ok=True)
     log = TrainLog(os.path.join(out_dir, "train_log.csv"), fields)
+    tb = SummaryWriter(os.path.join(out_dir, "tensorboard", policy))
     ckpts: list[Checkpoint] = []
     bar = tqdm(range(1, steps + 1), desc=desc, unit="step", disable=not progress, file=sys.stderr)
     try:
@@ -327,12 +330,16 @@ def train_loop(*, steps: int, checkpoint_every: int, log_every: int, out_dir: st
             vals = step_fn(step)
             if step % max(1, log_every) == 0 or step == 1 or step == steps:
                 log.row(step, vals)
+                for k in fields:
+                    if k in vals:
+                        tb.add_scalar(k if k == "lr" else f"loss/{k}", float(vals[k]), step)
                 bar.set_postfix(loss=f"{vals['loss']:.4f}")
             if (checkpoint_every > 0 and step % checkpoint_every == 0) or step == steps:
                 if not ckpts or ckpts[-1].step != step:
                     ckpts.append(save_fn(step))
     finally:
         log.close()
+        tb.close()
         bar.close()
     return ckpts
 

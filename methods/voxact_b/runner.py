@@ -116,7 +116,9 @@ class VoxActBRunner(Runner):
             opt = _optimizer(cfg, [p for p in model.parameters() if p.requires_grad])
             log_path = os.path.join(out_dir, f"{pol}_train_log.csv")
             ckpts: list[Checkpoint] = []
-            with open(log_path, "w", newline="") as logf:
+            from torch.utils.tensorboard import SummaryWriter
+            with open(log_path, "w", newline="") as logf, \
+                    SummaryWriter(os.path.join(out_dir, "tensorboard", pol)) as tb:   # the same values
                 log = csv.writer(logf)
                 log.writerow(["step", "total", "trans", "rot", "open", "collide", "arm_id", "trans_err_voxels", "wall_s"])
                 t0 = time.perf_counter()
@@ -139,6 +141,10 @@ class VoxActBRunner(Runner):
                         log.writerow([step, *(f"{ls[x].item():.5f}" for x in ("total", "trans", "rot", "open", "collide", "arm_id")),
                                       f"{err:.3f}", f"{time.perf_counter() - t0:.1f}"])
                         logf.flush()
+                        for x in ("total", "trans", "rot", "open", "collide", "arm_id"):
+                            tb.add_scalar(f"loss/{x}", ls[x].item(), step)
+                        tb.add_scalar("trans_err_voxels", err, step)
+                        tb.add_scalar("lr", opt.param_groups[0]["lr"], step)
                         bar.set_postfix(loss=f"{ls['total'].item():.3f}", trans_err=f"{err:.2f}")
                     if step % cfg.checkpoint_every == 0 or step == cfg.steps:
                         path = os.path.join(out_dir, f"{pol}_step{step:07d}.safetensors")

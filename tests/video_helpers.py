@@ -1,0 +1,61 @@
+"""A test-only keyframe method for the video and report-page tests, named in sweeps as
+``tests.video_helpers:ProbeKeyframeRunner``: it "trains" through the shared training loop (CSV +
+TensorBoard logs, real checkpoints) and acts like a voxel keyframe method (a crop ``bounds``,
+``config.voxel_size``, ``PoseAction`` targets a few centimetres above the left gripper)."""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from methods.checkpoint import save_checkpoint
+from methods.config import MethodConfig
+from methods.runner import Runner
+
+
+@dataclass
+class ProbeConfig(MethodConfig):
+    voxel_size: int = 8
+    cameras: tuple = ("front", "left_wrist", "right_wrist")
+    keyframes: int = 2            # keyframe actions per episode
+    rise: float = 0.03            # metres above the left gripper per keyframe
+    steps: int = 4                # training steps (a checkpoint at the last)
+
+
+class ProbeKeyframeRunner(Runner):
+    name = "probe_keyframe"
+    config_cls = ProbeConfig
+    policies = ("policy",)
+
+    def train(self, datasets, out_dir, policy=None, progress=True):
+        from methods.act.common import train_loop
+        c = self.config
+
+        def save(step):
+            return save_checkpoint(os.path.join(out_dir, f"policy_step{step:07d}.safetensors"),
+                                   {"w": torch.zeros(1)}, method=self.name, policy="policy", step=step,
+                                   config=c.to_dict())
+
+        ckpts = train_loop(steps=c.steps, checkpoint_every=0, log_every=1, out_dir=out_dir, desc="probe",
+                           step_fn=lambda s: {"loss": 1.0 / s, "lr": 1e-3}, save_fn=save, fields=["loss", "lr"],
+                           progress=False)
+        return {"policy": ckpts}
+
+    def load(self, checkpoints):
+        return None
+
+    def reset(self, env, obs, info):
+        from methods.perception.voxel import bounds_for
+        self.bounds = bounds_for(1.0)
+        self.count = 0
+
+    def act(self, obs):
+        from tasks.types import PoseAction
+        if self.count >= self.config.keyframes:
+            return None
+        self.count += 1
+        pose = np.asarray(obs.arms["left"].gripper_pose, float)
+        target = pose[:3] + np.array([0.0, 0.0, self.config.rise])
+        return {"left": PoseAction(position=target, quaternion=pose[3:], gripper_open=True)}
