@@ -19,8 +19,9 @@ then successes (the earliest), so memory holds k + 1 episodes at most.
 - ``<stem>_first.png`` and ``<stem>_last.png``: the first and last composed frames;
 - ``<stem>_voxels/k<NN>_<arm>.png``: for voxel-grid keyframe methods (a runner with a crop
   ``bounds`` and ``config.voxel_size``), the cropped grid of each prediction, recomputed from the
-  observation the prediction was made from with the runner's own perception functions and drawn by
-  ``harness show``'s renderer (``methods/perception/show.py``), plus ``k<NN>_<arm>.npz`` (the grid's
+  observation the prediction was made from with the runner's own perception functions and drawn as
+  three orthographic views (``voxel_views``: top, front, side; ``harness show`` draws the same grid
+  in 3-D, seconds a grid), plus ``k<NN>_<arm>.npz`` (the grid's
   occupancy, RGB as uint8 and the crop's ``lo``/``hi`` corners);
 - ``<stem>.json``: what the page builder (``reports/html.py``) reads: the episode's index, seed,
   arm, outcome, frame count, fps and the file names above (relative to the folder).
@@ -311,6 +312,33 @@ def _write_png(path: str, img: np.ndarray) -> None:
         Image.fromarray(img).save(tmp, format="PNG")
 
 
+def voxel_views(occupied: np.ndarray, rgb: np.ndarray, scale: int = 4) -> np.ndarray:
+    """Three orthographic views of a voxel grid (indexed x, y, z) side by side: from above, from
+    the front camera's side (-x) and from the right arm's side (-y): each pixel the colour of the first
+    occupied voxel along the view, darker the farther it is, white where the ray hits nothing.
+    Milliseconds at 50^3 (matplotlib's 3-D voxels take seconds a grid)."""
+    V = occupied.shape[0]
+    col = np.moveaxis(np.clip(np.asarray(rgb, np.float32), 0, 1), 0, -1)          # (x, y, z, 3)
+
+    def view(occ: np.ndarray, colours: np.ndarray) -> np.ndarray:
+        # occ (a, b, depth) with depth 0 nearest the viewer -> (a, b, 3)
+        hit = occ.any(axis=2)
+        first = occ.argmax(axis=2)
+        a, b = np.indices(hit.shape)
+        c = colours[a, b, first] * (1.0 - 0.45 * first / max(V - 1, 1))[..., None]
+        return np.where(hit[..., None], c, 1.0)
+
+    top = view(occupied[:, :, ::-1], col[:, :, ::-1])                 # (x, y): looking down
+    top = np.rot90(top, 1)                                            # rows: +y up, columns: x
+    front = view(np.transpose(occupied, (2, 1, 0))[::-1], np.transpose(col, (2, 1, 0, 3))[::-1])   # rows z (up), cols y
+    front = front[:, ::-1]                                            # +y to the left, as the camera sees it
+    side = view(np.transpose(occupied, (2, 0, 1))[::-1], np.transpose(col, (2, 0, 1, 3))[::-1])     # rows z, cols x
+    gap = np.ones((V, 1, 3), np.float32)
+    img = np.concatenate([top, gap, front, gap, side], axis=1)
+    img = np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)
+    return (img * 255).astype(np.uint8)
+
+
 def write_episode(ep: EpisodeFrames, out_dir: str, *, task: str, method: str, runner=None,
                   voxels: bool = True) -> dict:
     """Writes the episode's files (module doc) into ``out_dir``; returns its entry (absolute paths)."""
@@ -324,7 +352,6 @@ def write_episode(ep: EpisodeFrames, out_dir: str, *, task: str, method: str, ru
     _write_png(last, frames[-1])
     vox = []
     if voxels and runner is not None and ep.predictions:
-        from methods.perception.show import _voxel_figure
         vdir = os.path.join(out_dir, stem + "_voxels")
         os.makedirs(vdir, exist_ok=True)
         for j, p in enumerate(ep.predictions):
@@ -335,9 +362,7 @@ def write_episode(ep: EpisodeFrames, out_dir: str, *, task: str, method: str, ru
                 np.savez_compressed(tmp, occupied=g[9] > 0, rgb=np.clip(np.rint(g[3:6] * 255), 0, 255).astype(np.uint8),
                                     lo=np.asarray(getattr(p.bounds, "lo", ()), float),
                                     hi=np.asarray(getattr(p.bounds, "hi", ()), float))
-            with atomic_path(os.path.join(vdir, name + ".png"), suffix=".png") as tmp:
-                _voxel_figure(grid, f"{method} {task} episode {ep.index}: prediction {j + 1} "
-                                    f"({'+'.join(p.arms)}), frame {p.frame + 1}", tmp)
+            _write_png(os.path.join(vdir, name + ".png"), voxel_views(g[9] > 0, g[3:6]))
             vox.append(os.path.join(vdir, name + ".png"))
     entry = {"episode": ep.index, "seed": ep.seed, "acting_arm": ep.acting_arm, "success": ep.success,
              "failure": ep.failure, "frames": len(frames), "fps": fps, "task": task, "method": method,
