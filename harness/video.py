@@ -312,12 +312,13 @@ def _write_png(path: str, img: np.ndarray) -> None:
         Image.fromarray(img).save(tmp, format="PNG")
 
 
-def voxel_views(occupied: np.ndarray, rgb: np.ndarray, scale: int = 4) -> np.ndarray:
+def voxel_views(occupied: np.ndarray, rgb: np.ndarray, scale: int | None = None) -> np.ndarray:
     """Three orthographic views of a voxel grid (indexed x, y, z) side by side: from above, from
     the front camera's side (-x) and from the right arm's side (-y): each pixel the colour of the first
     occupied voxel along the view, darker the farther it is, white where the ray hits nothing.
     Milliseconds at 50^3 (matplotlib's 3-D voxels take seconds a grid)."""
     V = occupied.shape[0]
+    scale = scale or max(1, round(200 / V))                              # ~200 px a view
     col = np.moveaxis(np.clip(np.asarray(rgb, np.float32), 0, 1), 0, -1)          # (x, y, z, 3)
 
     def view(occ: np.ndarray, colours: np.ndarray) -> np.ndarray:
