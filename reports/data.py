@@ -78,10 +78,10 @@ from harness.schema import SCHEMA_VERSION as REPORT_SCHEMA_VERSION
 
 KEY_COLUMNS: tuple[str, ...] = ("table", "method", "task", "demos", "variant")
 LONG_COLUMNS: tuple[str, ...] = (*KEY_COLUMNS, "seed", "success", "n_seeds", "detector", "n_seeds_asked",
-                                 "git_commits", "git_dirty")
+                                 "git_commits", "git_dirty", "sim")
 AGG_COLUMNS: tuple[str, ...] = (
     *KEY_COLUMNS, "mean", "std", "ci_lo", "ci_hi", "n_seeds", "n_seeds_asked", "detector", "stand_in",
-    "git_commits", "git_dirty", "mixed_provenance",
+    "git_commits", "git_dirty", "mixed_provenance", "sim",
 )
 
 # The reference methods: the scripted expert (the demonstrator, an upper bound) and noop (both arms
@@ -258,6 +258,9 @@ def load_results(run_dir: Path | str) -> pd.DataFrame:
         out["git_commits"] = ""
     out["git_dirty"] = ([bool(v) if pd.notna(v) else False for v in df["git_dirty"]]
                         if "git_dirty" in df.columns else False)
+    # the simulator the test episodes ran on; results written before the column existed all ran on
+    # PyBullet, then the only backend
+    out["sim"] = df["sim"].fillna("pybullet").astype(str) if "sim" in df.columns else "pybullet"
     out["n_seeds"] = np.nan
     training_free = (set(df.loc[~df["trains"].astype(bool), "method"].astype(str))
                      if "trains" in df.columns else set())
@@ -419,5 +422,10 @@ def aggregate(df: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.Data
         rec["git_commits"] = ",".join(commits)
         rec["git_dirty"] = dirty
         rec["mixed_provenance"] = dirty or len(commits) > 1
+        sims = sorted({str(v) for v in group.get("sim", pd.Series(dtype=object)).dropna() if str(v)})
+        if len(sims) > 1:
+            raise ReportInputError(f"cell {'/'.join(str(k) for k in key)} mixes simulators {', '.join(sims)}: "
+                                   f"give each simulator's cells a variation of their own")
+        rec["sim"] = sims[0] if sims else ""
         records.append(rec)
     return pd.DataFrame.from_records(records, columns=list(AGG_COLUMNS))

@@ -34,6 +34,7 @@ STAND_IN_NOTE = (
     "paper's OWL-ViT and Segment Anything."
 )
 FEW_SEEDS_NOTE = "fewer training seeds finished than the sweep asked for."
+SIM_MARK = r"\diamond"
 PROVENANCE_MARK = r"\S"
 PROVENANCE_NOTE = ("its records come from more than one commit of the code, or from a tree with "
                    "uncommitted changes: not traceable to one commit.")
@@ -276,6 +277,8 @@ def _marks(rec: pd.Series) -> list[str]:
         marks.append(FEW_SEEDS_MARK)
     if bool(rec.get("mixed_provenance", False)):
         marks.append(PROVENANCE_MARK)
+    if str(rec.get("sim", "") or "") not in ("", "pybullet"):
+        marks.append(SIM_MARK)
     return marks
 
 
@@ -440,6 +443,9 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
         notes.append(f"$^{{{FEW_SEEDS_MARK}}}$ {FEW_SEEDS_NOTE}")
     if PROVENANCE_MARK in used_marks:
         notes.append(f"$^{{{PROVENANCE_MARK}}}$ {PROVENANCE_NOTE}")
+    if SIM_MARK in used_marks:
+        sims = sorted({str(r["sim"]) for r in cells.values() if str(r.get("sim", "") or "") not in ("", "pybullet")})
+        notes.append(f"$^{{{SIM_MARK}}}$ ran on {escape_latex(', '.join(sims))}; the other cells on PyBullet.")
     if any(r.note == "reference" for r in references):
         notes.append(REFERENCE_NOTE)
     if any(r.note != "reference" for r in references):

@@ -633,3 +633,22 @@ def test_success_vs_demos_keeps_equal_methods_apart_with_seed_error_bars() -> No
     legend_texts = [t.get_text() for lg in fig.legends for t in lg.get_texts()]
     assert set(learned) <= set(legend_texts) and len(legend_texts) == 6
     assert ax.get_ylim()[0] < 0.0
+
+
+def test_cells_on_another_simulator_are_marked_and_never_mixed(tmp_path: Path) -> None:
+    """A results row's ``sim`` reaches the table: a SAPIEN cell carries the simulator mark and a
+    note naming it; one cell with rows of two simulators is refused with one line."""
+    def row(method: str, seed: int, sim: str, success: float) -> dict:
+        return dict(schema_version=REPORT_SCHEMA_VERSION, table="sim-results", method=method, task="open_drawer",
+                    demos=10, variant="", seed=seed, success=success, detector="", n_seeds_asked=1, split="test",
+                    sim=sim)
+    run = _write_run(tmp_path / "run", pd.DataFrame([row("act", 0, "sapien", 40.0), row("voxact_b", 0, "pybullet", 60.0)]))
+    result = build_report(load_results(run), tmp_path / "out", compile_latex=False, labels=LABELS)
+    tex = (tmp_path / "out" / "sim-results.tex").read_text()
+    act = next(ln for ln in tex.splitlines() if ln.strip().startswith("ACT w/Transformers"))
+    vox = next(ln for ln in tex.splitlines() if "VoxAct-B (ours)" in ln)
+    assert r"\diamond" in act and r"\diamond" not in vox
+    assert "ran on sapien; the other cells on PyBullet." in tex and result["tables"] == ["sim-results"]
+    mixed = _write_run(tmp_path / "mixed", pd.DataFrame([row("act", 0, "sapien", 40.0), row("act", 1, "pybullet", 0.0)]))
+    with pytest.raises(ReportInputError, match="mixes simulators pybullet, sapien"):
+        build_report(load_results(mixed), tmp_path / "out2", compile_latex=False, labels=LABELS)
