@@ -29,8 +29,8 @@ def _sim_measures(sim: str, quick: bool) -> dict[str, float]:
     env = BimanualEnv("open_drawer", seed=0, acting_arm="left", sim=sim)
     env.reset()
     out["physics"] = _rate(lambda: env.scene.sim.step(1), n * 40)
-    env.observe()
-    out["obs"] = _rate(lambda: env.observe(), n)
+    env.observe().rendered()
+    out["obs"] = _rate(lambda: env.observe().rendered(), n)
     kin = env.scene.arms["left"].kin
     target = kin.fk(HOME)
     rng = np.random.default_rng(0)
@@ -42,8 +42,8 @@ def _sim_measures(sim: str, quick: bool) -> dict[str, float]:
     env.close()
     env_d = BimanualEnv("open_drawer", seed=0, acting_arm="left", detailed_visuals=True, sim=sim)
     env_d.reset()
-    env_d.observe()
-    out["obs_detailed"] = _rate(lambda: env_d.observe(), max(3, n // 3))
+    env_d.observe().rendered()
+    out["obs_detailed"] = _rate(lambda: env_d.observe().rendered(), max(3, n // 3))
     env_d.close()
     with tempfile.TemporaryDirectory() as d:
         t = time.perf_counter()

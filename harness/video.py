@@ -125,7 +125,7 @@ class RecordingEnv:
         cam = obs.cameras.get("front") or next(iter(obs.cameras.values()))
         self._cams.append((np.asarray(cam.intrinsics, float), np.asarray(cam.extrinsics, float)))
         self._targets.append({})
-        self._last_obs = obs
+        self._last_obs = obs.rendered()          # its crop grid is recomputed after the episode
 
     def _mark(self, action) -> None:
         """The keyframe targets of ``action`` (taken from the latest frame)."""

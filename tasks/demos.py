@@ -99,7 +99,7 @@ class _Recorder:
         self.actions: list[dict] = []
 
     def _frame(self) -> None:
-        self.frames.append(self.env.observe())
+        self.frames.append(self.env.observe().rendered())
         self.object_positions.append(self.env.privileged().object_position)
 
     def first(self) -> None:

@@ -32,7 +32,7 @@ from tasks.layout import BASES, TABLE_SIZE, base_quat
 from tasks.robot import (ARM_JOINTS, FINGER_JOINTS, FINGER_LINKS, FINGER_OPEN, FORCES, GRASP_LINK, HAND_LINK, HOME,
                          Kinematics)
 from tasks.sim import Contact, make_sim
-from tasks.types import ARMS, ArmObs, CameraObs, Observation
+from tasks.types import ARMS, ArmObs, CameraObs, LazyCameras, Observation
 
 TABLE_Z = 0.0
 CONTROL_HZ = 20
@@ -124,6 +124,7 @@ class BimanualScene:
         self.finger_force = FINGER_FORCE
         self.substep_hooks: list = []
         self.timestep = 0
+        self.physics_steps = 0          # control steps ever run (never reset): an observation's age
         self._front_view, self._front_ext = look_at(FRONT_EYE, FRONT_TARGET, (0, 0, 1))
         s = self.image_size
         self._K = {c: intrinsics(s, s, FRONT_FOV if c == "front" else WRIST_FOV) for c in CAMERA_NAMES}
@@ -230,6 +231,7 @@ class BimanualScene:
             a.velocity = (self.sim.joint_states(a.body, ARM_JOINTS)[0] - q_before[arm]) * CONTROL_HZ
             self._try_grasp(arm)
         self.timestep += 1
+        self.physics_steps += 1
 
     # ----------------------------------------------------------------------------- cameras
     def camera_pose(self, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -257,6 +259,7 @@ class BimanualScene:
                       gripper_pose=np.concatenate([p, quat]), finger_positions=self.finger_positions(arm))
 
     def observe(self, cameras=None) -> Observation:
+        """The cameras render when first read (``LazyCameras``), the arms' state now."""
         names = self.camera_names if cameras is None else cameras
-        return Observation(cameras={c: self.render(c) for c in names}, arms={a: self.arm_obs(a) for a in ARMS},
-                           timestep=self.timestep)
+        return Observation(cameras=LazyCameras(names, self.render, lambda: self.physics_steps),
+                           arms={a: self.arm_obs(a) for a in ARMS}, timestep=self.timestep)

@@ -21,6 +21,7 @@ so that results can name the stand-in.
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Literal
 
@@ -52,12 +53,55 @@ class ArmObs:
     finger_positions: np.ndarray  # (2,) metres, each finger's joint position (0 closed .. 0.04 open)
 
 
+class StaleObservation(RuntimeError):
+    """A camera of an observation read after the simulation moved on (its picture is gone)."""
+
+
+class LazyCameras(Mapping):
+    """An observation's cameras, rendered on first read. A policy that acts open-loop for several
+    control steps (ACT's and Diffusion Policy's action chunks) reads them only when it plans, so
+    the steps in between render nothing; the pictures are the same as eager ones. Reading a camera
+    after the simulation has stepped past the observation raises ``StaleObservation``."""
+
+    def __init__(self, names, render: Callable[[str], CameraObs], now: Callable[[], int]):
+        self._names = tuple(names)
+        self._render, self._now = render, now
+        self._taken = now()
+        self._got: dict[str, CameraObs] = {}
+
+    def __getitem__(self, name: str) -> CameraObs:
+        if name not in self._got:
+            if name not in self._names:
+                raise KeyError(name)
+            if self._now() != self._taken:
+                raise StaleObservation(f"camera {name!r} read after the simulation moved on from its observation")
+            self._got[name] = self._render(name)
+        return self._got[name]
+
+    def __iter__(self):
+        return iter(self._names)
+
+    def __len__(self) -> int:
+        return len(self._names)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._names
+
+    def rendered(self) -> tuple[str, ...]:
+        return tuple(self._got)
+
+
 @dataclass
 class Observation:
     """What a robot sees: no ground truth (see the module doc)."""
-    cameras: dict[str, CameraObs]
+    cameras: Mapping[str, CameraObs]     # a dict, or LazyCameras (rendered on first read)
     arms: dict[str, ArmObs]             # keys "left", "right"
     timestep: int                        # control steps since reset
+
+    def rendered(self) -> "Observation":
+        """The same observation with every camera rendered now (to keep it past the next step)."""
+        return Observation(cameras={c: self.cameras[c] for c in self.cameras}, arms=self.arms,
+                           timestep=self.timestep)
 
 
 @dataclass

@@ -960,3 +960,29 @@ def test_rrt_connect_trivial_and_impossible_queries():
         r = np.linalg.norm(q)
         return bool(np.all(np.abs(q) <= 2.0) and not (0.8 <= r <= 1.0))
     assert rrt_connect([0.0, 0.0], [1.5, 0.0], ring_free, rng, max_iters=200, lower=lower, upper=upper) is None
+
+
+def test_cameras_render_when_read_and_refuse_a_stale_read():
+    """An observation's cameras render on first read (an open-loop policy's steps in between
+    render nothing), give the same pictures as an eager render, and a camera first read after the
+    simulation stepped on raises instead of showing a later state."""
+    from tasks.env import BimanualEnv
+    from tasks.types import LazyCameras, StaleObservation
+    env = BimanualEnv("open_drawer", seed=3, cameras=("front", "left_wrist"), image_size=32)
+    try:
+        obs, _ = env.reset()
+        assert isinstance(obs.cameras, LazyCameras) and obs.cameras.rendered() == ()
+        eager = env.scene.render("front")
+        assert np.array_equal(obs.cameras["front"].rgb, eager.rgb)
+        assert np.array_equal(obs.cameras["front"].depth, eager.depth)
+        assert obs.cameras.rendered() == ("front",) and set(obs.cameras) == {"front", "left_wrist"}
+        later = env.observe()
+        kept = later.rendered()                    # what a recorder keeps: every camera, now
+        fresh = env.observe()
+        env.scene.step_control()
+        assert obs.cameras["front"] is obs.cameras["front"]       # read before: still there
+        with pytest.raises(StaleObservation, match="left_wrist"):
+            fresh.cameras["left_wrist"]
+        assert kept.cameras["left_wrist"].rgb.shape == (32, 32, 3) and isinstance(kept.cameras, dict)
+    finally:
+        env.close()
