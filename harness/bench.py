@@ -202,7 +202,6 @@ def run(what: str, quick: bool = False, sim: str = "pybullet", method: str | Non
     if what == "profile":
         return bench_profile(quick, method or "voxact_b")
     if what == "video":
-        from harness.video import bench_video
         return bench_video(quick)
     return {"perception": bench_perception, "harness": bench_harness, "train": bench_train}[what](quick)
 
@@ -378,3 +377,66 @@ def bench_profile(quick: bool = False, method: str = "voxact_b") -> dict:
     return {"what": "profile", "method": method, "rows": rows,
             "target": "the time of a cpu-profile training step and evaluation episode, by part "
                       f"({steps} steps on 2 demos, {episodes} episodes; buckets may nest: IK inside act)"}
+
+
+# ------------------------------------------------------------------ videos
+def bench_video(quick: bool = False) -> dict:
+    """``harness bench video``: the wall time of an evaluation with videos beside the same
+    evaluation without, in the same run (the same runner, episodes and seeds; the passes
+    alternate and each keeps its fastest repetition). Three kinds of episode: the scripted expert
+    (keyframes through the executor: the recorder adds a 3-camera observation per keyframe), ACT
+    (a frame per control step: the most frames) and VoxAct-B (a frame per keyframe, plus the crop
+    grid of each prediction as orthographic views), the learned ones at their smoke
+    profiles trained here on one demo. Videos of K=2 of the episodes (a sweep's
+    ``evaluation.videos: 2``) and of all of them (the worst case)."""
+    import tempfile
+    import time
+
+    from harness.evaluate import evaluate
+    from harness.stages import make_runner
+    from tasks.demos import DemoSpec, record_demos
+
+    episodes, reps, k = (3, 1, 2) if quick else (6, 2, 2)
+    rows, raw = [], {}
+    with tempfile.TemporaryDirectory(prefix="bench-video-") as root:
+        runners = [("expert", make_runner("expert", "smoke", {}), 96, None)]
+        for method, size in (("act", 32), ("voxact_b", 96)):
+            demos = record_demos(DemoSpec(task="open_drawer", num=1, image_size=size),
+                                 os.path.join(root, f"demos{size}"), progress=False)
+            r = make_runner(method, "smoke", {})
+            got = r.train([demos], os.path.join(root, method), progress=False)
+            r.load({p: c[-1].path for p, c in got.items()})
+            runners.append((method, r, size, 100 if method == "act" else None))
+        for method, runner, size, max_steps in runners:
+            kinds = {"plain": (0, False), f"{k} videos": (k, False), "all videos": (episodes, False)}
+            if method == "voxact_b":
+                kinds[f"{k} videos + crop-grid PNGs"] = (k, True)
+            passes: dict[str, list[dict]] = {n: [] for n in kinds}
+            order = list(kinds)
+            for rep in range(reps):
+                for name in (order if rep % 2 == 0 else order[::-1]):
+                    n, vox = kinds[name]
+                    vd = os.path.join(root, f"{method}-{len(passes[name])}-{name.replace(' ', '_')}") if n else None
+                    t = time.perf_counter()
+                    res = evaluate(runner, "open_drawer", episodes, "test", image_size=size, max_steps=max_steps,
+                                   progress=False, video_dir=vd, video_episodes=n, video_voxels=vox)
+                    passes[name].append({"wall_s": time.perf_counter() - t, "video_write_s": res.get("video_write_s", 0.0),
+                                         "frames": sum(v["frames"] for v in res.get("videos", [])),
+                                         "voxel_pngs": sum(len(v["voxels"]) for v in res.get("videos", []))})
+            best = {n: min(p, key=lambda x: x["wall_s"]) for n, p in passes.items()}
+            raw[method] = passes
+            base = best["plain"]["wall_s"]
+            rows.append(dict(metric=f"{method}: eval of {episodes} episodes, no video (s)", value=base, reference=None,
+                             reference_is=None))
+            for name in order[1:]:
+                b = best[name]
+                rows.append(dict(metric=f"{method}: overhead of {name} (%)", value=100 * (b["wall_s"] - base) / base,
+                                 reference=10.0, reference_is=f"target; {b['wall_s']:.2f} s, {b['frames']} frames"
+                                                              + (f", {b['voxel_pngs']} grids" if b["voxel_pngs"] else "")
+                                                              + f", writing {b['video_write_s']:.2f} s"))
+                rows.append(dict(metric=f"{method}: writing {name} (% of the eval without video)",
+                                 value=100 * b["video_write_s"] / base, reference=10.0,
+                                 reference_is="target (the encoder's and renderer's own time, measured inside the pass)"))
+    return {"what": "video", "rows": rows, "raw": raw, "episodes": episodes, "repetitions": reps,
+            "load_average": os.getloadavg(),
+            "target": "video writing adds < 10% to an evaluation's wall time"}

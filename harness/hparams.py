@@ -7,7 +7,7 @@ from typing import Any
 TABLE_METHODS = ("act", "diffusion_policy")   # the baselines the paper's table lists
 
 
-def _row_key(label: str) -> str | None:
+def row_key(label: str) -> str | None:
     from reports.tables import HPARAM_LABELS
     plain = {v.replace("\\#", "#"): k for k, v in HPARAM_LABELS.items()}
     return plain.get(label)
@@ -21,7 +21,7 @@ def paper_hyperparameters() -> dict[str, dict[str, Any]]:
         cfg = cls(profile="paper").config
         rows = {}
         for label, fieldname in cls.config_cls.TABLE_ROWS.items():
-            key = _row_key(label)
+            key = row_key(label)
             if key is None:
                 raise KeyError(f"{name}: table row {label!r} has no report key")
             rows[key] = getattr(cfg, fieldname)

@@ -290,7 +290,7 @@ def _origins(d: dict, prefix: str, src: str, out: dict) -> None:
             _origins(v, key + ".", src, out)
 
 
-def _origin_of(path: str, origin: dict) -> str:
+def origin_of(path: str, origin: dict) -> str:
     dotted = re.sub(r"\[(\d+)\]", r".\1", path)
     best = ""
     for k, src in origin.items():
@@ -316,7 +316,7 @@ def validate_doc(doc: dict, origin: dict | None = None) -> Spec:
         check_meaning(spec)
     except InputError as e:
         path = str(e).split(":", 1)[0]
-        src = _origin_of(path, origin)
+        src = origin_of(path, origin)
         raise InputError(f"{src}{e}") from None
     return spec
 
@@ -334,7 +334,7 @@ def validation_message(e: ValidationError, origin: dict, root: type[BaseModel] |
         msg = "required key is missing"
     else:
         msg = f"{err['msg']}, got {err.get('input')!r}"
-    return f"{_origin_of(path, origin)}{path}: {msg}"
+    return f"{origin_of(path, origin)}{path}: {msg}"
 
 
 def resolve_options_from(spec: Spec) -> None:

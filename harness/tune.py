@@ -60,7 +60,7 @@ from pydantic import Field, ValidationError
 
 from harness.errors import InputError
 from harness.inputs import writable_dir
-from harness.spec import (NAME_RE, Resource, Strict, Variation, _origin_of, method_status, read_yaml, resolve_doc,
+from harness.spec import (NAME_RE, Resource, Strict, Variation, origin_of, method_status, read_yaml, resolve_doc,
                           validate_doc, validation_message)
 from harness.text import fmt_duration
 from tasks.atomic import atomic_path, atomic_write
@@ -154,7 +154,7 @@ def load_tune(path: str, profile: str | None = None, overrides: list[str] = (), 
     try:
         check_tune(tune)
     except InputError as e:
-        raise InputError(f"{_origin_of(str(e).split(':', 1)[0], origin)}{e}") from None
+        raise InputError(f"{origin_of(str(e).split(':', 1)[0], origin)}{e}") from None
     return tune
 
 
@@ -965,7 +965,7 @@ def tuned_hyperparameters(hparams: dict, runs: str = "runs") -> dict:
     each method's tuned values in place, where a cpu or paper study of it has a best trial
     (``<runs>/*/best.yaml``; the paper profile's study first, then the most trials), and a row
     ``tuned_by`` naming the study (the table renders it as "tuned by"; a dash for the others)."""
-    from harness.hparams import _row_key
+    from harness.hparams import row_key
     from methods.runner import get_runner
     found: dict[str, dict] = {}
     for d in sorted(os.listdir(runs)) if os.path.isdir(runs) else []:
@@ -984,8 +984,8 @@ def tuned_hyperparameters(hparams: dict, runs: str = "runs") -> dict:
     for m, f in found.items():
         doc = f["doc"]
         for label, field in get_runner(m).config_cls.TABLE_ROWS.items():
-            if field in doc["options"] and _row_key(label) is not None:
-                out[m][_row_key(label)] = doc["options"][field]
+            if field in doc["options"] and row_key(label) is not None:
+                out[m][row_key(label)] = doc["options"][field]
         out[m]["tuned_by"] = (f"Optuna study {doc['study']} ({doc['trials']['finished']} trials, "
                               f"validation success {doc['value']:.2f})")
     return out

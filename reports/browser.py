@@ -16,6 +16,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
+from tasks.atomic import atomic_write
+
 BROWSERS = ("chromium", "chromium-browser", "google-chrome")
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--mute-audio",
          "--allow-file-access-from-files", "--no-first-run", "--disable-dev-shm-usage")
@@ -77,10 +79,9 @@ def _run(args: list[str], timeout_s: float) -> subprocess.CompletedProcess:
 def check_page(page: Path | str, *, timeout_s: float = 120.0) -> list[dict]:
     """Every image, video and poster ``page`` references, loaded in headless Chromium (module doc)."""
     page = Path(page).resolve()
-    fd, probe = tempfile.mkstemp(prefix=".probe-", suffix=".html", dir=page.parent)   # same origin as the page
+    # the probe page sits beside the page (same origin), written like every other file
+    probe = atomic_write(page.parent / f".probe-{os.getpid()}-{page.stem}.html", PROBE % {"page": page.name})
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(PROBE % {"page": page.name})
         proc = _run(["--virtual-time-budget=60000", "--dump-dom", Path(probe).as_uri()], timeout_s)
     finally:
         os.remove(probe)
