@@ -84,7 +84,12 @@ def test_expected_success_rates_and_the_coordinate_search(reference):
     assert len(df) == 8 and set(df["seed"]) == {0, 1} and (df["split"] == "test").all() and (df["episodes"] == 3).all()
     # the reports read this file as it is
     from reports.data import load_results
-    assert len(load_results(reference["dir"])) == 8
+    long = load_results(reference["dir"])
+    # the 8 rows, plus each training-free method's (its runner says it trains nothing: expert,
+    # noop, slow) copied into Table 1's 10- and 100-demo columns; the trained toy2 is not copied
+    copies = long[long["demos"] != 1]
+    assert len(long) == 8 + 3 * 2 * 2 and set(copies["method"]) == {"expert", "noop", "slow"}
+    assert sorted(set(copies["demos"])) == [10, 100]
     # toy2's known optimum (tests/harness_helpers.QUALITY): acting step 2, stabilizing step 2,
     # found with 3 + 3 - 1 validation evaluations per cell, each recorded
     recs = records(reference["dir"])
