@@ -2,7 +2,8 @@
 the stage timings that earlier runs measured (their records' ``wall_s``).
 
 Rates, each the mean over the records that measured it:
-- demos: seconds per recorded demo, by image size (what a demo's recording cost depends on);
+- demos: seconds per recorded demo, by image size and simulator (what a demo's recording cost
+  depends on; records from before the simulator was recorded ran on PyBullet, the only one then);
 - train: seconds per training step, by method and profile (times the config's ``steps``);
 - evaluation: seconds per episode, by method and profile, from test, shard and validation records
   (a selection costs its validation evaluations: counted by running the selection strategy itself
@@ -58,7 +59,9 @@ def measured_rates(dirs: list[str]) -> Rates:
                 continue
             stage, wall = r.get("stage"), float(r.get("wall_s") or 0.0)
             if stage == "demos":
-                rates.add(("demos", int(r["spec"].get("image_size", 128))), wall, r.get("demos_recorded", 0))
+                spec = r["spec"]
+                rates.add(("demos", int(spec.get("image_size", 128)), spec.get("sim", "pybullet")), wall,
+                          r.get("demos_recorded", 0))
             elif stage == "train":
                 rates.add(("train", r.get("method"), r.get("profile")), wall, (r.get("config") or {}).get("steps", 0))
             elif stage in ("test", "shard", "eval") and not r.get("shards"):   # a merged test: its shards count
@@ -137,8 +140,9 @@ def estimate(plan, done: set[str], rates: Rates) -> Estimate:
             if d["id"] in done or d["id"] in seen:
                 continue
             seen.add(d["id"])
-            r = rates.per_unit(("demos", c.image_size))
-            charge("demos", None if r is None else r * d["spec"]["num"], f"demos at {c.image_size} px")
+            sim = d["spec"]["sim"]
+            r = rates.per_unit(("demos", c.image_size, sim))
+            charge("demos", None if r is None else r * d["spec"]["num"], f"demos at {c.image_size} px on {sim}")
         for t in c.train_stages:
             if t["id"] in done or t["id"] in seen:
                 continue

@@ -47,6 +47,7 @@ def test_estimate_scales_measured_rates_and_names_what_was_never_measured(tmp_pa
     steps, size = act.config["steps"], act.image_size
     _records(tmp_path / "records", [
         {"stage": "demos", "spec": {"image_size": size}, "demos_recorded": 10, "wall_s": 50.0},      # 5 s a demo
+        {"stage": "demos", "spec": {"image_size": size, "sim": "sapien"}, "demos_recorded": 1, "wall_s": 99.0},  # not this sim
         {"stage": "train", "method": "act", "profile": "cpu", "config": {"steps": 1000}, "wall_s": 100.0},  # 0.1 s a step
         {"stage": "test", "method": "act", "profile": "cpu", "episodes": [{}] * 4, "wall_s": 8.0},   # 2 s an episode
         {"stage": "test", "method": "act", "profile": "cpu", "episodes": [{}] * 4, "wall_s": 99.0,
