@@ -6,7 +6,7 @@ import os
 import sys
 
 from harness.errors import InputError, method_class
-from harness.inputs import check_common, writable_dir
+from harness.inputs import check_common, comma_list, writable_dir
 from harness.schema import episode_outcome, failure_counts
 from harness.text import fmt_duration
 
@@ -181,10 +181,7 @@ def cmd_render(args) -> int:
     from tasks.stats import render_side_by_side
     if args.task not in TASK_NAMES:
         raise InputError(f"--task: unknown task {args.task!r}; known: {', '.join(TASK_NAMES)}")
-    sims = tuple(s for s in args.sims.split(",") if s)
-    bad = [s for s in sims if s not in BACKENDS]
-    if bad or not sims:
-        raise InputError(f"--sims: unknown simulator {bad[0] if bad else '(none)'!r}; known: {', '.join(BACKENDS)}")
+    sims = comma_list(args.sims, list(BACKENDS), "--sims", "simulator")
     if args.image_size <= 0:
         raise InputError(f"--image-size must be positive, got {args.image_size}")
     if not args.out.endswith(".png"):

@@ -119,6 +119,17 @@ def reap_orphans(ray_dir: str) -> list[int]:
     return killed
 
 
+def stop_ray(store: Store, started: bool) -> None:
+    """The end of a driver's session: Ray shut down (best effort) and the run folder unlocked."""
+    import ray
+    if started or ray.is_initialized():
+        try:
+            ray.shutdown()
+        except Exception:   # noqa: BLE001
+            pass
+    store.unlock()
+
+
 def start_ray(store: Store, address: str | None = None, num_cpus: int | None = None) -> bool:
     """Starts a local Ray (True) or joins ``address`` (False)."""
     import ray
@@ -625,8 +636,6 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
     """Locks the run folder, writes the resolved spec and plan, runs, rebuilds the results tables."""
     import json
 
-    import ray
-
     from harness.plan import plan_json
     from harness.spec import spec_to_yaml
     store = Store(run_dir)
@@ -647,9 +656,4 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
         atomic_write(store.path("summary.json"), json.dumps(summary, indent=1, default=str))
         return summary
     finally:
-        if started or ray.is_initialized():
-            try:
-                ray.shutdown()
-            except Exception:   # noqa: BLE001
-                pass
-        store.unlock()
+        stop_ray(store, started)

@@ -18,15 +18,21 @@ def variation_args(p) -> None:
     p.add_argument("--image-size", type=int, default=128)
 
 
+def comma_list(value: str, known, flag: str, what: str) -> tuple[str, ...]:
+    """``value`` split at commas; every item one of ``known``, at least one (else InputError)."""
+    items = tuple(v for v in value.split(",") if v)
+    bad = [v for v in items if v not in known]
+    if bad or not items:
+        raise InputError(f"{flag}: unknown {what} {bad[0] if bad else '(none)'!r}; known: {', '.join(known)}")
+    return items
+
+
 def check_common(args) -> tuple[str, ...]:
     from tasks.registry import TASK_NAMES
     from tasks.scene import CAMERA_NAMES
     if args.task not in TASK_NAMES:
         raise InputError(f"--task: unknown task {args.task!r}; known: {', '.join(TASK_NAMES)}")
-    cams = tuple(c for c in args.cameras.split(",") if c)
-    bad = [c for c in cams if c not in CAMERA_NAMES]
-    if bad or not cams:
-        raise InputError(f"--cameras: unknown camera {bad[0] if bad else '(none)'!r}; known: {', '.join(CAMERA_NAMES)}")
+    cams = comma_list(args.cameras, CAMERA_NAMES, "--cameras", "camera")
     if args.image_size <= 0:
         raise InputError(f"--image-size must be positive, got {args.image_size}")
     if args.appearance is not None:

@@ -730,10 +730,9 @@ class Trials:
 # ------------------------------------------------------------------ the driver
 def run_study(tune: TuneSpec, run_dir: str, *, tune_file: str = "", storage: str | None = None,
               address: str | None = None, num_cpus: int | None = None, progress: bool = True) -> dict:
-    import ray
     from optuna.trial import TrialState
 
-    from harness.execute import Sweep, start_ray
+    from harness.execute import Sweep, start_ray, stop_ray
     from harness.plan import Plan
     from harness.store import Store
 
@@ -826,12 +825,7 @@ def run_study(tune: TuneSpec, run_dir: str, *, tune_file: str = "", storage: str
         atomic_write(store.path("summary.json"), json.dumps(summary, indent=1, default=str))
         return summary
     finally:
-        if started or ray.is_initialized():
-            try:
-                ray.shutdown()
-            except Exception:   # noqa: BLE001
-                pass
-        store.unlock()
+        stop_ray(store, started)
 
 
 def tune_options(tune: TuneSpec, trial, space: dict) -> dict:

@@ -66,6 +66,12 @@ class Sim(ABC):
     @abstractmethod
     def close(self) -> None: ...
 
+    def __del__(self):  # pragma: no cover - best effort: a world nobody closed
+        try:
+            self.close()
+        except Exception:
+            pass
+
     @abstractmethod
     def step(self, n: int = 1) -> None: ...
 

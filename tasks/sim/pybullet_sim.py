@@ -45,12 +45,6 @@ class PyBulletSim(Sim):
             pb.disconnect(self.client)
         self.client = None
 
-    def __del__(self):  # pragma: no cover - best effort
-        try:
-            self.close()
-        except Exception:
-            pass
-
     def step(self, n: int = 1) -> None:
         for _ in range(n):
             pb.stepSimulation(physicsClientId=self.client)

@@ -381,12 +381,6 @@ class SapienSim(Sim):
                 pass
             self.scene = None
 
-    def __del__(self):  # pragma: no cover - best effort
-        try:
-            self.close()
-        except Exception:
-            pass
-
     def step(self, n: int = 1) -> None:
         for _ in range(n):
             self.scene.step()
