@@ -1,4 +1,6 @@
-"""Tests of the simulation package ``tasks``, all on the real PyBullet simulator (no mocks).
+"""Tests of the simulation package ``tasks``, on the real simulators (no mocks): every test that
+builds a scene runs on PyBullet and on SAPIEN (the ``sim`` parameter; SAPIEN's cases are skipped
+where sapien is not installed), the same task code on both backends.
 
 - success predicates read the physical state: the expert succeeds, a noop episode and an expert
   without its stabilizing arm fail with the right cause, undoing the achieved state after a
@@ -50,6 +52,19 @@ TASK_CLASSES = {"open_jar": OpenJar, "open_drawer": OpenDrawer, "put_item_in_dra
                 "hand_over_item": HandOverItem}
 
 
+def _sapien_installed() -> bool:
+    try:
+        import sapien  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+# the simulators every scene-building test runs on
+SIMS = ["pybullet", pytest.param("sapien", marks=pytest.mark.skipif(
+    not _sapien_installed(), reason="SAPIEN 3 is not installed (pip install sapien==3.0.3)"))]
+
+
 def make_env(task: str, seed: int, arm: str | None, **kw) -> BimanualEnv:
     kw.setdefault("cameras", ("front",))
     kw.setdefault("image_size", 64)
@@ -58,11 +73,12 @@ def make_env(task: str, seed: int, arm: str | None, **kw) -> BimanualEnv:
     return env
 
 
-@pytest.fixture
-def env_factory():
+@pytest.fixture(params=SIMS)
+def env_factory(request):
     made: list[BimanualEnv] = []
 
     def factory(task, seed, arm, **kw):
+        kw.setdefault("sim", request.param)
         env = make_env(task, seed, arm, **kw)
         made.append(env)
         return env
@@ -531,9 +547,9 @@ def _check_rigid(T: np.ndarray) -> None:
     assert np.allclose(T[3], [0, 0, 0, 1])
 
 
-@pytest.fixture
-def scene128():
-    s = BimanualScene(cameras=CAMERA_NAMES, image_size=128)
+@pytest.fixture(params=SIMS)
+def scene128(request):
+    s = BimanualScene(cameras=CAMERA_NAMES, image_size=128, backend=request.param)
     yield s
     s.close()
 
@@ -607,11 +623,12 @@ def test_wrist_camera_moves_with_the_hand(scene128):
     assert np.hypot(u - cols.mean(), v - rows.mean()) <= 2.0
 
 
-def test_front_camera_depth_back_projects_onto_the_table_plane():
+@pytest.mark.parametrize("sim", SIMS)
+def test_front_camera_depth_back_projects_onto_the_table_plane(sim):
     # Every pixel that sees the table top (the plane z = 0) must back-project to z = 0 exactly
     # (up to float32 depth). This pins the principal point: half a pixel off lifts the points by
     # ~8 mm at 64x64 (measured: mean 7.8 mm, max 10.7 mm; with cx = W/2, cy = H/2 - 1: < 0.1 mm).
-    s = BimanualScene(cameras=("front",), image_size=64)
+    s = BimanualScene(cameras=("front",), image_size=64, backend=sim)
     try:
         cam = s.render("front")
         rows, cols = np.nonzero(cam.seg == s.table)
@@ -623,8 +640,9 @@ def test_front_camera_depth_back_projects_onto_the_table_plane():
 
 
 # ============================================================================ 7. Gymnasium API
-def test_make_reset_step_api():
-    env = tasks.make("open_drawer", seed=3, acting_arm="right", image_size=64)
+@pytest.mark.parametrize("sim", SIMS)
+def test_make_reset_step_api(sim):
+    env = tasks.make("open_drawer", seed=3, acting_arm="right", image_size=64, sim=sim)
     try:
         obs, info = env.reset()
         assert isinstance(obs, Observation) and isinstance(info, dict)
