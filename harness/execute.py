@@ -653,7 +653,7 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
         finally:
             store.rebuild(plan)
         summary["results"] = store.path("results", "results.parquet")
-        atomic_write(store.path("summary.json"), json.dumps(summary, indent=1, default=str))
+        store.write_summary(summary)
         return summary
     finally:
         stop_ray(store, started)

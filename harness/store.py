@@ -52,6 +52,22 @@ class Store:
     def rel(self, path: str) -> str:
         return os.path.relpath(path, self.root)
 
+    def portable(self, obj):
+        """``obj`` with every path inside the run folder made relative to it (the folder itself is
+        "."), so a written summary names no path of the machine it ran on and survives a move."""
+        if isinstance(obj, dict):
+            return {k: self.portable(v) for k, v in obj.items()}
+        if isinstance(obj, (list, tuple)):
+            return [self.portable(v) for v in obj]
+        if isinstance(obj, str):
+            for prefix in ("", "journal:", "sqlite:///"):
+                if obj.startswith(prefix + self.root) and obj[len(prefix + self.root):][:1] in ("", os.sep):
+                    return prefix + (self.rel(obj[len(prefix):]) if obj != prefix + self.root else ".")
+        return obj
+
+    def write_summary(self, summary: dict) -> None:
+        atomic_write(self.path("summary.json"), json.dumps(self.portable(summary), indent=1, default=str))
+
     # ------------------------------------------------------------ lock
     def lock(self) -> None:
         """One driver per run folder; the lock dies with the process (SIGKILL included)."""

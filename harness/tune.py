@@ -822,7 +822,7 @@ def run_study(tune: TuneSpec, run_dir: str, *, tune_file: str = "", storage: str
                    "best_yaml": store.path("best.yaml") if os.path.isfile(store.path("best.yaml")) else None,
                    "trials_parquet": store.path("trials.parquet"), "figures": figures,
                    "session_trial_s": session_walls, "elapsed_s": time.time() - t0}
-        atomic_write(store.path("summary.json"), json.dumps(summary, indent=1, default=str))
+        store.write_summary(summary)
         return summary
     finally:
         stop_ray(store, started)

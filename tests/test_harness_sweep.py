@@ -115,6 +115,10 @@ def test_expected_success_rates_and_the_coordinate_search(reference):
     for r in recs.values():
         assert r["git_commit"] and r["versions"]["ray"] and r["config_hash"] and "wall_s" in r
     assert reference["summary"]["cells"]["done"] == 8 and reference["summary"]["stages_run"] == len(recs)
+    # the written summary names paths inside the run folder relative to it, none of this machine's
+    written = open(os.path.join(reference["dir"], "summary.json")).read()
+    assert os.path.abspath(reference["dir"]) not in written
+    assert json.loads(written)["results"] == os.path.join("results", "results.parquet")
     live = json.load(open(os.path.join(reference["dir"], "status.json")))    # what `status` and the view show
     assert live["final"] and live["cells"]["done"] == 8 and live["stages"]["test"]["done"] == 8
     assert live["stages"]["shard"] == {"total": 16, "done": 16, "running": 0, "failed": 0}   # the tests' shards

@@ -71,6 +71,8 @@ def test_the_smoke_study_writes_its_trials_best_options_and_figures(reference):
     assert set(best["options"]) == {"lr", "chunk_size", "kl_weight", "dropout", "temporal_agg"}
     for name in ("optimization_history", "param_importances"):
         assert os.path.isfile(os.path.join(out, "figures", f"{name}.png")), s["figures"]
+    written = json.load(open(os.path.join(out, "summary.json")))   # no path of this machine in it
+    assert os.path.abspath(out) not in json.dumps(written) and written["best_yaml"] == "best.yaml"
     recs = os.listdir(os.path.join(out, "records"))
     assert sum(r.startswith("demos-") for r in recs) == 1          # one dataset, shared by every trial
     assert not any(r.startswith("test-") for r in recs)             # never the test split
