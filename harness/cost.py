@@ -161,3 +161,22 @@ def estimate(plan, done: set[str], rates: Rates) -> Estimate:
             seen.add(t["id"])
             charge("test", None if per_episode is None else per_episode * ev.test_episodes, what)
     return Estimate(dict(cpu), dict(gpu), sorted(missing), len(seen))
+
+
+def trial_seconds(cells, val_episodes: int, rates: Rates) -> tuple[float | None, list[str]]:
+    """One tuning trial's worker-seconds at most (no pruning): its training stages, plus a
+    validation evaluation of every checkpoint they save; ``None`` when a rate is unmeasured
+    (named in the list). Demos are left out: a study records them once, shared by every trial."""
+    total, missing = 0.0, []
+    for c in cells:
+        key = (c.method, c.profile)
+        train, episode = rates.per_unit(("train", *key)), rates.per_unit(("episode", *key))
+        if train is None:
+            missing.append(f"train {c.method} {c.profile}")
+        if episode is None:
+            missing.append(f"evaluation {c.method} {c.profile}")
+        if train is None or episode is None:
+            continue
+        n_ck = len(_checkpoints(c.config))
+        total += len(c.train_stages) * (train * c.config.get("steps", 0) + n_ck * val_episodes * episode * len(c.tasks))
+    return (None if missing else total), sorted(set(missing))

@@ -997,6 +997,14 @@ def dry_run(tune: TuneSpec, run_dir: str, storage: str | None) -> dict:
     ck = c0.config.get("checkpoint_every")
     steps = c0.config.get("steps")
     n_ck = (steps // ck + (steps % ck != 0)) if isinstance(steps, int) and isinstance(ck, int) and ck > 0 else None
+    from harness.cost import measured_rates, record_dirs, trial_seconds
+    per_trial_s, unmeasured = trial_seconds(cells, tune.evaluation.val_episodes, measured_rates(record_dirs(run_dir)))
+    left = max(tune.trials - finished, 0)
+    cost = {"per_trial_cpu_hours": None if per_trial_s is None else per_trial_s * tune.resources.train.cpus / 3600.0,
+            "unmeasured": unmeasured}
+    cost["study_cpu_hours_at_most"] = None if per_trial_s is None else cost["per_trial_cpu_hours"] * left
+    cost["study_wall_hours_at_most"] = None if per_trial_s is None else \
+        per_trial_s * -(-left // tune.parallel) / 3600.0
     return {"study": tune.study_name, "storage": f"{kind}:{where}", "run_dir": run_dir, "method": tune.method,
             "profile": tune.profile, "tasks": tune.tasks, "demos": tune.demos, "seeds": tune.seeds,
             "trials": tune.trials, "finished": finished, "parallel": tune.parallel,
@@ -1008,7 +1016,8 @@ def dry_run(tune: TuneSpec, run_dir: str, storage: str | None) -> dict:
             "per_trial": {"cells": len(cells), "train_stages": sum(len(c.train_stages) for c in cells),
                           "checkpoints_per_train": n_ck,
                           "validation_evaluations_at_most": (n_ck * sum(len(c.tasks) for c in cells)) if n_ck else None,
-                          "demo_stages_shared": sorted({d["id"] for c in cells for d in c.demo_stages})}}
+                          "demo_stages_shared": sorted({d["id"] for c in cells for d in c.demo_stages})},
+            "cost": cost}
 
 
 def dry_run_text(d: dict) -> str:
@@ -1028,6 +1037,14 @@ def dry_run_text(d: dict) -> str:
     lines.append(f"per trial: {p['train_stages']} train stages, {p['checkpoints_per_train'] or '?'} checkpoints each, "
                  f"at most {p['validation_evaluations_at_most'] or '?'} validation evaluations (fewer when pruned); "
                  f"demos shared: {', '.join(p['demo_stages_shared'])}")
+    c = d["cost"]
+    if c["per_trial_cpu_hours"] is None:
+        lines.append(f"cost: not estimated, no measured rate: {', '.join(c['unmeasured'])}")
+    else:
+        lines.append(f"cost estimate from measured stage timings, without pruning: {c['per_trial_cpu_hours']:.2f} "
+                     f"CPU-hours a trial; the {d['trials'] - d['finished']} trials left at most "
+                     f"{c['study_cpu_hours_at_most']:.2f} CPU-hours, {c['study_wall_hours_at_most']:.2f} h wall "
+                     f"at {d['parallel']} at once")
     return "\n".join(lines)
 
 

@@ -20,10 +20,17 @@ objective: {metric: val_success, checkpoint: best}
 sampler: {name: tpe, seed: 0, n_startup_trials: 5}
 pruner: {name: median, n_startup_trials: 4, n_warmup_steps: 2000}
 budget:
-  options: {}                  # the profile's steps and checkpoints (cpu: 5000 steps, one every 1000)
+  options: {}                  # the profile's steps and checkpoints (profiles below may shorten them)
 evaluation: {val_episodes: 10}
 search_space: {}               # ACT's: lr, chunk_size, kl_weight, dropout, temporal_agg
 profiles:
+  cpu:                         # the measured study on a 2-core machine: each trial trains 2000 of the cpu
+                               # profile's 5000 steps (checkpoints every 500), so 16 trials fit about 2.5 h
+                               # wall at 2 at once (`--dry-run` prints the estimate); the tuned options are
+                               # then trained in full beside the default, in a sweep whose tuned entry
+                               # reads the study's best.yaml (options_from)
+    budget: {options: {steps: 2000, checkpoint_every: 500}}
+    pruner: {n_warmup_steps: 1000}
   smoke:                       # a few trials of tiny ACT (CI: tests/test_tune.py)
     output: runs/tune_act_smoke
     trials: 4

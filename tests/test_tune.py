@@ -344,7 +344,13 @@ def test_dry_run_prints_the_study_without_writing(tmp_path, capsys):
                  "--out", str(tmp_path / "run")]) == 0
     d = json.loads(capsys.readouterr().out)
     assert (d["study"], d["trials"], d["demos"], d["tasks"]) == ("tune_act.cpu", 16, 10, ["open_drawer"])
-    assert d["per_trial"]["checkpoints_per_train"] == 5 and d["val_episodes"] == 10
+    # the cpu profile's trials train 2000 steps with a checkpoint every 500
+    assert d["budget"]["steps"] == 2000 and d["per_trial"]["checkpoints_per_train"] == 4 and d["val_episodes"] == 10
+    # costed from the committed records' measured rates (results/*/records hold cpu ACT stages)
+    c = d["cost"]
+    assert c["unmeasured"] == [] and c["per_trial_cpu_hours"] > 0
+    assert c["study_cpu_hours_at_most"] == pytest.approx(16 * c["per_trial_cpu_hours"])
+    assert c["study_wall_hours_at_most"] == pytest.approx(8 * c["per_trial_cpu_hours"])
     assert not os.path.exists(tmp_path / "run")
 
 
