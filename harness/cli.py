@@ -81,9 +81,11 @@ def _parser() -> Parser:
     tu.add_argument("--out", default=None, help="run folder (default: the file's output, else runs/<name>)")
     tu.add_argument("--no-progress", action="store_true")
 
-    st = sub.add_parser("status", help="progress of a sweep that is running or stopped")
+    st = sub.add_parser("status", help="progress of a sweep or a tune study that is running or stopped")
     st.add_argument("run_dir")
     st.add_argument("--json", action="store_true")
+    st.add_argument("--storage", default=None,
+                    help="a tune study's storage when it is not the one its run folder records")
     st.add_argument("--rebuild", action="store_true", help="also rebuild results/*.parquet from the records")
     st.add_argument("--tensorboard", action="store_true",
                     help="print the `tensorboard --logdir` line for the run's training curves")

@@ -508,8 +508,13 @@ def cmd_status(args) -> int:
     from harness.store import Store
     store = Store(args.run_dir)
     pp = store.path("plan.json")
+    if not os.path.isfile(pp) and os.path.isfile(store.path("tune.yaml")):     # a tune study's run folder
+        from harness import tune
+        s = tune.study_status(args.run_dir, args.storage)
+        print(json.dumps(s, default=str) if args.json else tune.study_status_text(s))
+        return 0
     if not os.path.isfile(pp):
-        raise InputError(f"{args.run_dir}: not a sweep run folder (no plan.json)")
+        raise InputError(f"{args.run_dir}: not a sweep or tune run folder (no plan.json, no tune.yaml)")
     try:
         with open(pp) as f:
             planned = json.load(f)

@@ -66,6 +66,7 @@ from harness.text import fmt_duration
 from tasks.atomic import atomic_path, atomic_write
 
 JOURNAL = "optuna_journal.log"
+STORAGE_FILE = "storage.txt"          # where the run folder's study lives: "journal:FILE" or "rdb:URL"
 
 
 # ------------------------------------------------------------------ the tune file
@@ -750,6 +751,7 @@ def run_study(tune: TuneSpec, run_dir: str, *, tune_file: str = "", storage: str
         study = open_study(tune, kind, where, tune_file)
         done, interrupted = slot_states(study)
         atomic_write(store.path("tune.yaml"), yaml.safe_dump(tune.model_dump(mode="json"), sort_keys=False))
+        atomic_write(store.path(STORAGE_FILE), store.portable(f"{kind}:{where}") + "\n")
         started = start_ray(store, address, num_cpus)
         sweep = Sweep(Plan(spec=base, cells=[]), store, progress=False)
         trials = Trials(tune, sweep)
@@ -873,6 +875,68 @@ def _render(s: dict, last: dict) -> None:
     if head != last["line"].split(" | ")[:2] or now - last["t"] > 30:
         print(line, file=sys.stderr, flush=True)
         last["t"], last["line"] = now, line
+
+
+def study_status(run_dir: str, storage: str | None = None) -> dict:
+    """What ``harness status`` says of a tune run folder: the study's trials by outcome, the best
+    so far, and what a live driver is running (read from the storage; nothing is written)."""
+    import optuna
+
+    from harness.store import Store
+    store = Store(run_dir)
+    try:
+        with open(store.path("tune.yaml")) as f:
+            tune = TuneSpec.model_validate(yaml.safe_load(f))
+    except (OSError, yaml.YAMLError, ValidationError) as e:
+        raise InputError(f"{run_dir}: unreadable tune.yaml ({' '.join(str(e).split())[:200]})") from None
+    if storage is None and os.path.isfile(store.path(STORAGE_FILE)):
+        recorded = open(store.path(STORAGE_FILE)).read().strip()
+        k, _, w = recorded.partition(":")
+        storage = (w if os.path.isabs(w) else store.path(w)) if k == "journal" else w
+    kind, where = storage_of(tune, run_dir, storage)
+    if kind == "journal" and not os.path.isfile(where):
+        raise InputError(f"{run_dir}: no study journal at {where} (pass --storage URL for a study kept elsewhere)")
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    holder = store.lock_holder()
+    import tempfile
+    with tempfile.TemporaryDirectory() as tmp:
+        read_from = where
+        if kind == "journal":             # a copy: a live or killed driver's journal is never touched
+            read_from = os.path.join(tmp, JOURNAL)
+            shutil.copyfile(where, read_from)
+            repair_journal(read_from)
+        try:
+            study = optuna.load_study(study_name=tune.study_name, storage=open_storage(kind, read_from))
+        except KeyError:
+            raise InputError(f"--storage: {where} holds no study {tune.study_name!r}") from None
+        counts, best = study_counts(study), best_trial(study)
+    live = {}
+    if holder and os.path.isfile(store.path("tune_status.json")):
+        try:
+            live = json.load(open(store.path("tune_status.json")))
+        except (OSError, ValueError):
+            live = {}
+    return {"study": tune.study_name, "method": tune.method, "run_dir": store.root, "storage": f"{kind}:{where}",
+            "state": "running" if holder else "stopped", "pid": holder, "trials": tune.trials, **counts,
+            "running": live.get("running", []), "stages_running": live.get("stages_running", {}),
+            "eta_s": live.get("eta_s"), "best_value": best.value if best else None,
+            "best_slot": best.user_attrs["slot"] if best else None, "best_params": best.params if best else None}
+
+
+def study_status_text(s: dict) -> str:
+    lines = [f"study {s['study']} ({s['method']}; {s['state']}{', pid ' + str(s['pid']) if s['pid'] else ''}): "
+             f"{s['finished']}/{s['trials']} trials finished ({s['complete']} complete, {s['pruned']} pruned, "
+             f"{s['failed']} failed), {len(s['running'])} running; {s['interrupted']} interrupted attempts"]
+    if s["best_value"] is not None:
+        lines.append(f"  best value {s['best_value']:.3f} (slot {s['best_slot']}): "
+                     + ", ".join(f"{k}={v}" for k, v in s["best_params"].items()))
+    else:
+        lines.append("  no complete trial yet")
+    if s["running"]:
+        lines.append(f"  running slots {s['running']}" + (f", ETA {fmt_duration(s['eta_s'])}" if s["eta_s"] else ""))
+    if s["state"] == "stopped" and s["finished"] < s["trials"]:
+        lines.append("  stopped: rerun the same `harness tune` command to resume")
+    return "\n".join(lines)
 
 
 def best_trial(study):

@@ -71,6 +71,11 @@ def test_the_smoke_study_writes_its_trials_best_options_and_figures(reference):
     assert set(best["options"]) == {"lr", "chunk_size", "kl_weight", "dropout", "temporal_agg"}
     for name in ("optimization_history", "param_importances"):
         assert os.path.isfile(os.path.join(out, "figures", f"{name}.png")), s["figures"]
+    st = subprocess.run([sys.executable, "-m", "harness", "status", out], cwd=ROOT, env=env(),
+                        capture_output=True, text=True, timeout=60)
+    assert st.returncode == 0 and "4/4 trials finished" in st.stdout, st.stdout + st.stderr[-2000:]
+    assert f"best value {s['best_value']:.3f} (slot {s['best_slot']})" in st.stdout
+    assert open(os.path.join(out, "storage.txt")).read() == "journal:optuna_journal.log\n"
     written = json.load(open(os.path.join(out, "summary.json")))   # no path of this machine in it
     assert os.path.abspath(out) not in json.dumps(written) and written["best_yaml"] == "best.yaml"
     recs = os.listdir(os.path.join(out, "records"))
@@ -102,6 +107,13 @@ def test_a_killed_study_resumes_to_the_uninterrupted_trials(reference, tmp_path)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert seen and 1 <= seen["finished"] < 4 and seen["running"], (seen, proc.returncode)
+    # `harness status` reads the killed study (a copy of its journal) and says how to go on
+    st = subprocess.run([sys.executable, "-m", "harness", "status", out, "--json"], cwd=ROOT, env=env(),
+                        capture_output=True, text=True, timeout=60)
+    assert st.returncode == 0, st.stderr[-2000:]
+    st = json.loads(st.stdout)
+    assert (st["study"], st["state"], st["trials"]) == ("tune_act.smoke", "stopped", 4)
+    assert seen["finished"] <= st["finished"] < 4
     r = run("sweeps/tune_act.yaml", "--profile", "smoke", "--out", out, "--json")
     assert r.returncode == 0, r.stderr[-3000:]
     s = json.loads(r.stdout)
