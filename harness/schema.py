@@ -22,6 +22,7 @@ TABLE_IDS: tuple[str, ...] = (
     "auto-alpha",
     "new-appearances",
     "single-camera",
+    "cross-sim",
 )
 
 #: required columns of results.parquet

@@ -45,7 +45,7 @@ from .tables import (
 # The order the tables come in the paper (the appendix-text ones where the text gives them).
 TABLE_ORDER: tuple[str, ...] = (
     "sim-results", "abl-results", "multi-task-results", "auto-alpha", "new-appearances",
-    "single-camera", HPARAM_TABLE_ID, "ablation_act_diffusion",
+    "single-camera", HPARAM_TABLE_ID, "ablation_act_diffusion", "cross-sim",
 )
 FIGURE_NAMES: tuple[str, ...] = ("success_vs_demos", "success_vs_alpha", "checkpoint_curves", "training_curves",
                                  "failure_breakdown")

@@ -120,7 +120,8 @@ class TableSpec:
     stub_header: str = "Method"   # text above the row labels
     bold_best: bool = True
     shade_ours: bool = True
-    in_paper: bool = True         # False: numbers from the appendix text, not a paper table
+    in_paper: bool = True         # False: numbers from the appendix text, or a table of our own
+    mark_sim: bool = True         # mark the cells that did not run on PyBullet (False: the columns say it)
     # rows below the paper's, not in the paper (the bounds): shown only when the data has them
     reference_rows: tuple[RowSpec, ...] = ()
 
@@ -237,6 +238,19 @@ TABLE_SPECS: dict[str, TableSpec] = {
             stub_header="Setting",
             in_paper=False,
         ),
+        TableSpec(
+            id="cross-sim",
+            caption=("Across simulators (not in the paper): trained on one simulator's {demos} "
+                     "demonstrations (training and checkpoint selection there), tested on the same "
+                     "simulator or on the other; PB is PyBullet, SA is SAPIEN, train$\\to$test."),
+            groups=(_task_group("open_drawer", [(r"PB$\to$PB", 10, "pybullet"), (r"SA$\to$SA", 10, "sapien"),
+                                                (r"PB$\to$SA", 10, "pybullet_to_sapien"),
+                                                (r"SA$\to$PB", 10, "sapien_to_pybullet")]),),
+            rows=(_row("act"), _row("voxact_b", ours=True)),
+            bold_best=False,
+            in_paper=False,
+            mark_sim=False,
+        ),
     )
 }
 HPARAM_TABLE_ID = "hparam_combined"
@@ -269,7 +283,7 @@ def _spread_text(rec: pd.Series, spread: Spread) -> str:
     return ""
 
 
-def _marks(rec: pd.Series) -> list[str]:
+def _marks(rec: pd.Series, mark_sim: bool = True) -> list[str]:
     marks = []
     if bool(rec["stand_in"]):
         marks.append(STAND_IN_MARK)
@@ -277,20 +291,20 @@ def _marks(rec: pd.Series) -> list[str]:
         marks.append(FEW_SEEDS_MARK)
     if bool(rec.get("mixed_provenance", False)):
         marks.append(PROVENANCE_MARK)
-    if str(rec.get("sim", "") or "") not in ("", "pybullet"):
+    if mark_sim and str(rec.get("sim", "") or "") not in ("", "pybullet"):
         marks.append(SIM_MARK)
     return marks
 
 
 def _cell_text(rec: pd.Series | None, paper: pd.Series | None, *, bold: bool,
-               options: RenderOptions) -> tuple[str, list[str]]:
+               options: RenderOptions, mark_sim: bool = True) -> tuple[str, list[str]]:
     marks: list[str] = []
     if rec is None:
         text = "-"
     else:
         number = _fmt(rec["mean"])
         text = (rf"\textbf{{{number}}}" if bold else number) + _spread_text(rec, options.spread)
-        marks = _marks(rec)
+        marks = _marks(rec, mark_sim)
         if marks:
             text += "$^{" + ",".join(marks) + "}$"
     if options.compare_paper:
@@ -411,7 +425,8 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
                     and round(float(rec["mean"]), 1) == best[j])
             # a reference row is not in the paper: nothing to compare it with
             text, marks = _cell_text(rec, None if reference else paper_cells.get(key), bold=bold,
-                                     options=replace(options, compare_paper=False) if reference else options)
+                                     options=replace(options, compare_paper=False) if reference else options,
+                                     mark_sim=spec.mark_sim)
             texts.append(text)
             used_marks.update(marks)
             if rec is not None:

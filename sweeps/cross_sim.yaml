@@ -4,6 +4,7 @@
 # episodes run. The cross cells share training and checkpoint selection with the same-simulator
 # ones (only their test stages differ).
 name: cross_sim
+table: cross-sim               # reports: the cross-sim table (variants as train->test columns)
 grid:
   tasks: [open_drawer]
   methods:

@@ -44,6 +44,8 @@ from reports.figures import (
 PAPER_TABLES = ("sim-results", "abl-results", "multi-task-results", "hparam_combined",
                 "ablation_act_diffusion")
 IN_CI = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
+# the tables the paper report renders: every table but ours across simulators (no published numbers)
+PUBLISHED_TABLES = tuple(t for t in TABLE_ORDER if t != "cross-sim")
 
 LABELS = method_labels()     # what `python -m harness report` passes: every runner's label
 
@@ -232,12 +234,12 @@ def test_latex_compiles_with_expected_pages(paper_report: tuple[Path, int, str])
     out, rc, stdout = paper_report
     assert rc == 0
     assert (out / "tables.pdf").is_file()
-    assert f"({len(TABLE_ORDER)} pages" in stdout
+    assert f"({len(PUBLISHED_TABLES)} pages" in stdout
     if shutil.which("pdftoppm") is None and IN_CI:
         pytest.fail("pdftoppm is not installed (CI is set): apt-get install poppler-utils")
     if shutil.which("pdftoppm") is not None:
         assert sorted(p.name for p in out.glob("tables-p*.png")) == sorted(
-            f"tables-p{i}.png" for i in range(1, len(TABLE_ORDER) + 1))
+            f"tables-p{i}.png" for i in range(1, len(PUBLISHED_TABLES) + 1))
     assert not [p for p in out.iterdir() if p.name.startswith(".")]   # no temp files left
     assert (out / "figures" / "success_vs_demos.png").is_file()
 
@@ -652,3 +654,28 @@ def test_cells_on_another_simulator_are_marked_and_never_mixed(tmp_path: Path) -
     mixed = _write_run(tmp_path / "mixed", pd.DataFrame([row("act", 0, "sapien", 40.0), row("act", 1, "pybullet", 0.0)]))
     with pytest.raises(ReportInputError, match="mixes simulators pybullet, sapien"):
         build_report(load_results(mixed), tmp_path / "out2", compile_latex=False, labels=LABELS)
+
+
+def test_the_cross_simulator_table_puts_each_variant_in_its_train_to_test_column(tmp_path: Path) -> None:
+    """sweeps/cross_sim.yaml's cells (variants pybullet, sapien, pybullet_to_sapien,
+    sapien_to_pybullet) fill the cross-sim table's four columns in that order, unmarked (the
+    columns name the simulators), and the PDF compiles with it."""
+    import yaml
+    spec = yaml.safe_load(open(os.path.join(os.path.dirname(__file__), "..", "sweeps", "cross_sim.yaml")))
+    assert spec["table"] == "cross-sim"
+    variants = [v["name"] for v in spec["grid"]["variations"]]
+    test_sims = {v["name"]: v.get("test_sim", v["sim"]) for v in spec["grid"]["variations"]}
+    values = {"act": [4.0, 8.0, 12.0, 16.0], "voxact_b": [20.0, 24.0, 28.0, 32.0]}
+    rows = [dict(schema_version=REPORT_SCHEMA_VERSION, table="cross-sim", method=m, task="open_drawer", demos=10,
+                 variant=v, seed=0, success=values[m][i], detector="", n_seeds_asked=1, split="test", sim=test_sims[v])
+            for m in values for i, v in enumerate(variants)]
+    run = _write_run(tmp_path / "run", pd.DataFrame(rows))
+    result = build_report(load_results(run), tmp_path / "out", compile_latex=shutil.which("pdflatex") is not None,
+                          labels=LABELS)
+    assert result["tables"] == ["cross-sim"] and not result["unplaced"]
+    tex = (tmp_path / "out" / "cross-sim.tex").read_text()
+    body = _parse(_tabular(tex))["body"]
+    assert [[_number(c) for c in r[1:]] for r in body] == [values["act"], values["voxact_b"]]
+    assert r"PB$\to$SA" in tex and r"\diamond" not in tex
+    if shutil.which("pdflatex") is not None:
+        assert result["pages"] == 1
