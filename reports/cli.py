@@ -49,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--paper-yaml", type=Path, default=None,
                    help="published_results.yaml (default: ../shared/paper/ beside the repository)")
     p.add_argument("--no-pdf", action="store_true", help="write the .tex files only")
+    p.add_argument("--readme", type=Path, default=None, metavar="FILE",
+                   help="also replace RUN_DIR's generated results block in FILE (README.md) with the run's "
+                        "results as Markdown (reports/markdown.py)")
     return p
 
 
@@ -104,7 +107,18 @@ def main(argv: Sequence[str] | None = None,
         return 2
     except SystemExit as exc:  # --help
         return int(exc.code) if isinstance(exc.code, int) else 0
+    readme_text = None
     try:
+        if args.readme is not None:      # checked before anything is written
+            from .markdown import replace_block, results_markdown
+            if args.paper or args.run_dir is None:
+                raise ReportInputError("--readme: needs a RUN_DIR (a run's results go into the README)")
+            try:
+                readme_text = replace_block(args.readme.read_text(), str(args.run_dir).rstrip("/"),
+                                            results_markdown(args.run_dir, labels, args.paper_yaml),
+                                            where=str(args.readme))
+            except OSError as exc:
+                raise ReportInputError(f"--readme: cannot read {args.readme} ({exc.strerror})") from None
         result = run_report(args.run_dir, paper=args.paper, out=args.out,
                             compare_paper=args.compare_paper, std=args.std, ci=args.ci,
                             paper_yaml=args.paper_yaml, compile_latex=not args.no_pdf, hparams=hparams,
@@ -117,6 +131,10 @@ def main(argv: Sequence[str] | None = None,
         return 1
 
     out: Path = result["out_dir"]
+    if readme_text is not None:
+        from tasks.atomic import atomic_write
+        atomic_write(str(args.readme), readme_text)
+        print(f"readme: {args.readme}: the results block of {str(args.run_dir).rstrip('/')} regenerated")
     print(f"report: {out} ({len(result['tables'])} tables: {', '.join(result['tables'])})")
     print(f"  tables.tex: {out / 'tables.tex'}")
     if result["pdf"] is not None:

@@ -679,3 +679,28 @@ def test_the_cross_simulator_table_puts_each_variant_in_its_train_to_test_column
     assert r"PB$\to$SA" in tex and r"\diamond" not in tex
     if shutil.which("pdflatex") is not None:
         assert result["pages"] == 1
+
+
+def test_the_readme_results_blocks_are_generated_from_the_committed_results() -> None:
+    """Every generated results block of README.md is what ``harness report RUN --readme`` writes
+    from the committed results of RUN: a README figure cannot drift from its records."""
+    from reports.markdown import blocks, replace_block, results_markdown
+    root = Path(__file__).resolve().parents[1]
+    text = (root / "README.md").read_text()
+    runs = blocks(text)
+    assert "results/baselines_open_drawer" in runs and len(set(runs)) == len(runs)
+    regenerated = text
+    for run in runs:
+        regenerated = replace_block(regenerated, run, results_markdown(root / run, LABELS))
+    if regenerated != text:
+        raise AssertionError("README.md's generated results differ from the committed results; rerun "
+                             + "; ".join(f"python -m harness report {r} --readme README.md" for r in runs))
+
+
+def test_readme_flag_refuses_a_file_without_the_run_s_markers(tmp_path: Path) -> None:
+    readme = tmp_path / "README.md"
+    readme.write_text("# a readme with no results block\n")
+    run = Path(__file__).resolve().parents[1] / "results" / "baselines_open_drawer"
+    rc = main([str(run), "--readme", str(readme), "--no-pdf", "--out", str(tmp_path / "out")])
+    assert rc == 2 and readme.read_text() == "# a readme with no results block\n"
+    assert not (tmp_path / "out").exists()
