@@ -86,9 +86,16 @@ def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = Non
     commits = sorted({c[:7] for v in df.get("git_commits", df.get("git_commit", pd.Series(dtype=str))).dropna()
                       for c in str(v).split(",") if c})
     profiles = sorted(set(df["profile"].astype(str))) if "profile" in df else []
+    tasks_v: set[str] = set()
+    for rid in (df["record"] if "record" in df else []):        # the test records' task versions
+        try:
+            versions = json.loads((Path(run_dir) / "records" / f"{rid}.json").read_text()).get("code_versions", {})
+        except (OSError, ValueError):
+            continue
+        tasks_v.update(f"{t} v{v}" for t, v in (versions.get("tasks") or {}).items())
     lines.append("")
     lines.append(f"Profile {', '.join(profiles) or '-'}; records of commit{'s' if len(commits) != 1 else ''} "
-                 f"{', '.join(commits) or '-'}.")
+                 f"{', '.join(commits) or '-'}; tasks {', '.join(sorted(tasks_v)) or 'unrecorded'}.")
     return "\n".join(lines)
 
 
