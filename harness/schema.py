@@ -23,6 +23,7 @@ TABLE_IDS: tuple[str, ...] = (
     "new-appearances",
     "single-camera",
     "cross-sim",
+    "checkpoint-selection",
 )
 
 #: required columns of results.parquet

@@ -78,10 +78,11 @@ from harness.schema import SCHEMA_VERSION as REPORT_SCHEMA_VERSION
 
 KEY_COLUMNS: tuple[str, ...] = ("table", "method", "task", "demos", "variant")
 LONG_COLUMNS: tuple[str, ...] = (*KEY_COLUMNS, "seed", "success", "n_seeds", "detector", "n_seeds_asked",
-                                 "git_commits", "git_dirty", "sim")
+                                 "git_commits", "git_dirty", "sim", "selection_evaluations")
 AGG_COLUMNS: tuple[str, ...] = (
     *KEY_COLUMNS, "mean", "std", "ci_lo", "ci_hi", "n_seeds", "n_seeds_asked", "detector", "stand_in",
     "git_commits", "git_dirty", "mixed_provenance", "sim",
+    "selection_evaluations",   # mean over seeds of the validation evaluations the checkpoint selection cost
 )
 
 # The reference methods: the scripted expert (the demonstrator, an upper bound) and noop (both arms
@@ -261,6 +262,9 @@ def load_results(run_dir: Path | str) -> pd.DataFrame:
     # the simulator the test episodes ran on; results written before the column existed all ran on
     # PyBullet, then the only backend
     out["sim"] = df["sim"].fillna("pybullet").astype(str) if "sim" in df.columns else "pybullet"
+    # the validation evaluations of the cell's checkpoint selection (none for results without it)
+    out["selection_evaluations"] = (pd.to_numeric(df["selection_evaluations"], errors="coerce")
+                                    if "selection_evaluations" in df.columns else np.nan)
     out["n_seeds"] = np.nan
     training_free = (set(df.loc[~df["trains"].astype(bool), "method"].astype(str))
                      if "trains" in df.columns else set())
@@ -427,5 +431,7 @@ def aggregate(df: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.Data
             raise ReportInputError(f"cell {'/'.join(str(k) for k in key)} mixes simulators {', '.join(sims)}: "
                                    f"give each simulator's cells a variation of their own")
         rec["sim"] = sims[0] if sims else ""
+        cost = pd.to_numeric(group.get("selection_evaluations", pd.Series(dtype=float)), errors="coerce").dropna()
+        rec["selection_evaluations"] = float(cost.mean()) if len(cost) else math.nan
         records.append(rec)
     return pd.DataFrame.from_records(records, columns=list(AGG_COLUMNS))

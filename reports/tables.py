@@ -35,6 +35,7 @@ STAND_IN_NOTE = (
 )
 FEW_SEEDS_NOTE = "fewer training seeds finished than the sweep asked for."
 SIM_MARK = r"\diamond"
+SELECTION_COST_HEADER = "Val.\\ evaluations"
 PROVENANCE_MARK = r"\S"
 PROVENANCE_NOTE = ("its records come from more than one commit of the code, or from a tree with "
                    "uncommitted changes: not traceable to one commit.")
@@ -122,6 +123,7 @@ class TableSpec:
     shade_ours: bool = True
     in_paper: bool = True         # False: numbers from the appendix text, or a table of our own
     mark_sim: bool = True         # mark the cells that did not run on PyBullet (False: the columns say it)
+    selection_cost: bool = False  # a last column: the validation evaluations each row's selection cost
     # rows below the paper's, not in the paper (the bounds): shown only when the data has them
     reference_rows: tuple[RowSpec, ...] = ()
 
@@ -239,6 +241,20 @@ TABLE_SPECS: dict[str, TableSpec] = {
             in_paper=False,
         ),
         TableSpec(
+            id="checkpoint-selection",
+            caption=("Checkpoint selection's worth (not in the paper): VoxAct-B on Open Drawer with {demos} "
+                     "demonstrations, the same trained checkpoints tested after each selection "
+                     "strategy; the last column is the validation evaluations the selection cost."),
+            groups=(_task_group("open_drawer", [("", 10, "")]),),
+            rows=(_row("voxact_b_latest", label="Latest checkpoints"),
+                  _row("voxact_b", ours=True, label="Coordinate search (ours, the paper's)"),
+                  _row("voxact_b_full_grid", label="Full grid")),
+            stub_header="Selection",
+            bold_best=False,
+            in_paper=False,
+            selection_cost=True,
+        ),
+        TableSpec(
             id="cross-sim",
             caption=("Across simulators (not in the paper): trained on one simulator's {demos} "
                      "demonstrations (training and checkpoint selection there), tested on the same "
@@ -335,6 +351,8 @@ def _header_lines(spec: TableSpec) -> list[str]:
         for g in spec.groups:
             text = g.header[i] if i < len(g.header) else ""
             cells.append(rf"\multicolumn{{{len(g.columns)}}}{{c}}{{{text}}}")
+        if spec.selection_cost:
+            cells.append(SELECTION_COST_HEADER if i == n_lines - 1 and not has_sub else "")
         lines.append(" & ".join(cells) + r" \\")
     if has_sub:
         rules, start = [], 2
@@ -343,7 +361,8 @@ def _header_lines(spec: TableSpec) -> list[str]:
             rules.append(rf"\cmidrule(lr){{{start}-{end}}}")
             start = end + 1
         lines.append(" ".join(rules))
-        lines.append(" & ".join([spec.stub_header, *(c.label for c in spec.columns)]) + r" \\")
+        lines.append(" & ".join([spec.stub_header, *(c.label for c in spec.columns)]
+                                + ([SELECTION_COST_HEADER] if spec.selection_cost else [])) + r" \\")
     return lines
 
 
@@ -418,6 +437,7 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
     for i, row in enumerate((*spec.rows, *references)):
         reference = i >= len(spec.rows)
         texts = []
+        costs: list[float] = []
         for j, col in enumerate(columns):
             key = spec.cell_key(row, col)
             rec = cells.get(key)
@@ -429,10 +449,14 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
                                      mark_sim=spec.mark_sim)
             texts.append(text)
             used_marks.update(marks)
+            if rec is not None and not math.isnan(float(rec.get("selection_evaluations", math.nan))):
+                costs.append(float(rec["selection_evaluations"]))
             if rec is not None:
                 filled += 1
                 if not reference:      # the caption's training seeds: the reference rows train nothing
                     seeds_asked.append(int(rec["n_seeds_asked"]))
+        if spec.selection_cost:     # the row's cells' mean (over their seeds and columns)
+            texts.append(f"{sum(costs) / len(costs):.0f}" if costs else "-")
         if reference:
             if i == len(spec.rows):
                 body.append(r"\midrule")
@@ -443,7 +467,7 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
     n_rows = len(spec.rows) + len(references)
 
     tabular = [
-        r"\begin{tabular}{l" + "c" * len(columns) + "}",
+        r"\begin{tabular}{l" + "c" * (len(columns) + spec.selection_cost) + "}",
         r"\toprule",
         *_header_lines(spec),
         r"\midrule",

@@ -44,8 +44,8 @@ from reports.figures import (
 PAPER_TABLES = ("sim-results", "abl-results", "multi-task-results", "hparam_combined",
                 "ablation_act_diffusion")
 IN_CI = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
-# the tables the paper report renders: every table but ours across simulators (no published numbers)
-PUBLISHED_TABLES = tuple(t for t in TABLE_ORDER if t != "cross-sim")
+# the tables the paper report renders: all but our own two (across simulators, selection's worth)
+PUBLISHED_TABLES = tuple(t for t in TABLE_ORDER if t not in ("cross-sim", "checkpoint-selection"))
 
 LABELS = method_labels()     # what `python -m harness report` passes: every runner's label
 
@@ -704,3 +704,28 @@ def test_readme_flag_refuses_a_file_without_the_run_s_markers(tmp_path: Path) ->
     rc = main([str(run), "--readme", str(readme), "--no-pdf", "--out", str(tmp_path / "out")])
     assert rc == 2 and readme.read_text() == "# a readme with no results block\n"
     assert not (tmp_path / "out").exists()
+
+
+def test_the_checkpoint_selection_table_shows_each_strategy_and_its_validation_cost(tmp_path: Path) -> None:
+    """sweeps/selection.yaml's three VoxAct-B entries (latest, coordinate, full grid) fill the
+    checkpoint-selection table, each row with the mean validation evaluations its selection cost."""
+    import yaml
+    spec = yaml.safe_load(open(os.path.join(os.path.dirname(__file__), "..", "sweeps", "selection.yaml")))
+    assert spec["table"] == "checkpoint-selection"
+    keys = [m.get("label", m["name"]) for m in spec["grid"]["methods"]]
+    assert keys == ["voxact_b_latest", "voxact_b", "voxact_b_full_grid"]
+    got = {"voxact_b_latest": (60.0, 0), "voxact_b": (68.0, 9), "voxact_b_full_grid": (72.0, 25)}
+    rows = [dict(schema_version=REPORT_SCHEMA_VERSION, table="checkpoint-selection", method=m, task="open_drawer",
+                 demos=10, variant="", seed=seed, success=v + seed, detector="sim_mask", n_seeds_asked=2,
+                 split="test", sim="pybullet", selection_evaluations=n)
+            for m, (v, n) in got.items() for seed in (0, 2)]
+    run = _write_run(tmp_path / "run", pd.DataFrame(rows))
+    result = build_report(load_results(run), tmp_path / "out", compile_latex=shutil.which("pdflatex") is not None,
+                          labels=LABELS)
+    assert result["tables"] == ["checkpoint-selection"] and not result["unplaced"]
+    parsed = _parse(_tabular((tmp_path / "out" / "checkpoint-selection.tex").read_text()))
+    assert [r[0] for r in parsed["body"]] == ["Latest checkpoints", "Coordinate search (ours, the paper's)",
+                                              "Full grid"]
+    assert [[_number(c) for c in r[1:]] for r in parsed["body"]] == [[61.0, 0.0], [69.0, 9.0], [73.0, 25.0]]
+    if shutil.which("pdflatex") is not None:
+        assert result["pages"] == 1
