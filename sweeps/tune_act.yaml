@@ -7,6 +7,7 @@
 #   python -m harness tune sweeps/tune_act.yaml --profile cpu      (the measured study: 16 trials)
 #   python -m harness tune sweeps/tune_act.yaml --dry-run          (the study, its space and budget)
 # A sweep then uses the best trial's options: {name: act, options_from: runs/tune_act/best.yaml}
+# On SAPIEN: `variation: {sim: sapien}` here (or `variation={sim: sapien}` on the command line).
 name: tune_act
 description: ACT's hyperparameters on open_drawer, 10 demos
 method: act

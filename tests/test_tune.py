@@ -383,3 +383,18 @@ def test_the_hyperparameter_table_renders_tuned_values_and_names_the_study(tmp_p
     tex = render_hparams(got).tex
     assert "tune\\_act.cpu" in tex and "7e-5" in tex
     assert tuned_hyperparameters(paper, runs=str(tmp_path / "none")) == paper
+
+
+def test_a_tune_file_s_variation_picks_the_simulator_of_every_trial():
+    """``variation: {sim: sapien}`` in a tune file: the trials' demos, training and validation run
+    on SAPIEN (the demo stages are SAPIEN's), as a sweep's variation would have them."""
+    from harness.plan import build_plan
+    from harness.tune import _checked_trial_spec, _first, load_tune, space_of
+    tune = load_tune(os.path.join(ROOT, "sweeps", "tune_act.yaml"), "smoke", ["variation={sim: sapien}"])
+    space = space_of(tune)
+    spec = _checked_trial_spec(tune, {k: _first(d) for k, d in space.items()}, "search_space")
+    cell = build_plan(spec).runnable[0]
+    assert cell.variation["sim"] == cell.variation["test_sim"] == "sapien"
+    assert {d["spec"]["sim"] for d in cell.demo_stages} == {"sapien"}
+    assert tune.definition()["variation"]["sim"] == "sapien"     # another study than PyBullet's
+    assert load_tune(os.path.join(ROOT, "sweeps", "tune_act.yaml"), "smoke").definition() != tune.definition()
