@@ -118,49 +118,64 @@ class Estimate:
                 "total_gpu_hours": self.total_gpu_h, "unmeasured": self.unmeasured, "stages": self.stages}
 
 
+def stage_seconds(plan, done: set[str], rates: Rates) -> dict[str, tuple[str, float | None, str]]:
+    """Each planned stage not in ``done``: (kind, the worker-seconds it will take, what rate it
+    needs). The seconds are ``None`` where no record measured that rate. A selection's seconds are
+    its validation evaluations'; a sharded test's are its shards' (the shards are stages of their
+    own, kind "shard"; the merge itself costs nothing)."""
+    ev = plan.spec.evaluation
+    out: dict[str, tuple[str, float | None, str]] = {}
+    for c in plan.runnable:
+        key = (c.method, c.profile)
+        for d in c.demo_stages:
+            if d["id"] in done or d["id"] in out:
+                continue
+            sim = d["spec"]["sim"]
+            r = rates.per_unit(("demos", c.image_size, sim))
+            out[d["id"]] = ("demos", None if r is None else r * d["spec"]["num"], f"demos at {c.image_size} px on {sim}")
+        for t in c.train_stages:
+            if t["id"] in done or t["id"] in out:
+                continue
+            r = rates.per_unit(("train", *key))
+            out[t["id"]] = ("train", None if r is None else r * c.config.get("steps", 0), f"train {c.method} {c.profile}")
+        per_episode = rates.per_unit(("episode", *key))
+        what = f"evaluation {c.method} {c.profile}"
+        if c.select_stage and c.select_stage["id"] not in done and c.select_stage["id"] not in out:
+            n = validation_evaluations(c.strategy, c.config, c.policies) * ev.val_episodes * len(c.tasks)
+            out[c.select_stage["id"]] = ("select", 0.0 if n == 0 else None if per_episode is None else per_episode * n,
+                                         what)
+        for t in c.test_stages:
+            if t["id"] in done or t["id"] in out:
+                continue
+            if t["shards"]:
+                out[t["id"]] = ("test", 0.0, what)
+                for sh in t["shards"]:
+                    if sh["id"] not in done and sh["id"] not in out:
+                        a, b = sh["episodes"]
+                        out[sh["id"]] = ("shard", None if per_episode is None else per_episode * (b - a), what)
+            else:
+                out[t["id"]] = ("test", None if per_episode is None else per_episode * ev.test_episodes, what)
+    return out
+
+
 def estimate(plan, done: set[str], rates: Rates) -> Estimate:
-    spec, ev = plan.spec, plan.spec.evaluation
+    spec = plan.spec
     res = {"demos": spec.resources.demos, "train": spec.resources.train, "select": spec.resources.select,
            "test": spec.resources.test}
     cpu: dict[str, float] = defaultdict(float)
     gpu: dict[str, float] = defaultdict(float)
     missing: set[str] = set()
-    seen: set[str] = set()
-
-    def charge(kind: str, seconds: float | None, what: str) -> None:
+    stages = stage_seconds(plan, done, rates)
+    for kind, seconds, what in stages.values():
+        kind = "test" if kind == "shard" else kind
         if seconds is None:
             missing.add(what)
-            return
+            continue
         cpu[kind] += seconds * res[kind].cpus / 3600.0
         gpu[kind] += seconds * res[kind].gpus / 3600.0
-
-    for c in plan.runnable:
-        key = (c.method, c.profile)
-        for d in c.demo_stages:
-            if d["id"] in done or d["id"] in seen:
-                continue
-            seen.add(d["id"])
-            sim = d["spec"]["sim"]
-            r = rates.per_unit(("demos", c.image_size, sim))
-            charge("demos", None if r is None else r * d["spec"]["num"], f"demos at {c.image_size} px on {sim}")
-        for t in c.train_stages:
-            if t["id"] in done or t["id"] in seen:
-                continue
-            seen.add(t["id"])
-            r = rates.per_unit(("train", *key))
-            charge("train", None if r is None else r * c.config.get("steps", 0), f"train {c.method} {c.profile}")
-        per_episode = rates.per_unit(("episode", *key))
-        what = f"evaluation {c.method} {c.profile}"
-        if c.select_stage and c.select_stage["id"] not in done and c.select_stage["id"] not in seen:
-            seen.add(c.select_stage["id"])
-            n = validation_evaluations(c.strategy, c.config, c.policies) * ev.val_episodes * len(c.tasks)
-            charge("select", 0.0 if n == 0 else None if per_episode is None else per_episode * n, what)
-        for t in c.test_stages:
-            if t["id"] in done or t["id"] in seen:
-                continue
-            seen.add(t["id"])
-            charge("test", None if per_episode is None else per_episode * ev.test_episodes, what)
-    return Estimate(dict(cpu), dict(gpu), sorted(missing), len(seen))
+    # a sharded test counts once, as its shards (the merge is a stage id, not a second evaluation)
+    n = len({sid for sid, (kind, _, _) in stages.items() if kind != "shard"})
+    return Estimate(dict(cpu), dict(gpu), sorted(missing), n)
 
 
 def trial_seconds(cells, val_episodes: int, rates: Rates) -> tuple[float | None, list[str]]:

@@ -15,6 +15,12 @@ stages must run in (demos, train, select, test) can only add to it. While some u
 kind and method has no finished stage yet, the ETA is unknown: the measured part alone is still a
 lower bound, shown as ``ETA unknown (at least 1m05s)``.
 
+Before a kind and method has a finished stage in this session, a stage may bring a *prior*: the
+seconds that earlier runs' records predict for it (harness/cost.py's rates: per training step,
+per episode, per demo, from ``results/*/records`` and the run folder). A prior stands in for the
+missing measurement until one exists, and the ETA says so: ``ETA 1h05m (partly from earlier
+runs)``. Only a stage with neither is unmeasured.
+
 What the earlier estimate got wrong: it averaged each kind's time from submission to finish
 (mostly queueing, when many stages wait for 2 cores) over every method (a ``noop`` test with a
 VoxAct-B test), then divided by the CPUs again: "ETA 35m00s" six minutes into a run of 23 min.
@@ -45,6 +51,7 @@ class Unfinished:
     method: str
     cpus: float
     ran_s: float = 0.0
+    prior_s: float | None = None   # the work earlier runs predict for it (None: no record measured it)
 
 
 @dataclass(frozen=True)
@@ -52,11 +59,13 @@ class Estimate:
     seconds: float | None          # None: some unfinished stage's kind and method is unmeasured
     at_least_s: float              # the measured part alone (the ETA when nothing is unmeasured)
     unmeasured: tuple[StageGroup, ...] = field(default=())
+    from_prior: tuple[StageGroup, ...] = field(default=())   # groups costed from earlier runs' records
 
     def text(self) -> str:
-        """``ETA 3m10s``, ``ETA unknown (at least 1m05s)`` or ``ETA unknown``."""
+        """``ETA 3m10s``, ``ETA 3m10s (partly from earlier runs)``, ``ETA unknown (at least
+        1m05s)`` or ``ETA unknown``."""
         if self.seconds is not None:
-            return f"ETA {fmt_duration(self.seconds)}"
+            return f"ETA {fmt_duration(self.seconds)}" + (" (partly from earlier runs)" if self.from_prior else "")
         if self.at_least_s >= 1.0:
             return f"ETA unknown (at least {fmt_duration(self.at_least_s)})"
         return "ETA unknown"
@@ -69,15 +78,21 @@ def estimate(measured: Iterable[Measured], unfinished: Iterable[Unfinished], tot
         works.setdefault((m.kind, m.method), []).append(m.work_s)
     cpu_s = 0.0
     unmeasured: dict[StageGroup, None] = {}
+    from_prior: dict[StageGroup, None] = {}
     for stage in unfinished:
         group = (stage.kind, stage.method)
         done = works.get(group)
-        if not done:
+        if done:
+            work = sum(done) / len(done)
+        elif stage.prior_s is not None:
+            work = stage.prior_s
+            from_prior[group] = None
+        else:
             unmeasured[group] = None
             continue
-        cpu_s += max(sum(done) / len(done) - stage.ran_s, 0.0) * stage.cpus
+        cpu_s += max(work - stage.ran_s, 0.0) * stage.cpus
     at_least = cpu_s / max(total_cpus, 1e-9)
-    return Estimate(None if unmeasured else at_least, at_least, tuple(unmeasured))
+    return Estimate(None if unmeasured else at_least, at_least, tuple(unmeasured), tuple(from_prior))
 
 
 def running_on_workers(queue: Sequence[tuple[str, float]], total_cpus: float) -> list[str]:

@@ -187,6 +187,10 @@ class Sweep:
         # a planned stage's method for the ETA: its first cell's (a shared demos stage has several)
         labels = {c.id: c.label for c in plan.runnable}
         self.stage_method = {sid: labels[m["cells"][0]] for sid, m in self.stage_meta.items()}
+        # each stage's prior for the ETA: the work earlier runs' records predict for it (harness/cost.py)
+        from harness.cost import measured_rates, record_dirs, stage_seconds
+        self.prior_s = {sid: sec for sid, (_, sec, _) in
+                        stage_seconds(plan, self.done, measured_rates(record_dirs(store.root))).items()}
         self._last_render = 0.0
         self._last_line = ""
         self.rebuilds = 0
@@ -523,7 +527,8 @@ class Sweep:
                 ran = select_done.get(meta["cells"][0], 0.0) if sid in running else 0.0
             else:
                 ran = now - self.on_worker_since[sid] if sid in self.on_worker_since else 0.0
-            unfinished.append(Unfinished(kind, self.stage_method[sid], self._res(RESOURCE_OF[kind]).cpus, ran))
+            unfinished.append(Unfinished(kind, self.stage_method[sid], self._res(RESOURCE_OF[kind]).cpus, ran,
+                                         self.prior_s.get(sid)))
         return estimate(measured, unfinished, self._cpus)
 
     def render(self, final: bool = False) -> None:

@@ -64,6 +64,12 @@ def test_estimate_scales_measured_rates_and_names_what_was_never_measured(tmp_pa
     assert est.unmeasured == ["evaluation noop cpu"]
     done = {s["id"] for s in act.train_stages}
     assert cost.estimate(plan, done, rates).cpu_h["train"] < est.cpu_h["train"]   # done stages cost nothing
+    # per stage (the sweep's ETA priors): a train stage's seconds, a test's, and the unmeasured noop's
+    per = cost.stage_seconds(plan, set(), rates)
+    assert all(per[s["id"]] == ("train", steps * 0.1, "train act cpu") for s in act.train_stages)
+    assert all(per[t["id"]][:2] == ("test", 5 * 2.0) for t in act.test_stages)
+    noop = next(c for c in plan.runnable if c.method == "noop")
+    assert all(per[t["id"]][1] is None for t in noop.test_stages)
 
 
 def test_dry_run_prints_the_estimate(tmp_path):

@@ -325,3 +325,18 @@ test   voxact_b/hand_over_item/d10/s0               183.388  188.39   0.79
 test   bimanual_peracts/put_item_in_drawer/d10/s0   183.653  188.83   0.85
 test   voxact_b/put_item_in_drawer/d10/s0           185.734  189.91   1.51
 """
+
+
+def test_a_prior_from_earlier_runs_stands_in_until_the_group_is_measured():
+    """A stage whose kind and method has no finished stage yet is costed at its prior (the work
+    earlier runs' records predict) and the ETA says so; a measurement replaces the prior; a
+    stage with neither leaves the ETA unknown."""
+    train = Unfinished("train", "act", 1.0, ran_s=100.0, prior_s=1000.0)
+    test = Unfinished("test", "act", 1.0, prior_s=50.0)
+    e = estimate([], [train, test], 2.0)
+    assert e.seconds == pytest.approx((900.0 + 50.0) / 2) and e.unmeasured == ()
+    assert e.from_prior == (("train", "act"), ("test", "act")) and e.text().endswith("(partly from earlier runs)")
+    e = estimate([Measured("train", "act", 600.0), Measured("test", "act", 20.0)], [train, test], 2.0)
+    assert e.seconds == pytest.approx((500.0 + 20.0) / 2) and e.from_prior == () and "earlier" not in e.text()
+    e = estimate([], [train, Unfinished("test", "voxact_b", 1.0)], 2.0)
+    assert e.seconds is None and e.at_least_s == pytest.approx(450.0) and e.unmeasured == (("test", "voxact_b"),)
