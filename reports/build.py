@@ -46,7 +46,7 @@ from .tables import (
 TABLE_ORDER: tuple[str, ...] = (
     "sim-results", "abl-results", "multi-task-results", "auto-alpha", "new-appearances",
     "single-camera", HPARAM_TABLE_ID, "ablation_act_diffusion", "cross-sim",
-    "checkpoint-selection",
+    "checkpoint-selection", "ordering",
 )
 FIGURE_NAMES: tuple[str, ...] = ("success_vs_demos", "success_vs_alpha", "checkpoint_curves", "training_curves",
                                  "failure_breakdown")
@@ -187,6 +187,13 @@ def build_report(
                                               published=published, labels=labels)
     if hparams:
         rendered[HPARAM_TABLE_ID] = render_hparams(hparams)
+    ordering = None
+    if compare_paper and not published and rendered:     # the paper's orderings checked on the run
+        from .claims import CLAIMS_ID, claims, failure_counts, render_claims_markdown, render_claims_tex
+        ordering = claims(agg, paper_agg, failure_counts(run_dir) if run_dir is not None else {}, labels)
+        if ordering:
+            rendered[CLAIMS_ID] = RenderedTable(CLAIMS_ID, render_claims_tex(ordering),
+                                                sum(c.verdict != "not measured" for c in ordering), len(ordering))
     if not rendered:
         tables = ", ".join(sorted(present)) or "none"
         raise ReportInputError(f"no data for any paper table (tables in the input: {tables})")
@@ -202,6 +209,10 @@ def build_report(
         elif path.is_file():  # a stale fragment of an earlier build
             path.unlink()
     files.append(write_atomic(out / "tables.tex", standalone_document(table_ids)))
+    if ordering:
+        files.append(write_atomic(out / "ordering.md", render_claims_markdown(ordering) + "\n"))
+    else:
+        (out / "ordering.md").unlink(missing_ok=True)
 
     fig_dir = out / "figures"
     made: dict[str, list[Path]] = {
@@ -246,5 +257,6 @@ def build_report(
         "pages": pages,
         "pdf": pdf,
         "unplaced": unplaced_cells(agg, specs),
+        "ordering": ordering or [],
         "provenance_warnings": provenance_warnings(agg),
     }

@@ -2,6 +2,7 @@
 bad input, the display options, and the figures."""
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -44,8 +45,8 @@ from reports.figures import (
 PAPER_TABLES = ("sim-results", "abl-results", "multi-task-results", "hparam_combined",
                 "ablation_act_diffusion")
 IN_CI = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
-# the tables the paper report renders: all but our own two (across simulators, selection's worth)
-PUBLISHED_TABLES = tuple(t for t in TABLE_ORDER if t not in ("cross-sim", "checkpoint-selection"))
+# the tables the paper report renders: all but our own (across simulators, selection's worth, the orderings)
+PUBLISHED_TABLES = tuple(t for t in TABLE_ORDER if t not in ("cross-sim", "checkpoint-selection", "ordering"))
 
 LABELS = method_labels()     # what `python -m harness report` passes: every runner's label
 
@@ -729,3 +730,42 @@ def test_the_checkpoint_selection_table_shows_each_strategy_and_its_validation_c
     assert [[_number(c) for c in r[1:]] for r in parsed["body"]] == [[61.0, 0.0], [69.0, 9.0], [73.0, 25.0]]
     if shutil.which("pdflatex") is not None:
         assert result["pages"] == 1
+
+
+def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreement(tmp_path: Path) -> None:
+    """``--compare-paper`` adds the ordering page: each claim of the paper (VoxAct-B above every
+    baseline, each ablation below it, 100 demos above 10) that involves a cell of the run, with
+    the verdict and, for a disagreement, the outcomes of the cells involved."""
+    from reports.claims import claims
+    def row(method, task, demos, success, failures, table="sim-results", detector=""):
+        return dict(schema_version=REPORT_SCHEMA_VERSION, table=table, method=method, task=task, demos=demos,
+                    variant="", seed=0, success=success, detector=detector, n_seeds_asked=1, split="test",
+                    sim="pybullet", failures=json.dumps(failures))
+    df = pd.DataFrame([
+        row("voxact_b", "open_drawer", 10, 68.0, {"success": 17, "not_stabilized": 8}, detector="sim_mask"),
+        row("act", "open_drawer", 10, 16.0, {"success": 4, "drawer_not_open": 21}),
+        row("voxposer", "open_drawer", 10, 100.0, {"success": 25}, detector="sim_mask"),
+        row("voxact_b", "open_jar", 10, 40.0, {"success": 10, "lid_on": 15}),
+        row("act", "open_jar", 10, 8.0, {"success": 2, "lid_on": 23}),
+        row("voxact_b", "open_drawer", 10, 68.0, {"success": 17, "not_stabilized": 8}, table="abl-results"),
+        row("voxact_b_wo_vlm", "open_drawer", 10, 20.0, {"success": 5, "ik_failed": 20}, table="abl-results"),
+    ])
+    run = _write_run(tmp_path / "run", df)
+    agg = aggregate(load_results(run))
+    from reports.claims import failure_counts
+    got = {c.claim: c for c in claims(agg, aggregate(load_paper()), failure_counts(run), LABELS)}
+    od = got["VoxAct-B above every baseline on open_drawer, 10 demos"]
+    assert od.verdict == "disagrees" and "(2 of the paper's 4 measured)" in od.ours
+    assert "VoxPoser 100.0 [sim_mask stand-in]" in od.ours
+    assert "VoxAct-B (ours): 17/25 success (8 not_stabilized)" in od.evidence and "VoxPoser: 25/25 success" in od.evidence
+    assert got["VoxAct-B above every baseline on open_jar, 10 demos"].verdict == "agrees"
+    assert got["VoxAct-B above VoxAct-B w/o VLMs on open_drawer, 10 demos"].verdict == "agrees"
+    assert got["VoxAct-B (ours): 100 demos above 10 on open_drawer (the paper: not so)"].verdict == "not measured"
+    assert not any("hand_over_item" in c for c in got)            # nothing of it measured: not listed
+    assert not any(c.startswith("VoxPoser: 100 demos") for c in got)   # the paper's tie orders nothing
+    result = build_report(load_results(run), tmp_path / "out", compare_paper=True, run_dir=run, labels=LABELS,
+                          compile_latex=shutil.which("pdflatex") is not None)
+    assert result["tables"][-1] == "ordering" and (tmp_path / "out" / "ordering.md").is_file()
+    assert "| VoxAct-B above every baseline on open_drawer, 10 demos |" in (tmp_path / "out" / "ordering.md").read_text()
+    if shutil.which("pdflatex") is not None:
+        assert result["pages"] == len(result["tables"])

@@ -1,0 +1,179 @@
+"""Where a run's ordering of methods agrees with the paper's, and where it does not.
+
+The paper's conclusions are orderings, not numbers: VoxAct-B above every baseline on each task,
+each ablation below VoxAct-B (w/o VLMs far below), 100 demos above 10, VoxAct-B above ACT when
+both train on all tasks at once. Each claim is read off the paper's table and off the run's
+aggregate the same way; the verdict compares the two:
+
+``agrees``        the run orders the methods as the paper does;
+``disagrees``     it does not: the row names the evidence, the outcomes (failure causes) of the
+                  cells involved, from the run's records;
+``not measured``  the run lacks a cell the claim needs.
+
+A comparison is "above" when the first mean is strictly higher; with a spread over seeds the
+row shows each mean with its seed count, so a reader can see how close a call is.
+"""
+from __future__ import annotations
+
+import json
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+
+
+CLAIMS_ID = "ordering"
+BASELINES = ("diffusion_policy", "act", "voxposer", "bimanual_peracts")
+ABLATIONS = ("voxact_b_wo_vlm", "voxact_b_wo_sam", "voxact_b_wo_acting_stabilizing", "voxact_b_wo_arm_id")
+OURS = "voxact_b"
+
+Key = tuple[str, str, str, int, str]        # table, method, task, demos, variant
+
+
+@dataclass(frozen=True)
+class Claim:
+    claim: str          # what the paper says, in words
+    paper: str          # the paper's numbers behind it
+    ours: str           # the run's numbers
+    verdict: str        # "agrees" | "disagrees" | "not measured"
+    evidence: str = ""  # for a disagreement: the outcomes of the cells involved
+
+
+def _index(agg: pd.DataFrame | None) -> dict[Key, pd.Series]:
+    if agg is None or agg.empty:
+        return {}
+    return {(r["table"], r["method"], r["task"], int(r["demos"]), r["variant"]): r for _, r in agg.iterrows()}
+
+
+def _v(rec: pd.Series) -> str:
+    n = int(rec["n_seeds"])
+    stand_in = bool(rec.get("stand_in", False)) and str(rec.get("detector", "") or "")
+    return (f"{float(rec['mean']):.1f}" + (f" ({n} seeds)" if n > 1 else "")
+            + (f" [{rec['detector']} stand-in]" if stand_in else ""))
+
+
+def failure_counts(run_dir: Path | str) -> dict[Key, Counter]:
+    """Per cell, the summed outcomes of its test episodes (results.parquet's ``failures``)."""
+    path = Path(run_dir) / "results" / "results.parquet"
+    if not path.is_file():
+        return {}
+    df = pd.read_parquet(path)
+    if "failures" not in df.columns:
+        return {}
+    if "split" in df.columns:
+        df = df[df["split"] == "test"]
+    out: dict[Key, Counter] = {}
+    for _, r in df.iterrows():
+        if isinstance(r["failures"], str) and r["failures"]:
+            key = (str(r["table"]), str(r["method"]), str(r["task"]), int(r["demos"]),
+                   "" if pd.isna(r["variant"]) else str(r["variant"]))
+            out.setdefault(key, Counter()).update(json.loads(r["failures"]))
+    return out
+
+
+def _outcomes(key: Key, failures: Mapping[Key, Counter], name) -> str:
+    got = failures.get(key)
+    if not got:
+        return ""
+    n = sum(got.values())
+    causes = ", ".join(f"{c} {k}" for k, c in sorted(got.items(), key=lambda t: (-t[1], t[0])) if k != "success")
+    return f"{name(key)}: {got.get('success', 0)}/{n} success" + (f" ({causes})" if causes else "")
+
+
+def _above(a: pd.Series, others: list[pd.Series]) -> bool:
+    return all(float(a["mean"]) > float(o["mean"]) for o in others)
+
+
+def _compare(claim: str, first: Key, seconds: list[Key], ours: dict, paper: dict, failures,
+             name) -> Claim | None:
+    """``first`` above every one of ``seconds``, in the paper and in the run (on the cells of
+    ``seconds`` that each has). None where the paper makes no such claim (a cell missing, or a
+    tie: the paper orders nothing) or where the run has none of the claim's cells."""
+    keys = [k for k in seconds if k in paper]
+    p_first = paper.get(first)
+    if p_first is None or not keys or any(float(paper[k]["mean"]) == float(p_first["mean"]) for k in keys):
+        return None
+    if first not in ours and not any(k in ours for k in keys):
+        return None                                   # nothing of this claim measured: not listed
+    p_text = f"{name(first)} {_v(p_first)} vs " + ", ".join(f"{name(k)} {_v(paper[k])}" for k in keys)
+    p_holds = _above(p_first, [paper[k] for k in keys])
+    claim += "" if p_holds else " (the paper: not so)"
+    measured = [k for k in keys if k in ours]
+    if first not in ours or not measured:
+        missing = [name(k) for k in [first, *keys] if k not in ours]
+        return Claim(claim, p_text, "-", "not measured", f"no result for {', '.join(missing)}")
+    o_text = f"{name(first)} {_v(ours[first])} vs " + ", ".join(f"{name(k)} {_v(ours[k])}" for k in measured)
+    if len(measured) < len(keys):
+        o_text += f" ({len(measured)} of the paper's {len(keys)} measured)"
+    if _above(ours[first], [ours[k] for k in measured]) == p_holds:
+        return Claim(claim, p_text, o_text, "agrees")
+    evidence = "; ".join(e for e in (_outcomes(k, failures, name) for k in [first, *measured]) if e)
+    return Claim(claim, p_text, o_text, "disagrees", evidence)
+
+
+def claims(agg: pd.DataFrame, paper_agg: pd.DataFrame, failures: Mapping[Key, Counter] | None = None,
+           labels: Mapping[str, str] | None = None) -> list[Claim]:
+    """The paper's orderings checked on ``agg`` (see the module's docstring); only the claims
+    that involve at least one cell of the run."""
+    ours, paper, failures, labels = _index(agg), _index(paper_agg), failures or {}, labels or {}
+
+    def method(k: Key) -> str:
+        return labels.get(k[1], k[1])
+
+    def with_demos(k: Key) -> str:
+        return f"{k[3]} demos"
+
+    out: list[Claim] = []
+    tasks = sorted({k[2] for k in paper if k[0] == "sim-results"})
+    demos = sorted({k[3] for k in paper if k[0] == "sim-results"})
+
+    def add(c: Claim | None) -> None:
+        if c is not None:
+            out.append(c)
+
+    for d in demos:                                   # Table 1: VoxAct-B above every baseline
+        for t in tasks:
+            add(_compare(f"VoxAct-B above every baseline on {t}, {d} demos", ("sim-results", OURS, t, d, ""),
+                         [("sim-results", b, t, d, "") for b in BASELINES], ours, paper, failures, method))
+    for a in ABLATIONS:                               # the ablations: each below VoxAct-B
+        for k in sorted(k for k in paper if k[0] == "abl-results" and k[1] == a):
+            add(_compare(f"VoxAct-B above {labels.get(a, a)} on {k[2]}, {k[3]} demos",
+                         (k[0], OURS, k[2], k[3], k[4]), [k], ours, paper, failures, method))
+    for m in sorted({k[1] for k in paper if k[0] == "sim-results"}):     # 100 demos above 10
+        for t in tasks:
+            add(_compare(f"{labels.get(m, m)}: 100 demos above 10 on {t}", ("sim-results", m, t, 100, ""),
+                         [("sim-results", m, t, 10, "")], ours, paper, failures, with_demos))
+    for k in sorted(k for k in paper if k[0] == "multi-task-results" and k[1] == OURS):   # multi-task
+        add(_compare(f"Multi-task VoxAct-B above multi-task ACT on {k[2]}", k, [(k[0], "act", k[2], k[3], k[4])],
+                     ours, paper, failures, method))
+    return out
+
+
+def _tex(text: str) -> str:
+    from .tables import escape_latex
+    return escape_latex(text)
+
+
+def render_claims_tex(rows: list[Claim]) -> str:
+    """The claims as a LaTeX table (a page of the report's PDF)."""
+    counts = Counter(r.verdict for r in rows)
+    body = [" & ".join([_tex(r.claim), _tex(r.paper), _tex(r.ours), _tex(r.verdict), _tex(r.evidence)]) + r" \\"
+            for r in rows]
+    summary = ", ".join(f"{counts[v]} {v}" for v in ("agrees", "disagrees", "not measured") if counts[v])
+    return "\n".join([
+        r"\begin{table}[h]", r"\centering", r"\scriptsize",
+        r"\begin{tabular}{>{\raggedright}p{3.4cm}>{\raggedright}p{3.4cm}>{\raggedright}p{3.4cm}l>{\raggedright\arraybackslash}p{4.2cm}}",
+        r"\toprule", r"Claim & The paper & This run & Verdict & Evidence \\", r"\midrule",
+        *body, r"\bottomrule", r"\end{tabular}",
+        rf"\caption{{Where this run's ordering of methods agrees with the paper's ({summary or 'no claims'}). "
+        r"Evidence: the test episodes' outcomes of the cells a disagreement involves.}",
+        rf"\label{{tab:{CLAIMS_ID}}}", r"\end{table}", ""])
+
+
+def render_claims_markdown(rows: list[Claim]) -> str:
+    lines = ["| claim | the paper | this run | verdict | evidence |", "|---|---|---|---|---|"]
+    lines += [f"| {r.claim} | {r.paper} | {r.ours} | {r.verdict} | {r.evidence or '-'} |" for r in rows]
+    return "\n".join(lines)
+
