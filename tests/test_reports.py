@@ -769,3 +769,22 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
     assert "| VoxAct-B above every baseline on open_drawer, 10 demos |" in (tmp_path / "out" / "ordering.md").read_text()
     if shutil.which("pdflatex") is not None:
         assert result["pages"] == len(result["tables"])
+
+
+COMMITTED_RUNS = sorted(p.parent.parent.name for p in
+                        (Path(__file__).resolve().parents[1] / "results").glob("*/results/results.parquet"))
+
+
+@pytest.mark.parametrize("run", COMMITTED_RUNS)
+def test_the_report_builds_from_each_committed_run(run: str, tmp_path: Path, capsys) -> None:
+    """What a fresh clone's ``python -m harness report results/RUN --compare-paper`` does: every
+    table with data, the ordering page, compiled to a PDF of one page a table, nothing unplaced."""
+    rc = main([str(Path(__file__).resolve().parents[1] / "results" / run), "--compare-paper",
+               "--out", str(tmp_path / "out")] + ([] if shutil.which("pdflatex") else ["--no-pdf"]))
+    assert rc == 0
+    assert "fit no table cell" not in capsys.readouterr().out
+    tables = [p.stem for p in (tmp_path / "out").glob("*.tex") if p.stem != "tables"]
+    assert tables and (tmp_path / "out" / "ordering.md").is_file()
+    if shutil.which("pdflatex") is not None:
+        assert (tmp_path / "out" / "tables.pdf").is_file()
+        assert len(list((tmp_path / "out").glob("tables-p*.png"))) == len(tables)
