@@ -392,35 +392,19 @@ class Sweep:
                           compute=merge, merge=True)
 
     def run_cell(self, cell: Cell) -> None:
+        """One cell, top to bottom: record its demos, train its policies, select their checkpoints
+        on validation episodes, test the chosen ones. Each stage is its record when one exists,
+        else one run shared by every cell that names the same stage id."""
         self.cell_state[cell.id] = "running"
         try:
-            chosen = None
+            chosen = None                              # a method that trains nothing tests as it is
             if cell.policies:
-                ds = self._wait([self.stage(d["id"], "demos", cell, "demos",
-                                            {"spec": d["spec"], "out_dir": self.store.path(d["dir"])},
-                                            lambda out, d=d: {"dataset": self.store.rel(out["path"]), "spec": d["spec"],
-                                                              "demos_recorded": out["episodes"],
-                                                              "expert_retries": out["retries"],
-                                                              "seeds": {"demo_seed": d["spec"]["seed"]}}, "demos")
-                                 for d in cell.demo_stages])
-                paths = [self.store.path(r["dataset"]) for r in ds]
-                trains = self._wait([self.stage(t["id"], "train", cell, "train",
-                                                dict(method=cell.method, profile=cell.profile, config=cell.config,
-                                                     datasets=paths, policy=t["policy"],
-                                                     out_dir=self.store.path("checkpoints", t["id"])),
-                                                lambda out, t=t: {"policy": t["policy"], "datasets": [self.store.rel(p) for p in paths],
-                                                                  "checkpoints": [{"policy": c["policy"], "step": c["step"],
-                                                                                   "path": self.store.rel(c["path"]),
-                                                                                   "train": t["id"]} for c in out["checkpoints"]],
-                                                                  "seeds": {"train_seed": cell.config.get("seed")},
-                                                                  "training": out.get("training", {}),
-                                                                  "pid": out.get("pid"), "host": out.get("host")},
-                                                "train")
-                                     for t in cell.train_stages])
-                ckpts = {t["policy"]: r["checkpoints"] for t, r in zip(cell.train_stages, trains)}
-                sel = self._wait([self.stage(cell.select_stage["id"], "select", cell, None, None,
-                                             lambda out: out, "select", compute=lambda: self._select(cell, ckpts))])[0]
-                chosen = sel["chosen"]
+                datasets = self._wait([self._demos(cell, d) for d in cell.demo_stages])
+                paths = [self.store.path(r["dataset"]) for r in datasets]
+                trained = self._wait([self._train(cell, t, paths) for t in cell.train_stages])
+                checkpoints = {t["policy"]: r["checkpoints"] for t, r in zip(cell.train_stages, trained)}
+                chosen = self._wait([self.stage(cell.select_stage["id"], "select", cell, None, None, lambda out: out,
+                                                "select", compute=lambda: self._select(cell, checkpoints))])[0]["chosen"]
             self._wait([self._evaluation(t["id"], "test", cell, t["task"], "test", chosen, "test")
                         for t in cell.test_stages])
             self.cell_state[cell.id] = "done"
@@ -432,6 +416,26 @@ class Sweep:
         except Exception as e:   # noqa: BLE001 - a harness bug must not stop the other cells
             self.cell_state[cell.id] = "failed"
             self.cell_errors[cell.id] = f"{type(e).__name__}: {e}"
+
+    def _demos(self, cell: Cell, d: dict) -> Future:
+        """Demo stage ``d``: the expert's recorded demonstrations, one HDF5 file."""
+        def to_record(out: dict) -> dict:
+            return {"dataset": self.store.rel(out["path"]), "spec": d["spec"], "demos_recorded": out["episodes"],
+                    "expert_retries": out["retries"], "seeds": {"demo_seed": d["spec"]["seed"]}}
+        return self.stage(d["id"], "demos", cell, "demos", {"spec": d["spec"], "out_dir": self.store.path(d["dir"])},
+                          to_record, "demos")
+
+    def _train(self, cell: Cell, t: dict, paths: list[str]) -> Future:
+        """Train stage ``t``: one policy trained on the datasets at ``paths``, its checkpoints."""
+        def to_record(out: dict) -> dict:
+            return {"policy": t["policy"], "datasets": [self.store.rel(p) for p in paths],
+                    "checkpoints": [{"policy": c["policy"], "step": c["step"], "path": self.store.rel(c["path"]),
+                                     "train": t["id"]} for c in out["checkpoints"]],
+                    "seeds": {"train_seed": cell.config.get("seed")}, "training": out.get("training", {}),
+                    "pid": out.get("pid"), "host": out.get("host")}
+        kwargs = dict(method=cell.method, profile=cell.profile, config=cell.config, datasets=paths,
+                      policy=t["policy"], out_dir=self.store.path("checkpoints", t["id"]))
+        return self.stage(t["id"], "train", cell, "train", kwargs, to_record, "train")
 
     def _select(self, cell: Cell, ckpts: dict[str, list[dict]]) -> dict:
         ev = self.spec.evaluation
