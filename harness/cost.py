@@ -81,12 +81,15 @@ def _checkpoints(config: dict) -> list[dict]:
     return [{"step": s} for s in got]
 
 
-def validation_evaluations(strategy: str, config: dict, policies: tuple[str, ...]) -> int:
+def validation_evaluations(strategy: str, config: dict, policies: tuple[str, ...]) -> int | None:
     """How many validation evaluations the selection asks for (the strategy run with a constant
-    score: ties go to the later checkpoint, as they do in a real run)."""
+    score: ties go to the later checkpoint, as they do in a real run); None when the config does
+    not say which checkpoints it saves (a method without ``steps``)."""
     if not policies or strategy == "latest":
         return 0
     ckpts = {p: _checkpoints(config) for p in policies}
+    if not all(ckpts.values()):
+        return None
     return selection.select(strategy, ckpts, lambda cands: [0.0] * len(cands)).cost
 
 
@@ -141,9 +144,11 @@ def stage_seconds(plan, done: set[str], rates: Rates) -> dict[str, tuple[str, fl
         per_episode = rates.per_unit(("episode", *key))
         what = f"evaluation {c.method} {c.profile}"
         if c.select_stage and c.select_stage["id"] not in done and c.select_stage["id"] not in out:
-            n = validation_evaluations(c.strategy, c.config, c.policies) * ev.val_episodes * len(c.tasks)
-            out[c.select_stage["id"]] = ("select", 0.0 if n == 0 else None if per_episode is None else per_episode * n,
-                                         what)
+            n = validation_evaluations(c.strategy, c.config, c.policies)
+            n = None if n is None else n * ev.val_episodes * len(c.tasks)
+            out[c.select_stage["id"]] = ("select", 0.0 if n == 0 else None if n is None or per_episode is None
+                                         else per_episode * n,
+                                         what if n is not None else f"checkpoints of {c.method} (its config has no steps)")
         for t in c.test_stages:
             if t["id"] in done or t["id"] in out:
                 continue

@@ -22,6 +22,7 @@ def test_validation_evaluations_are_the_strategies_own_counts():
     assert cost.validation_evaluations("best", cfg, ("policy",)) == 5
     assert cost.validation_evaluations("latest", cfg, two) == 0
     assert cost.validation_evaluations("best", {"steps": 7, "checkpoint_every": 3}, ("policy",)) == 3   # 3, 6, 7
+    assert cost.validation_evaluations("best", {}, ("policy",)) is None      # a config that names no steps
 
 
 def _spec(tmp_path):
