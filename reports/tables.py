@@ -418,6 +418,8 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
     if options.compare_paper and paper_agg is None:
         raise ValueError("compare_paper needs the paper's numbers (paper_agg)")
     columns = spec.columns
+    if options.compare_paper and not any(k in paper_cells for k in spec.cell_keys()):
+        options = replace(options, compare_paper=False)     # a table of our own: no paper value to set beside
 
     best: dict[int, float] = {}
     if spec.bold_best:

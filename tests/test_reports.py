@@ -778,13 +778,15 @@ COMMITTED_RUNS = sorted(p.parent.parent.name for p in
 @pytest.mark.parametrize("run", COMMITTED_RUNS)
 def test_the_report_builds_from_each_committed_run(run: str, tmp_path: Path, capsys) -> None:
     """What a fresh clone's ``python -m harness report results/RUN --compare-paper`` does: every
-    table with data, the ordering page, compiled to a PDF of one page a table, nothing unplaced."""
+    table with data, the ordering page where the run has cells of the paper's claims, compiled to
+    a PDF of one page a table, nothing unplaced."""
     rc = main([str(Path(__file__).resolve().parents[1] / "results" / run), "--compare-paper",
                "--out", str(tmp_path / "out")] + ([] if shutil.which("pdflatex") else ["--no-pdf"]))
     assert rc == 0
     assert "fit no table cell" not in capsys.readouterr().out
     tables = [p.stem for p in (tmp_path / "out").glob("*.tex") if p.stem != "tables"]
-    assert tables and (tmp_path / "out" / "ordering.md").is_file()
+    assert tables and (tmp_path / "out" / "ordering.md").is_file() == ("ordering" in tables)
+    assert run != "baselines_open_drawer" or "ordering" in tables       # its cells are the paper's
     if shutil.which("pdflatex") is not None:
         assert (tmp_path / "out" / "tables.pdf").is_file()
         assert len(list((tmp_path / "out").glob("tables-p*.png"))) == len(tables)

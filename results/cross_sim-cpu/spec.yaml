@@ -2,7 +2,7 @@ name: cross_sim
 description: ''
 profile: cpu
 sim: pybullet
-table: sim-results
+table: cross-sim
 grid:
   tasks:
   - open_drawer
