@@ -62,6 +62,9 @@ def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = Non
     paper = aggregate(load_paper(paper_yaml))
     paper_mean = {tuple(r[k] for k in ("table", "method", "task", "demos", "variant")): float(r["mean"])
                   for _, r in paper.iterrows()}
+    # methods that share a label (one runner under several keys: a sweep's `label`) keep their key
+    shown = {m: labels.get(m, m) for m in df["method"].astype(str).unique()}
+    clash = {v for v in shown.values() if list(shown.values()).count(v) > 1}
     keys = ["table", "method", "task", "demos", "variant", "train_sim", "sim"]
     several = df["table"].nunique() > 1        # a table column only where the run feeds several
     lines = [("| table " if several else "") + "| method | task | demos | variant | simulator (train -> test) "
@@ -78,7 +81,7 @@ def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = Non
         published = paper_mean.get((table, method, task, int(demos), variant))
         sims = sim if sim == train_sim else f"{train_sim} -> {sim}"
         detector = ",".join(sorted({str(d) for d in g.get("detector", pd.Series(dtype=str)).dropna() if str(d)}))
-        name = labels.get(method, method) + (f" [{detector}]" if detector else "")
+        name = shown[method] + (f" (`{method}`)" if shown[method] in clash else "") + (f" [{detector}]" if detector else "")
         lines.append(("| " + table + " " if several else "") + " | ".join([
             f"| {name}", task, str(int(demos)), variant or "-", sims,
             f"{_pct(per_seed.mean())} ({seeds})", str(episodes), _outcomes(list(g.get("failures", []))),
