@@ -23,6 +23,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from .tables import escape_latex
+
 
 CLAIMS_ID = "ordering"
 BASELINES = ("diffusion_policy", "act", "voxposer", "bimanual_peracts")
@@ -151,15 +153,10 @@ def claims(agg: pd.DataFrame, paper_agg: pd.DataFrame, failures: Mapping[Key, Co
     return out
 
 
-def _tex(text: str) -> str:
-    from .tables import escape_latex
-    return escape_latex(text)
-
-
-def render_claims_tex(rows: list[Claim]) -> str:
+def render_claimsescape_latex(rows: list[Claim]) -> str:
     """The claims as a LaTeX table (a page of the report's PDF)."""
     counts = Counter(r.verdict for r in rows)
-    body = [" & ".join([_tex(r.claim), _tex(r.paper), _tex(r.ours), _tex(r.verdict), _tex(r.evidence)]) + r" \\"
+    body = [" & ".join([escape_latex(r.claim), escape_latex(r.paper), escape_latex(r.ours), escape_latex(r.verdict), escape_latex(r.evidence)]) + r" \\"
             for r in rows]
     summary = ", ".join(f"{counts[v]} {v}" for v in ("agrees", "disagrees", "not measured") if counts[v])
     return "\n".join([
