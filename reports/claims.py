@@ -153,10 +153,10 @@ def claims(agg: pd.DataFrame, paper_agg: pd.DataFrame, failures: Mapping[Key, Co
     return out
 
 
-def render_claimsescape_latex(rows: list[Claim]) -> str:
+def render_claims_tex(rows: list[Claim]) -> str:
     """The claims as a LaTeX table (a page of the report's PDF)."""
     counts = Counter(r.verdict for r in rows)
-    body = [" & ".join([escape_latex(r.claim), escape_latex(r.paper), escape_latex(r.ours), escape_latex(r.verdict), escape_latex(r.evidence)]) + r" \\"
+    body = [" & ".join(escape_latex(x) for x in (r.claim, r.paper, r.ours, r.verdict, r.evidence)) + r" \\"
             for r in rows]
     summary = ", ".join(f"{counts[v]} {v}" for v in ("agrees", "disagrees", "not measured") if counts[v])
     return "\n".join([
