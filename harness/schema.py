@@ -24,6 +24,7 @@ TABLE_IDS: tuple[str, ...] = (
     "single-camera",
     "cross-sim",
     "checkpoint-selection",
+    "tuned-vs-default",
 )
 
 #: required columns of results.parquet

@@ -1018,16 +1018,18 @@ def write_figures(study, store) -> dict:
 
 
 # ------------------------------------------------------------------ the hyperparameter table
-def tuned_hyperparameters(hparams: dict, runs: str = "runs") -> dict:
+def tuned_hyperparameters(hparams: dict, runs: str | tuple[str, ...] = ("runs", "results")) -> dict:
     """The hyperparameter table's values (method -> {row key: value}, the paper profiles') with
     each method's tuned values in place, where a cpu or paper study of it has a best trial
-    (``<runs>/*/best.yaml``; the paper profile's study first, then the most trials), and a row
-    ``tuned_by`` naming the study (the table renders it as "tuned by"; a dash for the others)."""
+    (``<runs>/*/best.yaml``, in this user's run folders and in the committed results; the paper
+    profile's study first, then the most trials), and a row ``tuned_by`` naming the study (the
+    table renders it as "tuned by"; a dash for the others)."""
     from harness.hparams import row_key
     from methods.runner import get_runner
     found: dict[str, dict] = {}
-    for d in sorted(os.listdir(runs)) if os.path.isdir(runs) else []:
-        path = os.path.join(runs, d, "best.yaml")
+    folders = (runs,) if isinstance(runs, str) else runs
+    paths = [os.path.join(r, d, "best.yaml") for r in folders if os.path.isdir(r) for d in sorted(os.listdir(r))]
+    for path in paths:
         try:
             with open(path) as f:
                 doc = yaml.safe_load(f)

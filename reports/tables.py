@@ -267,6 +267,20 @@ TABLE_SPECS: dict[str, TableSpec] = {
             in_paper=False,
             mark_sim=False,
         ),
+        TableSpec(
+            id="tuned-vs-default",
+            caption=("Tuned against default (not in the paper): ACT on Open Drawer with {demos} "
+                     "demonstrations, trained in full with its profile's options and with the options "
+                     "an Optuna study found (the best trial's validation success, never the test "
+                     "split), both with the best checkpoint on the same validation episodes and tested "
+                     "on the same episodes."),
+            groups=(_task_group("open_drawer", [("", 10, "")]),),
+            rows=(_row("act", label="ACT, profile options"),
+                  _row("act_tuned", label="ACT, tuned options (Optuna)")),
+            stub_header="Options",
+            bold_best=False,
+            in_paper=False,
+        ),
     )
 }
 HPARAM_TABLE_ID = "hparam_combined"

@@ -46,7 +46,8 @@ PAPER_TABLES = ("sim-results", "abl-results", "multi-task-results", "hparam_comb
                 "ablation_act_diffusion")
 IN_CI = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
 # the tables the paper report renders: all but our own (across simulators, selection's worth, the orderings)
-PUBLISHED_TABLES = tuple(t for t in TABLE_ORDER if t not in ("cross-sim", "checkpoint-selection", "ordering"))
+PUBLISHED_TABLES = tuple(t for t in TABLE_ORDER if t not in ("cross-sim", "checkpoint-selection", "tuned-vs-default",
+                                                                       "ordering"))
 
 LABELS = method_labels()     # what `python -m harness report` passes: every runner's label
 
@@ -730,6 +731,26 @@ def test_the_checkpoint_selection_table_shows_each_strategy_and_its_validation_c
     assert [[_number(c) for c in r[1:]] for r in parsed["body"]] == [[61.0, 0.0], [69.0, 9.0], [73.0, 25.0]]
     if shutil.which("pdflatex") is not None:
         assert result["pages"] == 1
+
+
+def test_the_tuned_vs_default_table_sets_the_tuned_entry_beside_the_default(tmp_path: Path) -> None:
+    """sweeps/tuned_act.yaml's two ACT entries (the profile's options, and a study's best.yaml
+    through options_from) fill the tuned-vs-default table, one row each."""
+    import yaml
+    spec = yaml.safe_load(open(os.path.join(os.path.dirname(__file__), "..", "sweeps", "tuned_act.yaml")))
+    assert spec["table"] == "tuned-vs-default"
+    entries = spec["grid"]["methods"]
+    assert [m.get("label", m["name"]) for m in entries] == ["act", "act_tuned"]
+    assert "options_from" not in entries[0] and entries[1]["options_from"].endswith("best.yaml")
+    rows = [dict(schema_version=REPORT_SCHEMA_VERSION, table="tuned-vs-default", method=m, task="open_drawer",
+                 demos=10, variant="", seed=0, success=v, detector="", n_seeds_asked=1, split="test",
+                 sim="pybullet") for m, v in (("act", 24.0), ("act_tuned", 36.0))]
+    run = _write_run(tmp_path / "run", pd.DataFrame(rows))
+    result = build_report(load_results(run), tmp_path / "out", compile_latex=False, labels=LABELS)
+    assert result["tables"] == ["tuned-vs-default"] and not result["unplaced"]
+    parsed = _parse(_tabular((tmp_path / "out" / "tuned-vs-default.tex").read_text()))
+    assert [r[0] for r in parsed["body"]] == ["ACT, profile options", "ACT, tuned options (Optuna)"]
+    assert [[_number(c) for c in r[1:]] for r in parsed["body"]] == [[24.0], [36.0]]
 
 
 def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreement(tmp_path: Path) -> None:

@@ -383,6 +383,8 @@ def test_the_hyperparameter_table_renders_tuned_values_and_names_the_study(tmp_p
     tex = render_hparams(got).tex
     assert "tune\\_act.cpu" in tex and "7e-5" in tex
     assert tuned_hyperparameters(paper, runs=str(tmp_path / "none")) == paper
+    both = tuned_hyperparameters(paper, runs=(str(tmp_path / "none"), str(tmp_path)))   # run folders, then results
+    assert both == got
 
 
 def test_a_tune_file_s_variation_picks_the_simulator_of_every_trial():
