@@ -12,9 +12,9 @@ trial: 2
 slot: 0
 best_step: 500
 trials:
-  finished: 4
-  complete: 4
-  pruned: 0
+  finished: 16
+  complete: 11
+  pruned: 5
   failed: 0
   of: 16
 params:
