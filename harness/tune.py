@@ -975,7 +975,7 @@ def write_outputs(tune: TuneSpec, study, store, kind: str, where: str, tune_file
     s = study_counts(study)
     rel = os.path.relpath(store.path("best.yaml"))
     doc = {"study": tune.study_name, "tune_file": tune_file, "method": tune.method, "profile": tune.profile,
-           "storage": f"{kind}:{where if kind == 'rdb' else os.path.relpath(where)}",
+           "storage": store.portable(f"{kind}:{where}"),     # a journal file: relative to the run folder
            "objective": f"mean validation success over {tune.evaluation.val_episodes} episodes x "
                         f"{len(tune.seeds)} seeds x {len(tune.tasks)} task entries, "
                         f"{tune.objective.checkpoint} checkpoint",

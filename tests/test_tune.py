@@ -69,6 +69,7 @@ def test_the_smoke_study_writes_its_trials_best_options_and_figures(reference):
     best = yaml.safe_load(open(os.path.join(out, "best.yaml")))
     assert best["study"] == "tune_act.smoke" and best["method"] == "act" and best["value"] == s["best_value"]
     assert set(best["options"]) == {"lr", "chunk_size", "kl_weight", "dropout", "temporal_agg"}
+    assert best["storage"] == "journal:optuna_journal.log"          # the run folder's, wherever it ran
     for name in ("optimization_history", "param_importances"):
         assert os.path.isfile(os.path.join(out, "figures", f"{name}.png")), s["figures"]
     st = subprocess.run([sys.executable, "-m", "harness", "status", out], cwd=ROOT, env=env(),
