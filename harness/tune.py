@@ -1046,8 +1046,10 @@ def tuned_hyperparameters(hparams: dict, runs: str | tuple[str, ...] = ("runs", 
         for label, field in get_runner(m).config_cls.TABLE_ROWS.items():
             if field in doc["options"] and row_key(label) is not None:
                 out[m][row_key(label)] = doc["options"][field]
+        scale = "" if doc["profile"] == "paper" else \
+            f"; a {doc['profile']}-profile study, the untuned rows the paper's"
         out[m]["tuned_by"] = (f"Optuna study {doc['study']} ({doc['trials']['finished']} trials, "
-                              f"validation success {doc['value']:.2f})")
+                              f"validation success {doc['value']:.2f}{scale})")
     return out
 
 

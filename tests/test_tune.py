@@ -383,6 +383,7 @@ def test_the_hyperparameter_table_renders_tuned_values_and_names_the_study(tmp_p
     assert got["diffusion_policy"] == paper["diffusion_policy"]                       # no study: the paper's
     tex = render_hparams(got).tex
     assert "tune\\_act.cpu" in tex and "7e-5" in tex
+    assert "cpu-profile study" in got["act"]["tuned_by"]                            # a cpu study says so
     assert tuned_hyperparameters(paper, runs=str(tmp_path / "none")) == paper
     both = tuned_hyperparameters(paper, runs=(str(tmp_path / "none"), str(tmp_path)))   # run folders, then results
     assert both == got
