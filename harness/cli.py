@@ -66,6 +66,10 @@ def _parser() -> Parser:
     s.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
     s.add_argument("--out", default=None, help="run folder (default: the spec's output, else runs/<name>)")
     s.add_argument("--no-progress", action="store_true")
+    s.add_argument("--collect", action="store_true",
+                   help="run nothing: write the spec, plan, results tables and summary from the records in the run folder")
+    s.add_argument("--merge", action="append", default=[], metavar="RUN_DIR",
+                   help="with --collect: first copy in this run folder's records that the run folder lacks (repeatable)")
 
     tu = sub.add_parser("tune", help="an Optuna study of a method's hyperparameters, trials as Ray stages (resumes)")
     tu.add_argument("file", help="a tune file (sweeps/tune_*.yaml)")

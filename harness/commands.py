@@ -435,7 +435,17 @@ def cmd_sweep(args) -> int:
         else:
             print(dry_run_text(plan, done, failed, run_dir))
         return 0
+    if args.merge and not args.collect:
+        raise InputError("--merge: only with --collect")
+    for src in args.merge:
+        if not os.path.isdir(os.path.join(src, "records")):
+            raise InputError(f"--merge {src}: not a run folder (no records/)")
     writable_dir(run_dir, "output")
+    if args.collect:
+        from harness.execute import collect_sweep
+        summary = collect_sweep(plan, run_dir, tuple(args.merge))
+        print(json.dumps(summary, default=str) if args.json else collect_text(summary))
+        return 0
     from harness.execute import run_sweep
     # stdout carries only the summary: what Ray prints there goes to stderr meanwhile
     sys.stdout.flush()
@@ -455,6 +465,17 @@ def cmd_sweep(args) -> int:
     if summary["stopped"]:
         return 130
     return 1 if summary["failed_cells"] else 0
+
+
+def collect_text(s: dict) -> str:
+    c, m = s["cells"], s["merged"]
+    lines = [f"sweep {s['name']} collected: {c['done']} of {c['total'] - c['skipped']} cells done, {c['failed']} failed, "
+             f"{c['stopped']} not finished, {c['skipped']} skipped; {s['stages_reused']} stages recorded"]
+    if m["from"]:
+        lines.append(f"merged from {m['from']} run folder(s): {m['copied']} records copied, "
+                     f"{m['already_present']} already present")
+    lines.append(f"results: {s['results']}")
+    return "\n".join(lines)
 
 
 def summary_text(s: dict) -> str:

@@ -621,14 +621,7 @@ class Sweep:
         reasons: dict[str, list[str]] = {}
         for c in self.plan.skipped:
             reasons.setdefault(c.reason, []).append(c.id)
-        cost: dict[str, dict] = {}
-        for c in self.plan.runnable:
-            if c.select_stage:
-                r = self.store.get(c.select_stage["id"])
-                if r:
-                    k = cost.setdefault(c.strategy, {"cells": 0, "evaluations": 0})
-                    k["cells"] += 1
-                    k["evaluations"] += r["evaluations_requested"]
+        cost = selection_cost(self.plan, self.store)
         states = [self.cell_state.get(c.id, "stopped") for c in self.plan.runnable]
         return {"name": self.spec.name, "run_dir": self.store.root, "session": self.session,
                 "stopped": self.stop.is_set() and self.stop_after is None,
@@ -638,6 +631,19 @@ class Sweep:
                 "failed_cells": failed_cells,
                 "failed_stages": {sid: f.get("error") for sid, f in failures.items() if sid not in self.done},
                 "skipped": reasons, "selection_cost": cost, "elapsed_s": time.time() - self.t0}
+
+
+def selection_cost(plan: Plan, store: Store) -> dict[str, dict]:
+    """Per selection strategy: the cells whose selection finished and the validation evaluations
+    those selections asked for."""
+    cost: dict[str, dict] = {}
+    for c in plan.runnable:
+        r = store.get(c.select_stage["id"]) if c.select_stage else None
+        if r:
+            k = cost.setdefault(c.strategy, {"cells": 0, "evaluations": 0})
+            k["cells"] += 1
+            k["evaluations"] += r["evaluations_requested"]
+    return cost
 
 
 def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus: int | None = None,
@@ -666,3 +672,56 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
         return summary
     finally:
         stop_ray(store, started)
+
+
+def collect_sweep(plan: Plan, run_dir: str, merge_from: tuple[str, ...] = ()) -> dict:
+    """Runs nothing: copies into the run folder the records of ``merge_from`` (other run folders
+    of the same sweep, e.g. chunks run on other machines) that it lacks, then writes the spec, the
+    plan, the results tables and the summary from the records it now holds. Records are named by
+    their stage's content id, so one id is one stage wherever it ran; where both folders hold it,
+    the run folder's own is kept."""
+    import json
+
+    from harness.plan import plan_json
+    from harness.spec import spec_to_yaml
+    store = Store(run_dir)
+    store.lock()
+    try:
+        os.makedirs(store.records_dir, exist_ok=True)
+        copied = kept = 0
+        for src in merge_from:
+            other = Store(src)
+            for sid in sorted(other.done_ids()):
+                if store.has(sid):
+                    kept += 1
+                    continue
+                with open(other.record_path(sid)) as f:
+                    text = f.read()
+                json.loads(text)   # a record that does not parse is never copied
+                atomic_write(store.record_path(sid), text)
+                copied += 1
+        done, failed = store.done_ids(), set(store.failed())
+        pj = plan_json(plan, done, failed)
+        atomic_write(store.path("spec.yaml"), spec_to_yaml(plan.spec))
+        atomic_write(store.path("plan.json"), json.dumps(pj, indent=1, default=str))
+        store.rebuild(plan)
+        states = [c["status"] for c in pj["cells"] if c["available"]]
+        reasons: dict[str, list[str]] = {}
+        for c in plan.skipped:
+            reasons.setdefault(c.reason, []).append(c.id)
+        ids = set(plan.stages())
+        summary = {"name": plan.spec.name, "run_dir": store.root, "session": None, "collected": True,
+                   "merged": {"from": len(merge_from), "copied": copied, "already_present": kept},
+                   "stopped": states.count("done") < len(states),
+                   "cells": {"total": len(plan.cells), "done": states.count("done"), "failed": states.count("failed"),
+                             "stopped": len(states) - states.count("done") - states.count("failed"),
+                             "skipped": len(plan.skipped)},
+                   "stages_run": 0, "stages_reused": len(ids & done), "failed_cells": {},
+                   "failed_stages": {sid: f.get("error") for sid, f in store.failed().items()
+                                     if sid in ids and sid not in done},
+                   "skipped": reasons, "selection_cost": selection_cost(plan, store), "elapsed_s": 0.0,
+                   "results": store.path("results", "results.parquet")}
+        store.write_summary(summary)
+        return summary
+    finally:
+        store.unlock()

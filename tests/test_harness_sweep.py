@@ -319,3 +319,45 @@ def test_a_sweep_joins_an_existing_cluster_with_address(tmp_path):
         except subprocess.TimeoutExpired:
             os.killpg(head.pid, signal.SIGKILL)
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def test_collect_merges_run_folders_into_the_uninterrupted_results(reference, tmp_path):
+    """Records split over two run folders (chunks run on two machines), merged by --collect into a
+    third: the same records and results tables as the single run, nothing run; a half merge
+    reports the cells it lacks."""
+    ref = os.path.join(reference["dir"], "records")
+    names = sorted(f for f in os.listdir(ref) if f.endswith(".json"))
+    halves = [tmp_path / "a", tmp_path / "b"]
+    for i, name in enumerate(names):
+        d = halves[i % 2] / "records"
+        d.mkdir(parents=True, exist_ok=True)
+        (d / name).write_bytes(open(os.path.join(ref, name), "rb").read())
+    out = str(tmp_path / "merged")
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(spec(out)))
+
+    half = run(str(p), "--collect", "--merge", str(halves[0]), "--out", str(tmp_path / "half"), "--json")
+    assert half.returncode == 0, half.stderr[-3000:]
+    hs = json.loads(half.stdout)
+    assert hs["stages_run"] == 0 and hs["merged"]["copied"] == len(names[::2])
+    assert hs["cells"]["done"] < reference["summary"]["cells"]["done"]
+
+    r = run(str(p), "--collect", "--merge", str(halves[0]), "--merge", str(halves[1]), "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads(r.stdout)
+    assert s["stages_run"] == 0 and s["merged"] == {"from": 2, "copied": len(names), "already_present": 0}
+    assert s["cells"] == reference["summary"]["cells"]
+    assert s["selection_cost"] == reference["summary"]["selection_cost"]
+    assert records(out) == records(reference["dir"])
+    for name in ("results", "checkpoints", "evaluations"):
+        a = pd.read_parquet(os.path.join(out, "results", f"{name}.parquet"))
+        b = pd.read_parquet(os.path.join(reference["dir"], "results", f"{name}.parquet"))
+        pd.testing.assert_frame_equal(a, b, check_like=True)
+    assert json.load(open(os.path.join(out, "plan.json")))["counts"]["cells_done"] == s["cells"]["done"]
+
+    again = run(str(p), "--collect", "--merge", str(halves[1]), "--json")   # its own records are kept
+    assert json.loads(again.stdout)["merged"] == {"from": 1, "copied": 0, "already_present": len(names[1::2])}
+    bad = run(str(p), "--merge", str(halves[1]))
+    assert bad.returncode == 2 and "--merge: only with --collect" in bad.stderr
+    nofolder = run(str(p), "--collect", "--merge", str(tmp_path / "nothing"))
+    assert nofolder.returncode == 2 and "not a run folder" in nofolder.stderr
