@@ -20,6 +20,6 @@ profiles:
     evaluation: {val_episodes: 1, test_episodes: 2, image_size: 96, max_steps: 40}
   cpu:
     grid.seeds: [0, 1, 2]
-    evaluation: {val_episodes: 10, test_episodes: 25}
+    evaluation: {val_episodes: 25, test_episodes: 25}   # the paper's 25 validation episodes (issue 18); only the seeds and budgets shrink
   paper:
     resources: {train: {cpus: 4, gpus: 1}, select: {gpus: 0.25}, test: {gpus: 0.25}}
