@@ -299,7 +299,7 @@ def bench_harness(quick: bool = False) -> dict:
 
 
 # ------------------------------------------------------------------ where the time goes
-PROFILE_METHODS = ("voxact_b", "act", "diffusion_policy")
+PROFILE_METHODS = ("voxact_b", "act", "diffusion_policy", "bimanual_peracts")
 # (bucket, how a profiled function is recognised: path fragment, function name)
 TRAIN_BUCKETS = (("backward", ("", "run_backward")),
                  ("optimizer step", ("torch/optim/optimizer.py", "wrapper")),

@@ -146,7 +146,7 @@ def _parser() -> Parser:
 
     b = sub.add_parser("bench", help="throughput benchmarks beside same-run references; detection accuracy")
     b.add_argument("what", choices=["sim", "perception", "harness", "train", "detection", "profile", "video"])
-    b.add_argument("--method", default=None, help="profile: voxact_b (default), act or diffusion_policy")
+    b.add_argument("--method", default=None, help="profile: voxact_b (default), act, diffusion_policy or bimanual_peracts")
     b.add_argument("--json", action="store_true")
     b.add_argument("--quick", action="store_true", help="fewer repetitions")
     b.add_argument("--sim", default="pybullet", choices=sims, help="sim: this backend beside PyBullet")
