@@ -675,11 +675,13 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
 
 
 def collect_sweep(plan: Plan, run_dir: str, merge_from: tuple[str, ...] = ()) -> dict:
-    """Runs nothing: copies into the run folder the records of ``merge_from`` (other run folders
-    of the same sweep, e.g. chunks run on other machines) that it lacks, then writes the spec, the
-    plan, the results tables and the summary from the records it now holds. Records are named by
-    their stage's content id, so one id is one stage wherever it ran; where both folders hold it,
-    the run folder's own is kept."""
+    """Runs nothing: copies into the run folder the records of this plan's cells that
+    ``merge_from`` (other run folders of the same sweep, e.g. chunks run on other machines) hold
+    and it lacks (their stages, shards and selections' validation evaluations; records of other
+    sweeps there stay behind), then writes the spec, the plan, the results tables and the summary
+    from the records it now holds. Records are named by their stage's content id, so one id is one
+    stage wherever it ran; where both folders hold it, the run folder's own is kept. With the
+    committed ``results/<sweep>/`` as the run folder, this is how a run's records are published."""
     import json
 
     from harness.plan import plan_json
@@ -689,9 +691,25 @@ def collect_sweep(plan: Plan, run_dir: str, merge_from: tuple[str, ...] = ()) ->
     try:
         os.makedirs(store.records_dir, exist_ok=True)
         copied = kept = 0
-        for src in merge_from:
-            other = Store(src)
-            for sid in sorted(other.done_ids()):
+        stores = [store] + [Store(src) for src in merge_from]
+
+        def find(sid: str) -> dict:          # a record from whichever folder holds it
+            return next((r for r in (st.get(sid) for st in stores) if r is not None), None) or {}
+
+        wanted: set[str] = set()
+        for c in plan.runnable:
+            wanted.update(c.stage_ids())
+            for e in find(c.select_stage["id"]).get("evaluations", []) if c.select_stage else []:
+                for rid in e.get("records", []):
+                    wanted.add(rid)
+                    wanted.update(find(rid).get("shards", []))
+        keys = {c.key for c in plan.runnable}
+        for other in stores[1:]:
+            theirs = other.done_ids()
+            # an unfinished selection's evaluations (no select record names them yet): by their cell
+            orphans = {sid for sid in theirs - wanted if sid.startswith(("eval-", "shard-eval-"))
+                       and (other.get(sid) or {}).get("cell_key") in keys}
+            for sid in sorted((wanted & theirs) | orphans):
                 if store.has(sid):
                     kept += 1
                     continue

@@ -323,8 +323,8 @@ def test_a_sweep_joins_an_existing_cluster_with_address(tmp_path):
 
 def test_collect_merges_run_folders_into_the_uninterrupted_results(reference, tmp_path):
     """Records split over two run folders (chunks run on two machines), merged by --collect into a
-    third: the same records and results tables as the single run, nothing run; a half merge
-    reports the cells it lacks."""
+    third: the same records and results tables as the single run, nothing run, and no record of
+    another sweep; a half merge reports the cells it lacks."""
     ref = os.path.join(reference["dir"], "records")
     names = sorted(f for f in os.listdir(ref) if f.endswith(".json"))
     halves = [tmp_path / "a", tmp_path / "b"]
@@ -332,6 +332,7 @@ def test_collect_merges_run_folders_into_the_uninterrupted_results(reference, tm
         d = halves[i % 2] / "records"
         d.mkdir(parents=True, exist_ok=True)
         (d / name).write_bytes(open(os.path.join(ref, name), "rb").read())
+    (halves[1] / "records" / "train-of-another-sweep.json").write_text(json.dumps({"stage": "train"}))
     out = str(tmp_path / "merged")
     p = tmp_path / "s.yaml"
     p.write_text(yaml.safe_dump(spec(out)))
