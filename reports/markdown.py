@@ -99,7 +99,19 @@ def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = Non
     lines.append("")
     lines.append(f"Profile {', '.join(profiles) or '-'}; records of commit{'s' if len(commits) != 1 else ''} "
                  f"{', '.join(commits) or '-'}; tasks {', '.join(sorted(tasks_v)) or 'unrecorded'}.")
+    lines += _ordering(run_dir, df, paper, labels)
     return "\n".join(lines)
+
+
+def _ordering(run_dir: Path | str, df: pd.DataFrame, paper: pd.DataFrame, labels: Mapping[str, str]) -> list[str]:
+    """The paper's orderings that the run measures (reports/claims.py; the ordering page of
+    ``report --compare-paper`` also lists those it does not), as a Markdown table; none: nothing."""
+    from .claims import claims, failure_counts, render_claims_markdown
+    measured = [c for c in claims(aggregate(df), paper, failure_counts(run_dir), labels) if c.verdict != "not measured"]
+    if not measured:
+        return []
+    return ["", "The paper's orderings that this run measures (`reports/claims.py`):", "",
+            render_claims_markdown(measured)]
 
 
 def replace_block(text: str, run: str, markdown: str, where: str = "README") -> str:
