@@ -69,7 +69,7 @@ def _parser() -> Parser:
     s.add_argument("--collect", action="store_true",
                    help="run nothing: write the spec, plan, results tables and summary from the records in the run folder")
     s.add_argument("--merge", action="append", default=[], metavar="RUN_DIR",
-                   help="with --collect: first copy in this run folder's records that the run folder lacks (repeatable)")
+                   help="with --collect: first copy in the records of the plan's cells that this run folder holds and the run folder lacks (repeatable)")
 
     tu = sub.add_parser("tune", help="an Optuna study of a method's hyperparameters, trials as Ray stages (resumes)")
     tu.add_argument("file", help="a tune file (sweeps/tune_*.yaml)")

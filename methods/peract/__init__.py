@@ -15,10 +15,10 @@ class PerActsConfig(VoxActBConfig):
     PROFILES: ClassVar[dict] = {
         "paper": {**VoxActBConfig.PROFILES["paper"], "voxel_size": 100},
         # cpu: VoxAct-B's training time a policy, not its step count. At 100^3 voxels a cpu-profile
-        # step costs ~1.2 s against VoxAct-B's ~0.2 s at 50^3 (one thread, batch 2, open_drawer;
-        # 79% forward and backward of the grid-sized layers, memory-bound: written as matrix
-        # products they were no faster), so VoxAct-B's 10,000 steps would be ~3.5 h a policy and
-        # 7 h a cell. 2,000 steps (~40 min) match VoxAct-B's measured 1,700-2,800 s; the checkpoints
+        # step costs ~1.2 s against VoxAct-B's ~0.2 s at 50^3 (one thread, batch 2, open_drawer, a
+        # loaded machine: forward 0.34 s, backward 0.79 s, the 3-D convolutions' backward 38% of
+        # it; written as matrix products those layers were no faster), so VoxAct-B's 10,000 steps
+        # would be ~3.5 h a policy and 7 h a cell. 2,000 steps (~40 min) match VoxAct-B's measured 1,700-2,800 s; the checkpoints
         # every 400 give the coordinate search the same 5 x 5 candidates. The paper profile keeps
         # VoxAct-B's steps (the paper: the same iterations take PerActs 5x as long).
         "cpu": {**VoxActBConfig.PROFILES["cpu"], "voxel_size": 100, "steps": 2000, "checkpoint_every": 400},
