@@ -618,9 +618,7 @@ class Sweep:
     def summary(self) -> dict:
         failures = self.store.failed()
         failed_cells = {cid: err for cid, err in self.cell_errors.items()}
-        reasons: dict[str, list[str]] = {}
-        for c in self.plan.skipped:
-            reasons.setdefault(c.reason, []).append(c.id)
+        reasons = skipped_reasons(self.plan)
         cost = selection_cost(self.plan, self.store)
         states = [self.cell_state.get(c.id, "stopped") for c in self.plan.runnable]
         return {"name": self.spec.name, "run_dir": self.store.root, "session": self.session,
@@ -631,6 +629,14 @@ class Sweep:
                 "failed_cells": failed_cells,
                 "failed_stages": {sid: f.get("error") for sid, f in failures.items() if sid not in self.done},
                 "skipped": reasons, "selection_cost": cost, "elapsed_s": time.time() - self.t0}
+
+
+def skipped_reasons(plan: Plan) -> dict[str, list[str]]:
+    """The skipped cells' ids by the reason they were skipped."""
+    reasons: dict[str, list[str]] = {}
+    for c in plan.skipped:
+        reasons.setdefault(c.reason, []).append(c.id)
+    return reasons
 
 
 def selection_cost(plan: Plan, store: Store) -> dict[str, dict]:
@@ -724,9 +730,7 @@ def collect_sweep(plan: Plan, run_dir: str, merge_from: tuple[str, ...] = ()) ->
         atomic_write(store.path("plan.json"), json.dumps(pj, indent=1, default=str))
         store.rebuild(plan)
         states = [c["status"] for c in pj["cells"] if c["available"]]
-        reasons: dict[str, list[str]] = {}
-        for c in plan.skipped:
-            reasons.setdefault(c.reason, []).append(c.id)
+        reasons = skipped_reasons(plan)
         ids = set(plan.stages())
         summary = {"name": plan.spec.name, "run_dir": store.root, "session": None, "collected": True,
                    "merged": {"from": len(merge_from), "copied": copied, "already_present": kept},
