@@ -13,7 +13,8 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
              episode_range: tuple[int, int] | None = None, sim: str = "pybullet",
              video_dir: str | None = None, video_episodes: int = 0, video_voxels: bool = True) -> dict:
     """Runs ``episodes`` episodes: the first half favour the left arm, the second half the right
-    (FAS: all right). Episode i's seed is ``split_seed * 100000 + i``. ``episode_range`` (start,
+    (FAS: all right); each episode's record has the env's ``waypoint_miss()`` (its distances to the
+    expert's waypoints, a diagnostic read after the episode). Episode i's seed is ``split_seed * 100000 + i``. ``episode_range`` (start,
     stop) runs just those of the ``episodes`` (a shard); seeds and arms are the same as in a full run.
     ``video_dir`` with ``video_episodes`` K > 0: MP4s of K of the episodes run, failures first
     (harness/video.py; keyframe voxel methods also their crop grids unless ``video_voxels`` is
@@ -46,7 +47,7 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
                                 f"not methods.runner.EpisodeResult")
             if keeper is not None:
                 keeper.offer(run_env.finish(i, r))
-            per.append(r.as_record())
+            per.append({**r.as_record(), "waypoint_miss": env.waypoint_miss()})
             bar.set_postfix(success=f"{sum(p['success'] for p in per)}/{len(per)}")
     finally:
         env.close()
@@ -58,7 +59,8 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
         video_s = time.perf_counter() - t_video
     out = {"task": task, "method": runner.name, "split": split, "episodes": episodes, "sim": sim,
            "success_rate": (sum(p["success"] for p in per) / len(per)) if per else 0.0,
-           "per_episode": [{k: p[k] for k in ("seed", "acting_arm", "success", "failure", "steps", "keyframes") if k in p}
+           "per_episode": [{k: p[k] for k in ("seed", "acting_arm", "success", "failure", "steps", "keyframes", "waypoint_miss")
+                            if k in p}
                            for p in per]}
     if keeper is not None:
         out.update(videos=videos, video_write_s=video_s)

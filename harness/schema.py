@@ -39,6 +39,7 @@ PROVENANCE_COLUMNS: tuple[str, ...] = (
     "git_dirty",     # any of the cell's records was made from a tree with uncommitted changes
     "tags",          # the runner's tags() as JSON
     "failures",      # per-episode outcome counts as JSON: {"success": n, "ik_failed": m, ...}
+    "waypoint_miss",  # per role, the median over episodes of the farthest expert waypoint (m), as JSON
     "method_label",  # the runner's report label (``Runner.label``)
     "trains",        # whether the runner trains (``Runner.trains()``): else its result holds for any demo count
     "sim",           # the simulator the test episodes ran on
@@ -84,3 +85,21 @@ def failure_counts(episodes: Iterable[Mapping]) -> dict[str, int]:
 
 def failures_json(episodes: Iterable[Mapping]) -> str:
     return json.dumps(failure_counts(episodes), sort_keys=True)
+
+
+def waypoint_miss_summary(episodes: Iterable[Mapping]) -> dict[str, float]:
+    """Per role ("acting", "stabilizing"): the median, over the episodes that have one, of the
+    episode's farthest miss of that role's expert waypoints (``record["episodes"][i]["waypoint_miss"]``,
+    ``tasks.env.BimanualEnv.waypoint_miss``), in metres. Empty for records made before it."""
+    import statistics
+    per: dict[str, list[float]] = {}
+    for e in episodes:
+        for role, dists in (e.get("waypoint_miss") or {}).items():
+            if dists:
+                per.setdefault(role, []).append(max(float(d) for d in dists))
+    return {role: round(statistics.median(v), 4) for role, v in sorted(per.items())}
+
+
+def waypoint_miss_json(episodes: Iterable[Mapping]) -> str:
+    got = waypoint_miss_summary(episodes)
+    return json.dumps(got, sort_keys=True) if got else ""

@@ -35,7 +35,7 @@ from typing import Any
 from tasks.atomic import TMP_PREFIX, atomic_write
 from harness.provenance import provenance
 from harness.schema import (CHECKPOINT_COLUMNS, EVALUATION_COLUMNS, RECORD_VERSION, RESULTS_COLUMNS, SCHEMA_VERSION,
-                            failures_json)
+                            failures_json, waypoint_miss_json)
 
 
 class Store:
@@ -232,7 +232,7 @@ class Store:
                     "selection_evaluations": int(sel["evaluations_requested"]) if sel else 0,
                     "git_commit": str(r.get("git_commit", "") or ""), **prov,
                     "tags": json.dumps(tags, sort_keys=True, default=str),
-                    "failures": failures_json(per),
+                    "failures": failures_json(per), "waypoint_miss": waypoint_miss_json(per),
                     "sim": c.variation["test_sim"], "train_sim": c.variation["sim"],
                     "method_label": c.method_label, "trains": bool(c.policies),
                 })

@@ -189,8 +189,8 @@ def build_report(
         rendered[HPARAM_TABLE_ID] = render_hparams(hparams)
     ordering = None
     if compare_paper and not published and rendered:     # the paper's orderings checked on the run
-        from .claims import CLAIMS_ID, claims, failure_counts, render_claims_markdown, render_claims_tex
-        ordering = claims(agg, paper_agg, failure_counts(run_dir) if run_dir is not None else {}, labels)
+        from .claims import CLAIMS_ID, claims, cell_evidence, render_claims_markdown, render_claims_tex
+        ordering = claims(agg, paper_agg, cell_evidence(run_dir) if run_dir is not None else {}, labels)
         if ordering:
             rendered[CLAIMS_ID] = RenderedTable(CLAIMS_ID, render_claims_tex(ordering),
                                                 sum(c.verdict != "not measured" for c in ordering), len(ordering))

@@ -6,8 +6,10 @@ both train on all tasks at once. Each claim is read off the paper's table and of
 aggregate the same way; the verdict compares the two:
 
 ``agrees``        the run orders the methods as the paper does;
-``disagrees``     it does not: the row names the evidence, the outcomes (failure causes) of the
-                  cells involved, from the run's records;
+``disagrees``     it does not: the row names the evidence, from the run's records, of the cells
+                  involved: their test episodes' outcomes (failure causes) and waypoint misses
+                  (per role, the median distance in cm between the expert's waypoints and the
+                  nearest grasp point that role's arm reached; ``tasks.env``);
 ``not measured``  the run lacks a cell the claim needs.
 
 A comparison is "above" when the first mean is strictly higher; with a spread over seeds the
@@ -18,7 +20,7 @@ from __future__ import annotations
 import json
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
@@ -40,7 +42,7 @@ class Claim:
     paper: str          # the paper's numbers behind it
     ours: str           # the run's numbers
     verdict: str        # "agrees" | "disagrees" | "not measured"
-    evidence: str = ""  # for a disagreement: the outcomes of the cells involved
+    evidence: str = ""  # for a disagreement: the outcomes and waypoint misses of the cells involved
 
 
 def _index(agg: pd.DataFrame | None) -> dict[Key, pd.Series]:
@@ -56,8 +58,17 @@ def _v(rec: pd.Series) -> str:
             + (f" [{rec['detector']} stand-in]" if stand_in else ""))
 
 
-def failure_counts(run_dir: Path | str) -> dict[Key, Counter]:
-    """Per cell, the summed outcomes of its test episodes (results.parquet's ``failures``)."""
+@dataclass
+class Evidence:
+    """A cell's test episodes, summed over its seeds: their outcomes, and per role the seeds'
+    median waypoint misses (results.parquet's ``waypoint_miss``, metres; absent in old records)."""
+    outcomes: Counter = field(default_factory=Counter)
+    waypoint_miss: dict[str, list[float]] = field(default_factory=dict)
+
+
+def cell_evidence(run_dir: Path | str) -> dict[Key, Evidence]:
+    """Per cell, the evidence of its test episodes (results.parquet's ``failures`` and
+    ``waypoint_miss``)."""
     path = Path(run_dir) / "results" / "results.parquet"
     if not path.is_file():
         return {}
@@ -66,29 +77,39 @@ def failure_counts(run_dir: Path | str) -> dict[Key, Counter]:
         return {}
     if "split" in df.columns:
         df = df[df["split"] == "test"]
-    out: dict[Key, Counter] = {}
+    out: dict[Key, Evidence] = {}
     for _, r in df.iterrows():
         if isinstance(r["failures"], str) and r["failures"]:
             key = (str(r["table"]), str(r["method"]), str(r["task"]), int(r["demos"]),
                    "" if pd.isna(r["variant"]) else str(r["variant"]))
-            out.setdefault(key, Counter()).update(json.loads(r["failures"]))
+            ev = out.setdefault(key, Evidence())
+            ev.outcomes.update(json.loads(r["failures"]))
+            kf = r.get("waypoint_miss")
+            if isinstance(kf, str) and kf:
+                for role, m in json.loads(kf).items():
+                    ev.waypoint_miss.setdefault(role, []).append(float(m))
     return out
 
 
-def _outcomes(key: Key, failures: Mapping[Key, Counter], name) -> str:
-    got = failures.get(key)
-    if not got:
+def _outcomes(key: Key, evidence: Mapping[Key, Evidence], name) -> str:
+    got = evidence.get(key)
+    if got is None or not got.outcomes:
         return ""
-    n = sum(got.values())
-    causes = ", ".join(f"{c} {k}" for k, c in sorted(got.items(), key=lambda t: (-t[1], t[0])) if k != "success")
-    return f"{name(key)}: {got.get('success', 0)}/{n} success" + (f" ({causes})" if causes else "")
+    n = sum(got.outcomes.values())
+    causes = ", ".join(f"{c} {k}" for k, c in sorted(got.outcomes.items(), key=lambda t: (-t[1], t[0]))
+                       if k != "success")
+    text = f"{name(key)}: {got.outcomes.get('success', 0)}/{n} success" + (f" ({causes})" if causes else "")
+    if got.waypoint_miss:
+        text += ", waypoint miss " + ", ".join(
+            f"{100 * sum(v) / len(v):.1f} cm {role}" for role, v in sorted(got.waypoint_miss.items()))
+    return text
 
 
 def _above(a: pd.Series, others: list[pd.Series]) -> bool:
     return all(float(a["mean"]) > float(o["mean"]) for o in others)
 
 
-def _compare(claim: str, first: Key, seconds: list[Key], ours: dict, paper: dict, failures,
+def _compare(claim: str, first: Key, seconds: list[Key], ours: dict, paper: dict, evidence,
              name) -> Claim | None:
     """``first`` above every one of ``seconds``, in the paper and in the run (on the cells of
     ``seconds`` that each has). None where the paper makes no such claim (a cell missing, or a
@@ -111,15 +132,16 @@ def _compare(claim: str, first: Key, seconds: list[Key], ours: dict, paper: dict
         o_text += f" ({len(measured)} of the paper's {len(keys)} measured)"
     if _above(ours[first], [ours[k] for k in measured]) == p_holds:
         return Claim(claim, p_text, o_text, "agrees")
-    evidence = "; ".join(e for e in (_outcomes(k, failures, name) for k in [first, *measured]) if e)
-    return Claim(claim, p_text, o_text, "disagrees", evidence)
+    why = "; ".join(e for e in (_outcomes(k, evidence, name) for k in [first, *measured]) if e)
+    return Claim(claim, p_text, o_text, "disagrees", why)
 
 
-def claims(agg: pd.DataFrame, paper_agg: pd.DataFrame, failures: Mapping[Key, Counter] | None = None,
+def claims(agg: pd.DataFrame, paper_agg: pd.DataFrame, evidence: Mapping[Key, Evidence] | None = None,
            labels: Mapping[str, str] | None = None) -> list[Claim]:
     """The paper's orderings checked on ``agg`` (see the module's docstring); only the claims
     that involve at least one cell of the run."""
-    ours, paper, failures, labels = _index(agg), _index(paper_agg), failures or {}, labels or {}
+    ours, paper, labels = _index(agg), _index(paper_agg), labels or {}
+    evidence = evidence or {}
 
     def method(k: Key) -> str:
         return labels.get(k[1], k[1])
@@ -138,18 +160,18 @@ def claims(agg: pd.DataFrame, paper_agg: pd.DataFrame, failures: Mapping[Key, Co
     for d in demos:                                   # Table 1: VoxAct-B above every baseline
         for t in tasks:
             add(_compare(f"VoxAct-B above every baseline on {t}, {d} demos", ("sim-results", OURS, t, d, ""),
-                         [("sim-results", b, t, d, "") for b in BASELINES], ours, paper, failures, method))
+                         [("sim-results", b, t, d, "") for b in BASELINES], ours, paper, evidence, method))
     for a in ABLATIONS:                               # the ablations: each below VoxAct-B
         for k in sorted(k for k in paper if k[0] == "abl-results" and k[1] == a):
             add(_compare(f"VoxAct-B above {labels.get(a, a)} on {k[2]}, {k[3]} demos",
-                         (k[0], OURS, k[2], k[3], k[4]), [k], ours, paper, failures, method))
+                         (k[0], OURS, k[2], k[3], k[4]), [k], ours, paper, evidence, method))
     for m in sorted({k[1] for k in paper if k[0] == "sim-results"}):     # 100 demos above 10
         for t in tasks:
             add(_compare(f"{labels.get(m, m)}: 100 demos above 10 on {t}", ("sim-results", m, t, 100, ""),
-                         [("sim-results", m, t, 10, "")], ours, paper, failures, with_demos))
+                         [("sim-results", m, t, 10, "")], ours, paper, evidence, with_demos))
     for k in sorted(k for k in paper if k[0] == "multi-task-results" and k[1] == OURS):   # multi-task
         add(_compare(f"Multi-task VoxAct-B above multi-task ACT on {k[2]}", k, [(k[0], "act", k[2], k[3], k[4])],
-                     ours, paper, failures, method))
+                     ours, paper, evidence, method))
     return out
 
 
@@ -164,8 +186,10 @@ def render_claims_tex(rows: list[Claim]) -> str:
         r"\begin{tabular}{>{\raggedright}p{3.4cm}>{\raggedright}p{3.4cm}>{\raggedright}p{3.4cm}l>{\raggedright\arraybackslash}p{4.2cm}}",
         r"\toprule", r"Claim & The paper & This run & Verdict & Evidence \\", r"\midrule",
         *body, r"\bottomrule", r"\end{tabular}",
-        rf"\caption{{Where this run's ordering of methods agrees with the paper's ({summary or 'no claims'}). "
-        r"Evidence: the test episodes' outcomes of the cells a disagreement involves.}",
+        (rf"\caption{{Where this run's ordering of methods agrees with the paper's ({summary or 'no claims'}). "
+         r"Evidence: the test episodes' outcomes of the cells a disagreement involves, and their waypoint "
+         r"misses (per role, the median distance between the expert's waypoints and the nearest grasp point "
+         r"that role's arm reached).}"),
         rf"\label{{tab:{CLAIMS_ID}}}", r"\end{table}", ""])
 
 

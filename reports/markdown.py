@@ -106,8 +106,8 @@ def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = Non
 def _ordering(run_dir: Path | str, df: pd.DataFrame, paper: pd.DataFrame, labels: Mapping[str, str]) -> list[str]:
     """The paper's orderings that the run measures (reports/claims.py; the ordering page of
     ``report --compare-paper`` also lists those it does not), as a Markdown table; none: nothing."""
-    from .claims import claims, failure_counts, render_claims_markdown
-    measured = [c for c in claims(aggregate(df), paper, failure_counts(run_dir), labels) if c.verdict != "not measured"]
+    from .claims import claims, cell_evidence, render_claims_markdown
+    measured = [c for c in claims(aggregate(df), paper, cell_evidence(run_dir), labels) if c.verdict != "not measured"]
     if not measured:
         return []
     return ["", "The paper's orderings that this run measures (`reports/claims.py`):", "",

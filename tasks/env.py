@@ -11,6 +11,9 @@ failure); ``truncated`` after ``max_keyframes`` keyframe actions in all (officia
 action each, alternating stabilizing and acting) or ``max_control_steps`` control steps.
 ``info["failure"]`` is otherwise the task's first unmet success condition (``Task.unmet``), or
 ``"success"``.
+
+Evaluation diagnostics (never in what a policy sees): ``waypoint_miss()`` measures, per role, how
+near each arm's grasp point came to the expert's waypoints of the layout, at the end of every step.
 """
 from __future__ import annotations
 
@@ -51,6 +54,7 @@ class BimanualEnv(gym.Env):
         self.failure: str | None = None          # the motion failure that ended the episode, if any
         self.stand_in = StandIn(self._ground_truth)     # counts its own reads
         self.privileged_reads = 0
+        self.reached: dict[str, list[np.ndarray]] = {a: [] for a in ARMS}   # grasp points after each step
 
     # ---------------------------------------------------------------- gymnasium API
     @property
@@ -82,6 +86,8 @@ class BimanualEnv(gym.Env):
         self.scene.timestep = 0
         self.keyframe_steps = 0
         self.failure = None
+        self.reached = {a: [] for a in ARMS}
+        self.note_reached()
         return self.observe(), {"variation": v.to_dict(), "goal": self.task.goal}
 
     def _arms_touch_objects(self, margin: float = 0.01) -> bool:
@@ -130,6 +136,7 @@ class BimanualEnv(gym.Env):
             self.failure = rep.failure
         if joint:
             self.executor.execute_joint(joint)
+        self.note_reached()
         if self.failure:
             return self.observe(), 0.0, True, False, {"success": False, "failure": self.failure}
         unmet = self.task.unmet()
@@ -138,6 +145,26 @@ class BimanualEnv(gym.Env):
                      (bool(pose) and self.keyframe_steps >= self.max_keyframes))
         return (self.observe(), float(success), success, truncated and not success,
                 {"success": success, "failure": unmet or "success"})
+
+    # ---------------------------------------------------------------- evaluation diagnostics
+    def note_reached(self) -> None:
+        """Records both arms' grasp points (after a reset, a keyframe motion or a control step)."""
+        for a in ARMS:
+            self.reached[a].append(np.asarray(self.scene.grasp_pose(a)[0], float))
+
+    def waypoint_miss(self) -> dict[str, list[float]]:
+        """Per role ("acting", "stabilizing"), one distance in metres for each of the expert's
+        waypoints of that role in this layout (``Task.reach_targets``, the expert's order): from the
+        waypoint to the nearest grasp point the role's arm held at the end of a step (its start
+        included). The expert scores about 0 everywhere; an arm that never went to a waypoint scores
+        its distance from there. Reads the layout (privileged): the evaluation's, never a policy's."""
+        t = self.task
+        out: dict[str, list[float]] = {}
+        for role, arm in (("acting", t.acting_arm), ("stabilizing", t.stabilizing_arm)):
+            held = np.asarray(self.reached[arm])
+            out[role] = [round(float(np.min(np.linalg.norm(held - np.asarray(p, float), axis=1))), 4)
+                         for a, p, _ in self.task_cls.reach_targets(t.v) if a == arm]
+        return out
 
     def close(self) -> None:
         if self.scene is not None:
@@ -207,6 +234,7 @@ def run_expert(env: BimanualEnv, skip: str | None = None, on_step=None) -> str:
         if all(x is None for x in actions.values()):
             continue
         rep = env.executor.execute_keyframe(actions, on_step=on_step)
+        env.note_reached()
         if rep.failure:
             env.failure = rep.failure
             return rep.failure

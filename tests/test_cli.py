@@ -66,7 +66,8 @@ def test_eval_json_is_exactly_one_object():
     assert d["success_rate"] == 0.0
     assert [p["acting_arm"] for p in d["per_episode"]] == ["left", "right"]
     assert {"seed", "acting_arm", "success", "steps"} <= set(d["per_episode"][0]) <= {"seed", "acting_arm", "success",
-                                                                                     "steps", "failure", "keyframes"}
+                                                                                     "steps", "failure", "keyframes",
+                                                                                     "waypoint_miss"}
     # outcome counts per cause (episodes recorded without a cause count as "unknown")
     assert sum(d["failures"].values()) == 2 and "success" not in d["failures"]
     assert d["tags"] == {}

@@ -148,14 +148,21 @@ def test_records_carry_tags_config_versions_and_the_tree_state(reference):
                                                     trains=r["method"] == TOY)
         if r["stage"] in ("eval", "test", "shard"):
             assert sum(r["failures"].values()) == len(r["episodes"])
+            # the waypoint misses: per role, a distance for each of the expert's waypoints (open_drawer:
+            # 3 acting, 2 stabilizing)
+            assert all({k: len(v) for k, v in e["waypoint_miss"].items()} == {"acting": 3, "stabilizing": 2}
+                       for e in r["episodes"])
     noop = next(r for r in recs.values() if r["stage"] == "test" and r["method"] == "noop")
     assert noop["config"]["steps"] == 5
+    # arms at rest stay tens of centimetres from every waypoint of the expert
+    assert all(d > 0.1 for e in noop["episodes"] for v in e["waypoint_miss"].values() for d in v)
     df = pd.read_parquet(os.path.join(reference["dir"], "results", "results.parquet"))
     for _, row in df.iterrows():
         fails = json.loads(row["failures"])
         assert sum(fails.values()) == row["episodes"]
         assert ("success" in fails) == (row["success"] > 0)
         assert isinstance(json.loads(row["tags"]), dict) and row["git_commits"] and "git_dirty" in row
+        assert set(json.loads(row["waypoint_miss"])) == {"acting", "stabilizing"}
     # a toy2 cell's provenance spans its demos, trainings, selection and validation evaluations
     toy = df[df["method"] == "toy2"].iloc[0]
     assert toy["git_commits"] == recs[toy["record"]]["git_commit"]

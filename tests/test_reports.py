@@ -758,12 +758,13 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
     baseline, each ablation below it, 100 demos above 10) that involves a cell of the run, with
     the verdict and, for a disagreement, the outcomes of the cells involved."""
     from reports.claims import claims
-    def row(method, task, demos, success, failures, table="sim-results", detector=""):
+    def row(method, task, demos, success, failures, table="sim-results", detector="", waypoint_miss=""):
         return dict(schema_version=REPORT_SCHEMA_VERSION, table=table, method=method, task=task, demos=demos,
                     variant="", seed=0, success=success, detector=detector, n_seeds_asked=1, split="test",
-                    sim="pybullet", failures=json.dumps(failures))
+                    sim="pybullet", failures=json.dumps(failures), waypoint_miss=waypoint_miss)
     df = pd.DataFrame([
-        row("voxact_b", "open_drawer", 10, 68.0, {"success": 17, "not_stabilized": 8}, detector="sim_mask"),
+        row("voxact_b", "open_drawer", 10, 68.0, {"success": 17, "not_stabilized": 8}, detector="sim_mask",
+            waypoint_miss=json.dumps({"acting": 0.012, "stabilizing": 0.0734})),
         row("act", "open_drawer", 10, 16.0, {"success": 4, "drawer_not_open": 21}),
         row("voxposer", "open_drawer", 10, 100.0, {"success": 25}, detector="sim_mask"),
         row("voxact_b", "open_jar", 10, 40.0, {"success": 10, "lid_on": 15}),
@@ -773,12 +774,14 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
     ])
     run = _write_run(tmp_path / "run", df)
     agg = aggregate(load_results(run))
-    from reports.claims import failure_counts
-    got = {c.claim: c for c in claims(agg, aggregate(load_paper()), failure_counts(run), LABELS)}
+    from reports.claims import cell_evidence
+    got = {c.claim: c for c in claims(agg, aggregate(load_paper()), cell_evidence(run), LABELS)}
     od = got["VoxAct-B above every baseline on open_drawer, 10 demos"]
     assert od.verdict == "disagrees" and "(2 of the paper's 4 measured)" in od.ours
     assert "VoxPoser 100.0 [sim_mask stand-in]" in od.ours
-    assert "VoxAct-B (ours): 17/25 success (8 not_stabilized)" in od.evidence and "VoxPoser: 25/25 success" in od.evidence
+    assert ("VoxAct-B (ours): 17/25 success (8 not_stabilized), waypoint miss 1.2 cm acting, 7.3 cm stabilizing"
+            in od.evidence)
+    assert "VoxPoser: 25/25 success;" not in od.evidence and od.evidence.endswith("VoxPoser: 25/25 success")
     assert got["VoxAct-B above every baseline on open_jar, 10 demos"].verdict == "agrees"
     assert got["VoxAct-B above VoxAct-B w/o VLMs on open_drawer, 10 demos"].verdict == "agrees"
     assert got["VoxAct-B (ours): 100 demos above 10 on open_drawer (the paper: not so)"].verdict == "not measured"

@@ -131,8 +131,15 @@ def test_expert_succeeds_and_undoing_it_fails(env_factory, task, seed, arm):
     env = env_factory(task, seed, arm)
     assert env.task.acting_arm == arm
     assert env.task.unmet() is not None, "success before anything happened"
+    at_rest = env.waypoint_miss()
     assert run_expert(env) == "success"
     assert env.task.success() and env.task.unmet() is None
+    # the waypoint misses: the expert reaches each of its waypoints (within 1 cm: the press and the
+    # grasps stop at contact), the arms at rest are far from them
+    done = env.waypoint_miss()
+    assert set(done) == {"acting", "stabilizing"} and all(done.values())
+    assert all(d < 0.01 for v in done.values() for d in v), done
+    assert all(d > 0.1 for v in at_rest.values() for d in v), at_rest
     cause = _undo_success(env)
     assert cause in type(env.task).causes
     assert env.task.unmet() == cause, "the predicate still holds (or fails for another reason) after the undo"
