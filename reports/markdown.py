@@ -9,8 +9,9 @@ records it cites.
 
 One row per cell (table, method, task, demos, variant, test simulator): the mean test success
 over its training seeds with each seed's value, the episodes, the summed outcomes (the records'
-``failures`` counts), the selection strategy and its validation evaluations, and the paper's
-number where the paper has the cell.
+``failures`` counts), the median waypoint misses (``tasks.env.BimanualEnv.waypoint_miss``), the
+selection strategy and its validation evaluations, and the paper's number where the paper has the
+cell.
 """
 from __future__ import annotations
 
@@ -41,6 +42,19 @@ def _outcomes(failures: list[str]) -> str:
     return ", ".join(f"{n} {c}" for n, c in causes) or "-"
 
 
+def _miss(values: list[str]) -> str:
+    """The seeds' median waypoint misses (results.parquet's ``waypoint_miss``), averaged, in cm:
+    "acting / stabilizing"; "-" for records made before them."""
+    per: dict[str, list[float]] = {}
+    for v in values:
+        if isinstance(v, str) and v:
+            for role, m in json.loads(v).items():
+                per.setdefault(role, []).append(float(m))
+    if not per:
+        return "-"
+    return " / ".join(f"{100 * sum(per[r]) / len(per[r]):.1f}" if r in per else "-" for r in ("acting", "stabilizing"))
+
+
 def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = None,
                      paper_yaml: Path | None = None) -> str:
     """The Markdown table of ``run_dir``'s test results (see the module's docstring)."""
@@ -68,8 +82,9 @@ def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = Non
     keys = ["table", "method", "task", "demos", "variant", "train_sim", "sim"]
     several = df["table"].nunique() > 1        # a table column only where the run feeds several
     lines = [("| table " if several else "") + "| method | task | demos | variant | simulator (train -> test) "
-             "| test success (per seed) | episodes | outcomes | selection | the paper |",
-             "|---" * (10 + several) + "|"]
+             "| test success (per seed) | episodes | outcomes | waypoint miss, cm (acting / stabilizing) "
+             "| selection | the paper |",
+             "|---" * (11 + several) + "|"]
     for key, g in df.sort_values(keys + ["seed"]).groupby(keys, sort=False):
         table, method, task, demos, variant, train_sim, sim = key
         per_seed = g.groupby("seed")["success"].mean()
@@ -85,7 +100,7 @@ def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = Non
         lines.append(("| " + table + " " if several else "") + " | ".join([
             f"| {name}", task, str(int(demos)), variant or "-", sims,
             f"{_pct(per_seed.mean())} ({seeds})", str(episodes), _outcomes(list(g.get("failures", []))),
-            strategy, _pct(published) if published is not None else "-"]) + " |")
+            _miss(list(g.get("waypoint_miss", []))), strategy, _pct(published) if published is not None else "-"]) + " |")
     commits = sorted({c[:7] for v in df.get("git_commits", df.get("git_commit", pd.Series(dtype=str))).dropna()
                       for c in str(v).split(",") if c})
     profiles = sorted(set(df["profile"].astype(str))) if "profile" in df else []
