@@ -231,7 +231,8 @@ def bench_harness(quick: bool = False) -> dict:
 
     import ray
 
-    from harness.execute import Sweep, start_ray
+    from harness.cluster import start_ray
+    from harness.execute import Sweep
     from harness.plan import build_plan
     from harness.spec import Evaluation, validate_doc
     from harness.store import Store

@@ -1,7 +1,14 @@
-"""Running a plan on Ray: stages as Ray tasks, retries on worker death, a live progress view,
-a clean stop on Ctrl-C, resume on rerun.
+"""Running a sweep's plan on Ray, top to bottom.
 
-The driver keeps one thread per cell in flight (at most ``max_cells``) and one per stage in flight;
+``run_sweep`` locks the run folder, writes the resolved spec and the plan, starts Ray
+(harness/cluster.py) and hands the plan to a ``Sweep``. ``Sweep.run`` gives each cell a thread
+running ``Sweep.run_cell``: record the demos, train the policies, select their checkpoints on
+validation episodes (harness/select.py), test the chosen ones, each stage its record when one
+exists. Then the results tables are rebuilt from the records (harness/store.py). Ctrl-C or SIGTERM
+stops cleanly, a rerun resumes, a dead worker is retried. ``collect_sweep`` runs nothing: it
+copies a plan's records from other run folders and publishes them (``results/<sweep>/``).
+
+Mechanics. The driver keeps one thread per cell in flight (at most ``max_cells``) and one per stage in flight;
 these block in ``ray.get`` (no polling). A stage is submitted once even when several cells need it
 (a table of in-flight futures by stage id, behind a lock), and not at all when its record exists.
 Workers compute and return; only the driver writes records, so nothing a killed driver's workers
@@ -14,7 +21,6 @@ from __future__ import annotations
 import os
 import signal
 import sys
-import tempfile
 import threading
 import time
 import traceback
@@ -23,6 +29,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures import wait as fwait
 
 from harness import select as selection
+from harness.cluster import start_ray, stage_task, stop_ray, worker_death_errors
 from harness.eta import Estimate, Measured, Unfinished, estimate, running_on_workers
 from harness.plan import Cell, Plan, cell_status, eval_id, shards
 from harness.schema import failure_counts
@@ -30,7 +37,6 @@ from tasks.atomic import atomic_write
 from harness.store import Store
 from harness.text import fmt_duration
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # the resources (spec.resources.<kind>) each planned stage kind holds; a selection's are its evaluations'
 RESOURCE_OF = {"demos": "demos", "train": "train", "select": "select", "shard": "test", "test": "test"}
 
@@ -45,114 +51,102 @@ class StageFailed(Exception):
         self.sid, self.error = sid, error
 
 
-_REMOTE = None
 
+def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus: int | None = None,
+              progress: bool = True, stop_after: int | None = None) -> dict:
+    """Locks the run folder, writes the resolved spec and plan, runs, rebuilds the results tables."""
+    import json
 
-def _remote():
-    global _REMOTE
-    if _REMOTE is None:
-        import ray
-
-        @ray.remote(max_retries=0)
-        def stage_task(kind: str, kwargs: dict) -> dict:
-            import socket
-
-            from harness.stages import FUNCTIONS
-            out = FUNCTIONS[kind](**kwargs)
-            out["pid"] = os.getpid()
-            out["host"] = socket.gethostname()
-            return out
-
-        _REMOTE = stage_task
-    return _REMOTE
-
-
-def _worker_death_errors() -> tuple:
-    import ray.exceptions as E
-    return tuple(getattr(E, n) for n in ("WorkerCrashedError", "OutOfMemoryError", "NodeDiedError", "ObjectLostError",
-                                         "LocalRayletDiedError", "OwnerDiedError", "RaySystemError")
-                 if hasattr(E, n))
-
-
-def ray_temp_dir(store: Store) -> str:
-    """Ray's temp dir inside the run folder, unless the path is too long for its unix sockets
-    (< 108 bytes with the session and socket names appended): then a short one under /tmp,
-    recorded in RUN/ray_tmp.txt."""
-    d = store.path("ray_tmp")
-    if len(d) > 40:
-        rec = store.path("ray_tmp.txt")
-        if os.path.isfile(rec):
-            prev = open(rec).read().strip()
-            if prev and os.path.isdir(prev):
-                return prev
-        os.makedirs("/tmp/vxb", exist_ok=True)
-        d = tempfile.mkdtemp(prefix="r", dir="/tmp/vxb")
-        atomic_write(store.path("ray_tmp.txt"), d + "\n")
-    return d
-
-
-def reap_orphans(ray_dir: str) -> list[int]:
-    """SIGKILLs what a killed driver's local Ray left running (its agents outlive the raylet):
-    the processes of this user with a file open under this run's Ray temp dir. Called with the
-    run folder's lock held, so no live sweep owns them."""
-    killed = []
-    if not os.path.isdir("/proc") or not os.path.isdir(ray_dir):
-        return killed
-    me, uid = os.getpid(), os.getuid()
-    prefix = os.path.realpath(ray_dir) + os.sep
-    for d in os.listdir("/proc"):
-        if not d.isdigit() or int(d) == me:
-            continue
+    from harness.plan import plan_json
+    from harness.spec import spec_to_yaml
+    store = Store(run_dir)
+    store.lock()
+    started = False
+    try:
+        store.clean_partials()
+        atomic_write(store.path("spec.yaml"), spec_to_yaml(plan.spec))
+        atomic_write(store.path("plan.json"), json.dumps(plan_json(plan, store.done_ids(), set(store.failed())),
+                                                          indent=1, default=str))
+        started = start_ray(store, address, num_cpus)
+        sweep = Sweep(plan, store, progress=progress, stop_after=stop_after)
         try:
-            if os.stat(f"/proc/{d}").st_uid != uid:
-                continue
-            for fd in os.listdir(f"/proc/{d}/fd"):
-                try:
-                    if os.readlink(f"/proc/{d}/fd/{fd}").startswith(prefix):
-                        os.kill(int(d), signal.SIGKILL)
-                        killed.append(int(d))
-                        break
-                except OSError:
+            summary = sweep.run()
+        finally:
+            store.rebuild(plan)
+        summary["results"] = store.path("results", "results.parquet")
+        store.write_summary(summary)
+        return summary
+    finally:
+        stop_ray(store, started)
+
+
+def collect_sweep(plan: Plan, run_dir: str, merge_from: tuple[str, ...] = ()) -> dict:
+    """Runs nothing: copies into the run folder the records of this plan's cells that
+    ``merge_from`` (other run folders of the same sweep, e.g. chunks run on other machines) hold
+    and it lacks (their stages, shards and selections' validation evaluations; records of other
+    sweeps there stay behind), then writes the spec, the plan, the results tables and the summary
+    from the records it now holds. Records are named by their stage's content id, so one id is one
+    stage wherever it ran; where both folders hold it, the run folder's own is kept. With the
+    committed ``results/<sweep>/`` as the run folder, this is how a run's records are published."""
+    import json
+
+    from harness.plan import plan_json
+    from harness.spec import spec_to_yaml
+    store = Store(run_dir)
+    store.lock()
+    try:
+        os.makedirs(store.records_dir, exist_ok=True)
+        copied = kept = 0
+        stores = [store] + [Store(src) for src in merge_from]
+
+        def find(sid: str) -> dict:          # a record from whichever folder holds it
+            return next((r for r in (st.get(sid) for st in stores) if r is not None), None) or {}
+
+        wanted: set[str] = set()
+        for c in plan.runnable:
+            wanted.update(c.stage_ids())
+            for e in find(c.select_stage["id"]).get("evaluations", []) if c.select_stage else []:
+                for rid in e.get("records", []):
+                    wanted.add(rid)
+                    wanted.update(find(rid).get("shards", []))
+        keys = {c.key for c in plan.runnable}
+        for other in stores[1:]:
+            theirs = other.done_ids()
+            # an unfinished selection's evaluations (no select record names them yet): by their cell
+            orphans = {sid for sid in theirs - wanted if sid.startswith(("eval-", "shard-eval-"))
+                       and (other.get(sid) or {}).get("cell_key") in keys}
+            for sid in sorted((wanted & theirs) | orphans):
+                if store.has(sid):
+                    kept += 1
                     continue
-        except OSError:
-            continue
-    return killed
-
-
-def stop_ray(store: Store, started: bool) -> None:
-    """The end of a driver's session: Ray shut down (best effort) and the run folder unlocked."""
-    import ray
-    if started or ray.is_initialized():
-        try:
-            ray.shutdown()
-        except Exception:   # noqa: BLE001
-            pass
-    store.unlock()
-
-
-def start_ray(store: Store, address: str | None = None, num_cpus: int | None = None) -> bool:
-    """Starts a local Ray (True) or joins ``address`` (False)."""
-    import ray
-    paths = [ROOT] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
-    os.environ["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(paths))   # workers import the project
-    if address:
-        # the cluster's workers import this project from the same path (one machine, or a shared
-        # filesystem, which the run folder needs anyway): PYTHONPATH travels in the runtime env
-        ray.init(address=address, log_to_driver=False, logging_level="ERROR",
-                 runtime_env={"env_vars": {"PYTHONPATH": os.environ["PYTHONPATH"]}})
-        return False
-    os.environ.setdefault("RAY_AUTH_MODE", "disabled")
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    tmp = ray_temp_dir(store)
-    reap_orphans(tmp)
-    ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, _temp_dir=tmp,
-             log_to_driver=False, logging_level="ERROR")
-    return True
-
-
-def _one_line(text: str) -> str:
-    lines = [ln.strip() for ln in str(text).strip().splitlines() if ln.strip()]
-    return lines[-1][:300] if lines else "error"
+                with open(other.record_path(sid)) as f:
+                    text = f.read()
+                json.loads(text)   # a record that does not parse is never copied
+                atomic_write(store.record_path(sid), text)
+                copied += 1
+        done, failed = store.done_ids(), set(store.failed())
+        pj = plan_json(plan, done, failed)
+        atomic_write(store.path("spec.yaml"), spec_to_yaml(plan.spec))
+        atomic_write(store.path("plan.json"), json.dumps(pj, indent=1, default=str))
+        store.rebuild(plan)
+        states = [c["status"] for c in pj["cells"] if c["available"]]
+        reasons = skipped_reasons(plan)
+        ids = set(plan.stages())
+        summary = {"name": plan.spec.name, "run_dir": store.root, "session": None, "collected": True,
+                   "merged": {"from": len(merge_from), "copied": copied, "already_present": kept},
+                   "stopped": states.count("done") < len(states),
+                   "cells": {"total": len(plan.cells), "done": states.count("done"), "failed": states.count("failed"),
+                             "stopped": len(states) - states.count("done") - states.count("failed"),
+                             "skipped": len(plan.skipped)},
+                   "stages_run": 0, "stages_reused": len(ids & done), "failed_cells": {},
+                   "failed_stages": {sid: f.get("error") for sid, f in store.failed().items()
+                                     if sid in ids and sid not in done},
+                   "skipped": reasons, "selection_cost": selection_cost(plan, store), "elapsed_s": 0.0,
+                   "results": store.path("results", "results.parquet")}
+        store.write_summary(summary)
+        return summary
+    finally:
+        store.unlock()
 
 
 class Sweep:
@@ -196,201 +190,70 @@ class Sweep:
         self.rebuilds = 0
         self.stop_after = stop_after   # tests: stop after this many stages executed
 
-    # ------------------------------------------------------------------ stages
-    def _res(self, kind: str):
-        return getattr(self.spec.resources, kind)
-
-    def stage(self, sid: str, kind: str, cell: Cell, task_kind: str | None, kwargs: dict | None,
-              to_record, res_kind: str, compute=None, merge: bool = False) -> Future:
-        """The future of stage ``sid``: its record if it exists, else one execution shared by all.
-        ``compute`` runs on the driver instead of a worker (in the merge pool when ``merge``)."""
-        with self.lock:
-            f = self.futures.get(sid)
-            if f is not None:
-                return f
-            f = Future()
-            self.futures[sid] = f
-        rec = self.store.get(sid)
-        if rec is not None:
-            f.set_result(rec)
-            return f
-        pool = self.merge_pool if merge else self.stage_pool
-        pool.submit(self._own, f, sid, kind, cell, task_kind, kwargs, to_record, res_kind, compute)
-        return f
-
-    def _own(self, f: Future, sid, kind, cell, task_kind, kwargs, to_record, res_kind, compute) -> None:
-        try:
-            if self.stop.is_set():
-                raise Stopped()
-            t = time.time()
-            with self.lock:
-                self.running[sid] = {"kind": kind, "cell": cell.id, "since": t, "attempt": 1, "ref": None,
-                                     "cpus": self._res(res_kind).cpus if compute is None else 0.0}
-            if compute is not None:      # a driver-side stage (select)
-                out, attempts = compute(), 1
-            else:
-                out, attempts = self._execute(sid, kind, cell, task_kind, kwargs, res_kind)
-            body = to_record(out)
-            body.update(stage=kind, cell=cell.id, cell_key=cell.key, session=self.session, attempts=attempts,
-                        stage_s=time.time() - t, wall_s=out.get("wall_s", time.time() - t), config_hash=cell.config_hash,
-                        started_at=t, profile=cell.profile, method=cell.method,
-                        code_versions=cell.stage_versions(kind, body.get("spec", {}).get("task")))
-            if kind != "demos":
-                # what the runner was: its full resolved config and its tags (detector, stand-ins,
-                # ...); an evaluation's worker may return the tags of the runner it ran
-                body.update(config=cell.config, tags=out.get("tags", cell.tags) if isinstance(out, dict) else cell.tags)
-            rec = self.store.put(sid, body)
-            work = self._work_s(kind, rec)
-            with self.lock:
-                self.done.add(sid)
-                self.failed.pop(sid, None)
-                self.ran[sid] = time.time() - t
-                self.work_s[sid] = work
-                if kind == "eval":
-                    self.select_done_s[cell.id] = self.select_done_s.get(cell.id, 0.0) + work
-                if sid in self.stage_meta and sid not in self.merges:
-                    self.measured.append(Measured(kind, self.stage_method[sid], work))
-                if self.stop_after is not None and len(self.ran) >= self.stop_after:
-                    self.stop.set()
-            f.set_result(rec)
-        except BaseException as e:   # noqa: BLE001 - handed to the waiting cells
-            if isinstance(e, StageFailed):
-                if e.sid != sid:   # a driver-side stage (select) failed through one of its evaluations
-                    e = StageFailed(sid, f"{e.sid}: {e.error}")
-                    self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": e.error, "attempts": 1})
-                with self.lock:
-                    self.failed[sid] = e.error
-            elif not isinstance(e, Stopped) and not self.stop.is_set():
-                err = f"{type(e).__name__}: {e}"
-                self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": _one_line(err),
-                                      "traceback": traceback.format_exc(), "attempts": 1})
-                with self.lock:
-                    self.failed[sid] = _one_line(err)
-                e = StageFailed(sid, _one_line(err))
-            f.set_exception(e if not self.stop.is_set() or isinstance(e, StageFailed) else Stopped())
-        finally:
-            with self.lock:
-                self.running.pop(sid, None)
-
-    def _execute(self, sid, kind, cell, task_kind, kwargs, res_kind) -> tuple[dict, int]:
+    # -------------------- the sweep: one thread per cell
+    def run(self) -> dict:
         import ray
-        from ray.exceptions import RayTaskError, TaskCancelledError
-        deaths = _worker_death_errors()
-        res = self._res(res_kind)
-        opts = {"num_cpus": res.cpus, "num_gpus": res.gpus}
-        if res.memory_gb:
-            opts["memory"] = int(res.memory_gb * 2**30)
-        errors = []
-        for attempt in range(1, self.spec.retries + 2):
-            if self.stop.is_set():
-                raise Stopped()
-            ref = _remote().options(**opts).remote(task_kind, {**kwargs, "cpus": res.cpus})
-            with self.lock:
-                if sid in self.running:
-                    self.running[sid].update(attempt=attempt, ref=ref)
+        self._cpus = max(1.0, float(ray.cluster_resources().get("CPU", 1)))
+        cells = self.plan.runnable
+        pool = ThreadPoolExecutor(max_workers=max(1, min(self.max_cells, len(cells))), thread_name_prefix="cell")
+        futs = [pool.submit(self._cell_guard, c) for c in cells]
+        old = {}
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                old[s] = signal.signal(s, self.request_stop)
+        try:
+            while True:
+                pending = [f for f in futs if not f.done()]
+                if not pending:
+                    break
+                fwait(pending, timeout=1.0)
+                if self.stop.is_set() and self.stop_after is not None:
+                    self.request_stop()
+                self.render()
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+        pool.shutdown(wait=True)
+        self.merge_pool.shutdown(wait=True)
+        self.stage_pool.shutdown(wait=True)
+        self.render(final=True)
+        return self.summary()
+
+    def _cell_guard(self, cell: Cell) -> None:
+        if self.stop.is_set():
+            self.cell_state[cell.id] = "stopped"
+            return
+        self.run_cell(cell)
+
+    def request_stop(self, *_a) -> None:
+        if self.stop.is_set():
+            return
+        self.stop.set()
+        import ray
+        with self.lock:
+            refs = [r["ref"] for r in self.running.values() if r.get("ref") is not None]
+        for ref in refs:
             try:
-                return ray.get(ref), attempt
-            except TaskCancelledError:
-                raise Stopped() from None
-            except RayTaskError as e:     # the stage's own Python error: not retried
-                if self.stop.is_set():
-                    raise Stopped() from None
-                cause = getattr(e, "cause", None)
-                msg = f"{type(cause).__name__}: {cause}" if cause is not None else _one_line(str(e))
-                self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": _one_line(msg), "attempts": attempt,
-                                      "traceback": str(e)})
-                raise StageFailed(sid, _one_line(msg)) from None
-            except deaths as e:
-                if self.stop.is_set():
-                    raise Stopped() from None
-                errors.append(f"attempt {attempt}: {type(e).__name__}: {_one_line(str(e))}")
-                self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": errors[-1], "attempts": attempt,
-                                      "errors": errors})
-        msg = f"worker died {len(errors)} times ({self.spec.retries} retries): {errors[-1]}"
-        self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": msg, "attempts": len(errors), "errors": errors})
-        raise StageFailed(sid, msg)
+                ray.cancel(ref, force=True)
+            except Exception:   # noqa: BLE001 - already finished or gone
+                pass
 
-    def _wait(self, futs: list[Future]) -> list[dict]:
-        fwait(futs)
-        out = []
-        first: BaseException | None = None
-        for f in futs:
-            e = f.exception()
-            if e is not None:
-                if first is None or isinstance(first, Stopped):
-                    first = e
-            else:
-                out.append(f.result())
-        if first is not None:
-            raise first
-        return out
+    def summary(self) -> dict:
+        failures = self.store.failed()
+        failed_cells = {cid: err for cid, err in self.cell_errors.items()}
+        reasons = skipped_reasons(self.plan)
+        cost = selection_cost(self.plan, self.store)
+        states = [self.cell_state.get(c.id, "stopped") for c in self.plan.runnable]
+        return {"name": self.spec.name, "run_dir": self.store.root, "session": self.session,
+                "stopped": self.stop.is_set() and self.stop_after is None,
+                "cells": {"total": len(self.plan.cells), "done": states.count("done"), "failed": states.count("failed"),
+                          "stopped": states.count("stopped"), "skipped": len(self.plan.skipped)},
+                "stages_run": len(self.ran), "stages_reused": len(self.done) - len(self.ran),
+                "failed_cells": failed_cells,
+                "failed_stages": {sid: f.get("error") for sid, f in failures.items() if sid not in self.done},
+                "skipped": reasons, "selection_cost": cost, "elapsed_s": time.time() - self.t0}
 
-    # ------------------------------------------------------------------ one cell
-    def _split(self, split: str) -> tuple[int, int | None]:
-        """The split's episode count and seed."""
-        ev = self.spec.evaluation
-        return (ev.val_episodes, ev.val_seed) if split == "val" else (ev.test_episodes, ev.test_seed)
-
-    def _kw_eval(self, cell: Cell, task: str, split: str, candidate: dict | None,
-                 episode_range: list[int] | None = None) -> dict:
-        ck = {p: self.store.path(c["path"]) for p, c in candidate.items()} if candidate else None
-        episodes, seed = self._split(split)
-        kw = dict(method=cell.method, profile=cell.profile, config=cell.config, checkpoints=ck, task=task,
-                  variation=cell.variation, split=split, episodes=episodes, seed=seed, image_size=cell.image_size,
-                  max_steps=self.spec.evaluation.max_steps, episode_range=episode_range)
-        if split == "test" and self.spec.evaluation.videos:     # the test stage's videos (harness/video.py)
-            kw.update(videos=self.spec.evaluation.videos, video_dir=self.store.path("videos", *cell.id.split("/"), task),
-                      video_root=self.store.root)
-        return kw
-
-    @staticmethod
-    def _eval_record(split: str, candidate: dict | None, task: str, seed, extra: dict | None = None):
-        def to_record(out: dict) -> dict:
-            per = out["episodes"]
-            rec = {"split": split, "task": task, "checkpoints": candidate or {}, "episodes": per,
-                   "failures": failure_counts(per),
-                   "success_rate": sum(p["success"] for p in per) / len(per), "split_seed": seed,
-                   "seeds": {"episodes": [p["seed"] for p in per]}, **(extra or {})}
-            if "tags" in out:
-                rec["tags"] = out["tags"]
-            if "videos" in out:
-                rec.update(videos=out["videos"], video_write_s=out.get("video_write_s", 0.0))
-            if "shards" in out:
-                rec["shards"] = out["shards"]
-            else:
-                rec.update(pid=out.get("pid"), host=out.get("host"))
-            return rec
-        return to_record
-
-    def _evaluation(self, sid: str, kind: str, cell: Cell, task: str, split: str, candidate: dict | None,
-                    res_kind: str) -> Future:
-        """Evaluation ``sid``'s record: one stage, or its shards' stages merged on the driver."""
-        episodes, seed = self._split(split)
-        parts = shards(sid, episodes, self.spec.evaluation.shard_episodes)
-        if not parts:
-            return self.stage(sid, kind, cell, "eval", self._kw_eval(cell, task, split, candidate),
-                              self._eval_record(split, candidate, task, seed), res_kind)
-
-        def merge() -> dict:
-            recs = self._wait([self.stage(p["id"], "shard", cell, "eval",
-                                          self._kw_eval(cell, task, split, candidate, p["episodes"]),
-                                          self._eval_record(split, candidate, task, seed,
-                                                            {"of": sid, "episode_range": p["episodes"]}), res_kind)
-                               for p in parts])
-            out = {"episodes": [e for r in recs for e in r["episodes"]], "shards": [r["id"] for r in recs],
-                   "wall_s": sum(r["wall_s"] for r in recs)}
-            if recs and "tags" in recs[0]:
-                out["tags"] = recs[0]["tags"]
-            if any("videos" in r for r in recs):      # K of all the shards' videos, failures first
-                from harness.video import remove_video, select_videos
-                kept, dropped = select_videos([v for r in recs for v in r.get("videos", [])], self.spec.evaluation.videos)
-                for v in dropped:
-                    remove_video(v, self.store.root)
-                out.update(videos=kept, video_write_s=sum(r.get("video_write_s", 0.0) for r in recs))
-            return out
-        return self.stage(sid, kind, cell, None, None, self._eval_record(split, candidate, task, seed), res_kind,
-                          compute=merge, merge=True)
-
+    # -------------------- one cell: demos, training, selection, test
     def run_cell(self, cell: Cell) -> None:
         """One cell, top to bottom: record its demos, train its policies, select their checkpoints
         on validation episodes, test the chosen ones. Each stage is its record when one exists,
@@ -468,7 +331,201 @@ class Sweep:
                 "val_episodes": ev.val_episodes, "seeds": {"val_seed": ev.val_seed},
                 "wall_s": time.perf_counter() - t}
 
-    # ------------------------------------------------------------------ progress
+    def _evaluation(self, sid: str, kind: str, cell: Cell, task: str, split: str, candidate: dict | None,
+                    res_kind: str) -> Future:
+        """Evaluation ``sid``'s record: one stage, or its shards' stages merged on the driver."""
+        episodes, seed = self._split(split)
+        parts = shards(sid, episodes, self.spec.evaluation.shard_episodes)
+        if not parts:
+            return self.stage(sid, kind, cell, "eval", self._kw_eval(cell, task, split, candidate),
+                              self._eval_record(split, candidate, task, seed), res_kind)
+
+        def merge() -> dict:
+            recs = self._wait([self.stage(p["id"], "shard", cell, "eval",
+                                          self._kw_eval(cell, task, split, candidate, p["episodes"]),
+                                          self._eval_record(split, candidate, task, seed,
+                                                            {"of": sid, "episode_range": p["episodes"]}), res_kind)
+                               for p in parts])
+            out = {"episodes": [e for r in recs for e in r["episodes"]], "shards": [r["id"] for r in recs],
+                   "wall_s": sum(r["wall_s"] for r in recs)}
+            if recs and "tags" in recs[0]:
+                out["tags"] = recs[0]["tags"]
+            if any("videos" in r for r in recs):      # K of all the shards' videos, failures first
+                from harness.video import remove_video, select_videos
+                kept, dropped = select_videos([v for r in recs for v in r.get("videos", [])], self.spec.evaluation.videos)
+                for v in dropped:
+                    remove_video(v, self.store.root)
+                out.update(videos=kept, video_write_s=sum(r.get("video_write_s", 0.0) for r in recs))
+            return out
+        return self.stage(sid, kind, cell, None, None, self._eval_record(split, candidate, task, seed), res_kind,
+                          compute=merge, merge=True)
+
+    def _kw_eval(self, cell: Cell, task: str, split: str, candidate: dict | None,
+                 episode_range: list[int] | None = None) -> dict:
+        ck = {p: self.store.path(c["path"]) for p, c in candidate.items()} if candidate else None
+        episodes, seed = self._split(split)
+        kw = dict(method=cell.method, profile=cell.profile, config=cell.config, checkpoints=ck, task=task,
+                  variation=cell.variation, split=split, episodes=episodes, seed=seed, image_size=cell.image_size,
+                  max_steps=self.spec.evaluation.max_steps, episode_range=episode_range)
+        if split == "test" and self.spec.evaluation.videos:     # the test stage's videos (harness/video.py)
+            kw.update(videos=self.spec.evaluation.videos, video_dir=self.store.path("videos", *cell.id.split("/"), task),
+                      video_root=self.store.root)
+        return kw
+
+    @staticmethod
+    def _eval_record(split: str, candidate: dict | None, task: str, seed, extra: dict | None = None):
+        def to_record(out: dict) -> dict:
+            per = out["episodes"]
+            rec = {"split": split, "task": task, "checkpoints": candidate or {}, "episodes": per,
+                   "failures": failure_counts(per),
+                   "success_rate": sum(p["success"] for p in per) / len(per), "split_seed": seed,
+                   "seeds": {"episodes": [p["seed"] for p in per]}, **(extra or {})}
+            if "tags" in out:
+                rec["tags"] = out["tags"]
+            if "videos" in out:
+                rec.update(videos=out["videos"], video_write_s=out.get("video_write_s", 0.0))
+            if "shards" in out:
+                rec["shards"] = out["shards"]
+            else:
+                rec.update(pid=out.get("pid"), host=out.get("host"))
+            return rec
+        return to_record
+
+    def _split(self, split: str) -> tuple[int, int | None]:
+        """The split's episode count and seed."""
+        ev = self.spec.evaluation
+        return (ev.val_episodes, ev.val_seed) if split == "val" else (ev.test_episodes, ev.test_seed)
+
+    # -------------------- stages: one execution per stage id, on a worker or the driver
+    def stage(self, sid: str, kind: str, cell: Cell, task_kind: str | None, kwargs: dict | None,
+              to_record, res_kind: str, compute=None, merge: bool = False) -> Future:
+        """The future of stage ``sid``: its record if it exists, else one execution shared by all.
+        ``compute`` runs on the driver instead of a worker (in the merge pool when ``merge``)."""
+        with self.lock:
+            f = self.futures.get(sid)
+            if f is not None:
+                return f
+            f = Future()
+            self.futures[sid] = f
+        rec = self.store.get(sid)
+        if rec is not None:
+            f.set_result(rec)
+            return f
+        pool = self.merge_pool if merge else self.stage_pool
+        pool.submit(self._own, f, sid, kind, cell, task_kind, kwargs, to_record, res_kind, compute)
+        return f
+
+    def _own(self, f: Future, sid, kind, cell, task_kind, kwargs, to_record, res_kind, compute) -> None:
+        try:
+            if self.stop.is_set():
+                raise Stopped()
+            t = time.time()
+            with self.lock:
+                self.running[sid] = {"kind": kind, "cell": cell.id, "since": t, "attempt": 1, "ref": None,
+                                     "cpus": self._res(res_kind).cpus if compute is None else 0.0}
+            if compute is not None:      # a driver-side stage (select)
+                out, attempts = compute(), 1
+            else:
+                out, attempts = self._execute(sid, kind, cell, task_kind, kwargs, res_kind)
+            body = to_record(out)
+            body.update(stage=kind, cell=cell.id, cell_key=cell.key, session=self.session, attempts=attempts,
+                        stage_s=time.time() - t, wall_s=out.get("wall_s", time.time() - t), config_hash=cell.config_hash,
+                        started_at=t, profile=cell.profile, method=cell.method,
+                        code_versions=cell.stage_versions(kind, body.get("spec", {}).get("task")))
+            if kind != "demos":
+                # what the runner was: its full resolved config and its tags (detector, stand-ins,
+                # ...); an evaluation's worker may return the tags of the runner it ran
+                body.update(config=cell.config, tags=out.get("tags", cell.tags) if isinstance(out, dict) else cell.tags)
+            rec = self.store.put(sid, body)
+            work = self._work_s(kind, rec)
+            with self.lock:
+                self.done.add(sid)
+                self.failed.pop(sid, None)
+                self.ran[sid] = time.time() - t
+                self.work_s[sid] = work
+                if kind == "eval":
+                    self.select_done_s[cell.id] = self.select_done_s.get(cell.id, 0.0) + work
+                if sid in self.stage_meta and sid not in self.merges:
+                    self.measured.append(Measured(kind, self.stage_method[sid], work))
+                if self.stop_after is not None and len(self.ran) >= self.stop_after:
+                    self.stop.set()
+            f.set_result(rec)
+        except BaseException as e:   # noqa: BLE001 - handed to the waiting cells
+            if isinstance(e, StageFailed):
+                if e.sid != sid:   # a driver-side stage (select) failed through one of its evaluations
+                    e = StageFailed(sid, f"{e.sid}: {e.error}")
+                    self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": e.error, "attempts": 1})
+                with self.lock:
+                    self.failed[sid] = e.error
+            elif not isinstance(e, Stopped) and not self.stop.is_set():
+                err = f"{type(e).__name__}: {e}"
+                self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": _one_line(err),
+                                      "traceback": traceback.format_exc(), "attempts": 1})
+                with self.lock:
+                    self.failed[sid] = _one_line(err)
+                e = StageFailed(sid, _one_line(err))
+            f.set_exception(e if not self.stop.is_set() or isinstance(e, StageFailed) else Stopped())
+        finally:
+            with self.lock:
+                self.running.pop(sid, None)
+
+    def _execute(self, sid, kind, cell, task_kind, kwargs, res_kind) -> tuple[dict, int]:
+        import ray
+        from ray.exceptions import RayTaskError, TaskCancelledError
+        deaths = worker_death_errors()
+        res = self._res(res_kind)
+        opts = {"num_cpus": res.cpus, "num_gpus": res.gpus}
+        if res.memory_gb:
+            opts["memory"] = int(res.memory_gb * 2**30)
+        errors = []
+        for attempt in range(1, self.spec.retries + 2):
+            if self.stop.is_set():
+                raise Stopped()
+            ref = stage_task().options(**opts).remote(task_kind, {**kwargs, "cpus": res.cpus})
+            with self.lock:
+                if sid in self.running:
+                    self.running[sid].update(attempt=attempt, ref=ref)
+            try:
+                return ray.get(ref), attempt
+            except TaskCancelledError:
+                raise Stopped() from None
+            except RayTaskError as e:     # the stage's own Python error: not retried
+                if self.stop.is_set():
+                    raise Stopped() from None
+                cause = getattr(e, "cause", None)
+                msg = f"{type(cause).__name__}: {cause}" if cause is not None else _one_line(str(e))
+                self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": _one_line(msg), "attempts": attempt,
+                                      "traceback": str(e)})
+                raise StageFailed(sid, _one_line(msg)) from None
+            except deaths as e:
+                if self.stop.is_set():
+                    raise Stopped() from None
+                errors.append(f"attempt {attempt}: {type(e).__name__}: {_one_line(str(e))}")
+                self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": errors[-1], "attempts": attempt,
+                                      "errors": errors})
+        msg = f"worker died {len(errors)} times ({self.spec.retries} retries): {errors[-1]}"
+        self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": msg, "attempts": len(errors), "errors": errors})
+        raise StageFailed(sid, msg)
+
+    def _wait(self, futs: list[Future]) -> list[dict]:
+        fwait(futs)
+        out = []
+        first: BaseException | None = None
+        for f in futs:
+            e = f.exception()
+            if e is not None:
+                if first is None or isinstance(first, Stopped):
+                    first = e
+            else:
+                out.append(f.result())
+        if first is not None:
+            raise first
+        return out
+
+    def _res(self, kind: str):
+        return getattr(self.spec.resources, kind)
+
+    # -------------------- progress: counts, ETA, the status line and status.json
     def counts(self) -> dict:
         with self.lock:
             running = set(self.running)
@@ -567,69 +624,6 @@ class Sweep:
             self._last_render = now
         self._last_line = line
 
-    # ------------------------------------------------------------------ the sweep
-    def request_stop(self, *_a) -> None:
-        if self.stop.is_set():
-            return
-        self.stop.set()
-        import ray
-        with self.lock:
-            refs = [r["ref"] for r in self.running.values() if r.get("ref") is not None]
-        for ref in refs:
-            try:
-                ray.cancel(ref, force=True)
-            except Exception:   # noqa: BLE001 - already finished or gone
-                pass
-
-    def run(self) -> dict:
-        import ray
-        self._cpus = max(1.0, float(ray.cluster_resources().get("CPU", 1)))
-        cells = self.plan.runnable
-        pool = ThreadPoolExecutor(max_workers=max(1, min(self.max_cells, len(cells))), thread_name_prefix="cell")
-        futs = [pool.submit(self._cell_guard, c) for c in cells]
-        old = {}
-        if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
-                old[s] = signal.signal(s, self.request_stop)
-        try:
-            while True:
-                pending = [f for f in futs if not f.done()]
-                if not pending:
-                    break
-                fwait(pending, timeout=1.0)
-                if self.stop.is_set() and self.stop_after is not None:
-                    self.request_stop()
-                self.render()
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)
-        pool.shutdown(wait=True)
-        self.merge_pool.shutdown(wait=True)
-        self.stage_pool.shutdown(wait=True)
-        self.render(final=True)
-        return self.summary()
-
-    def _cell_guard(self, cell: Cell) -> None:
-        if self.stop.is_set():
-            self.cell_state[cell.id] = "stopped"
-            return
-        self.run_cell(cell)
-
-    def summary(self) -> dict:
-        failures = self.store.failed()
-        failed_cells = {cid: err for cid, err in self.cell_errors.items()}
-        reasons = skipped_reasons(self.plan)
-        cost = selection_cost(self.plan, self.store)
-        states = [self.cell_state.get(c.id, "stopped") for c in self.plan.runnable]
-        return {"name": self.spec.name, "run_dir": self.store.root, "session": self.session,
-                "stopped": self.stop.is_set() and self.stop_after is None,
-                "cells": {"total": len(self.plan.cells), "done": states.count("done"), "failed": states.count("failed"),
-                          "stopped": states.count("stopped"), "skipped": len(self.plan.skipped)},
-                "stages_run": len(self.ran), "stages_reused": len(self.done) - len(self.ran),
-                "failed_cells": failed_cells,
-                "failed_stages": {sid: f.get("error") for sid, f in failures.items() if sid not in self.done},
-                "skipped": reasons, "selection_cost": cost, "elapsed_s": time.time() - self.t0}
-
 
 def skipped_reasons(plan: Plan) -> dict[str, list[str]]:
     """The skipped cells' ids by the reason they were skipped."""
@@ -652,98 +646,6 @@ def selection_cost(plan: Plan, store: Store) -> dict[str, dict]:
     return cost
 
 
-def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus: int | None = None,
-              progress: bool = True, stop_after: int | None = None) -> dict:
-    """Locks the run folder, writes the resolved spec and plan, runs, rebuilds the results tables."""
-    import json
-
-    from harness.plan import plan_json
-    from harness.spec import spec_to_yaml
-    store = Store(run_dir)
-    store.lock()
-    started = False
-    try:
-        store.clean_partials()
-        atomic_write(store.path("spec.yaml"), spec_to_yaml(plan.spec))
-        atomic_write(store.path("plan.json"), json.dumps(plan_json(plan, store.done_ids(), set(store.failed())),
-                                                          indent=1, default=str))
-        started = start_ray(store, address, num_cpus)
-        sweep = Sweep(plan, store, progress=progress, stop_after=stop_after)
-        try:
-            summary = sweep.run()
-        finally:
-            store.rebuild(plan)
-        summary["results"] = store.path("results", "results.parquet")
-        store.write_summary(summary)
-        return summary
-    finally:
-        stop_ray(store, started)
-
-
-def collect_sweep(plan: Plan, run_dir: str, merge_from: tuple[str, ...] = ()) -> dict:
-    """Runs nothing: copies into the run folder the records of this plan's cells that
-    ``merge_from`` (other run folders of the same sweep, e.g. chunks run on other machines) hold
-    and it lacks (their stages, shards and selections' validation evaluations; records of other
-    sweeps there stay behind), then writes the spec, the plan, the results tables and the summary
-    from the records it now holds. Records are named by their stage's content id, so one id is one
-    stage wherever it ran; where both folders hold it, the run folder's own is kept. With the
-    committed ``results/<sweep>/`` as the run folder, this is how a run's records are published."""
-    import json
-
-    from harness.plan import plan_json
-    from harness.spec import spec_to_yaml
-    store = Store(run_dir)
-    store.lock()
-    try:
-        os.makedirs(store.records_dir, exist_ok=True)
-        copied = kept = 0
-        stores = [store] + [Store(src) for src in merge_from]
-
-        def find(sid: str) -> dict:          # a record from whichever folder holds it
-            return next((r for r in (st.get(sid) for st in stores) if r is not None), None) or {}
-
-        wanted: set[str] = set()
-        for c in plan.runnable:
-            wanted.update(c.stage_ids())
-            for e in find(c.select_stage["id"]).get("evaluations", []) if c.select_stage else []:
-                for rid in e.get("records", []):
-                    wanted.add(rid)
-                    wanted.update(find(rid).get("shards", []))
-        keys = {c.key for c in plan.runnable}
-        for other in stores[1:]:
-            theirs = other.done_ids()
-            # an unfinished selection's evaluations (no select record names them yet): by their cell
-            orphans = {sid for sid in theirs - wanted if sid.startswith(("eval-", "shard-eval-"))
-                       and (other.get(sid) or {}).get("cell_key") in keys}
-            for sid in sorted((wanted & theirs) | orphans):
-                if store.has(sid):
-                    kept += 1
-                    continue
-                with open(other.record_path(sid)) as f:
-                    text = f.read()
-                json.loads(text)   # a record that does not parse is never copied
-                atomic_write(store.record_path(sid), text)
-                copied += 1
-        done, failed = store.done_ids(), set(store.failed())
-        pj = plan_json(plan, done, failed)
-        atomic_write(store.path("spec.yaml"), spec_to_yaml(plan.spec))
-        atomic_write(store.path("plan.json"), json.dumps(pj, indent=1, default=str))
-        store.rebuild(plan)
-        states = [c["status"] for c in pj["cells"] if c["available"]]
-        reasons = skipped_reasons(plan)
-        ids = set(plan.stages())
-        summary = {"name": plan.spec.name, "run_dir": store.root, "session": None, "collected": True,
-                   "merged": {"from": len(merge_from), "copied": copied, "already_present": kept},
-                   "stopped": states.count("done") < len(states),
-                   "cells": {"total": len(plan.cells), "done": states.count("done"), "failed": states.count("failed"),
-                             "stopped": len(states) - states.count("done") - states.count("failed"),
-                             "skipped": len(plan.skipped)},
-                   "stages_run": 0, "stages_reused": len(ids & done), "failed_cells": {},
-                   "failed_stages": {sid: f.get("error") for sid, f in store.failed().items()
-                                     if sid in ids and sid not in done},
-                   "skipped": reasons, "selection_cost": selection_cost(plan, store), "elapsed_s": 0.0,
-                   "results": store.path("results", "results.parquet")}
-        store.write_summary(summary)
-        return summary
-    finally:
-        store.unlock()
+def _one_line(text: str) -> str:
+    lines = [ln.strip() for ln in str(text).strip().splitlines() if ln.strip()]
+    return lines[-1][:300] if lines else "error"

@@ -733,7 +733,8 @@ def run_study(tune: TuneSpec, run_dir: str, *, tune_file: str = "", storage: str
               address: str | None = None, num_cpus: int | None = None, progress: bool = True) -> dict:
     from optuna.trial import TrialState
 
-    from harness.execute import Sweep, start_ray, stop_ray
+    from harness.cluster import start_ray, stop_ray
+    from harness.execute import Sweep
     from harness.plan import Plan
     from harness.store import Store
 

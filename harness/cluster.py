@@ -1,0 +1,121 @@
+"""Ray for the sweeps: the remote stage task, which errors mean a dead worker, and a local
+cluster's life (its temp dir inside the run folder, the orphans a killed driver left, start and
+stop). harness/execute.py schedules stages on it; nothing here knows a plan."""
+from __future__ import annotations
+
+import os
+import signal
+import tempfile
+
+from harness.store import Store
+from tasks.atomic import atomic_write
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+_REMOTE = None
+
+
+def stage_task():
+    """The Ray remote function that runs one stage on a worker (harness/stages.py's FUNCTIONS);
+    made once per process, after Ray is imported."""
+    global _REMOTE
+    if _REMOTE is None:
+        import ray
+
+        @ray.remote(max_retries=0)
+        def stage_task(kind: str, kwargs: dict) -> dict:
+            import socket
+
+            from harness.stages import FUNCTIONS
+            out = FUNCTIONS[kind](**kwargs)
+            out["pid"] = os.getpid()
+            out["host"] = socket.gethostname()
+            return out
+
+        _REMOTE = stage_task
+    return _REMOTE
+
+
+def worker_death_errors() -> tuple:
+    """The Ray errors that mean a worker died (retried), not that a stage raised (not retried)."""
+    import ray.exceptions as E
+    return tuple(getattr(E, n) for n in ("WorkerCrashedError", "OutOfMemoryError", "NodeDiedError", "ObjectLostError",
+                                         "LocalRayletDiedError", "OwnerDiedError", "RaySystemError")
+                 if hasattr(E, n))
+
+
+def ray_temp_dir(store: Store) -> str:
+    """Ray's temp dir inside the run folder, unless the path is too long for its unix sockets
+    (< 108 bytes with the session and socket names appended): then a short one under /tmp,
+    recorded in RUN/ray_tmp.txt."""
+    d = store.path("ray_tmp")
+    if len(d) > 40:
+        rec = store.path("ray_tmp.txt")
+        if os.path.isfile(rec):
+            prev = open(rec).read().strip()
+            if prev and os.path.isdir(prev):
+                return prev
+        os.makedirs("/tmp/vxb", exist_ok=True)
+        d = tempfile.mkdtemp(prefix="r", dir="/tmp/vxb")
+        atomic_write(store.path("ray_tmp.txt"), d + "\n")
+    return d
+
+
+def reap_orphans(ray_dir: str) -> list[int]:
+    """SIGKILLs what a killed driver's local Ray left running (its agents outlive the raylet):
+    the processes of this user with a file open under this run's Ray temp dir. Called with the
+    run folder's lock held, so no live sweep owns them."""
+    killed = []
+    if not os.path.isdir("/proc") or not os.path.isdir(ray_dir):
+        return killed
+    me, uid = os.getpid(), os.getuid()
+    prefix = os.path.realpath(ray_dir) + os.sep
+    for d in os.listdir("/proc"):
+        if not d.isdigit() or int(d) == me:
+            continue
+        try:
+            if os.stat(f"/proc/{d}").st_uid != uid:
+                continue
+            for fd in os.listdir(f"/proc/{d}/fd"):
+                try:
+                    if os.readlink(f"/proc/{d}/fd/{fd}").startswith(prefix):
+                        os.kill(int(d), signal.SIGKILL)
+                        killed.append(int(d))
+                        break
+                except OSError:
+                    continue
+        except OSError:
+            continue
+    return killed
+
+
+def stop_ray(store: Store, started: bool) -> None:
+    """The end of a driver's session: Ray shut down (best effort) and the run folder unlocked."""
+    import ray
+    if started or ray.is_initialized():
+        try:
+            ray.shutdown()
+        except Exception:   # noqa: BLE001
+            pass
+    store.unlock()
+
+
+def start_ray(store: Store, address: str | None = None, num_cpus: int | None = None) -> bool:
+    """Starts a local Ray (True) or joins ``address`` (False)."""
+    import ray
+    paths = [ROOT] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    os.environ["PYTHONPATH"] = os.pathsep.join(dict.fromkeys(paths))   # workers import the project
+    if address:
+        # the cluster's workers import this project from the same path (one machine, or a shared
+        # filesystem, which the run folder needs anyway): PYTHONPATH travels in the runtime env
+        ray.init(address=address, log_to_driver=False, logging_level="ERROR",
+                 runtime_env={"env_vars": {"PYTHONPATH": os.environ["PYTHONPATH"]}})
+        return False
+    os.environ.setdefault("RAY_AUTH_MODE", "disabled")
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    tmp = ray_temp_dir(store)
+    reap_orphans(tmp)
+    ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, _temp_dir=tmp,
+             log_to_driver=False, logging_level="ERROR")
+    return True
