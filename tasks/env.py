@@ -157,9 +157,12 @@ class BimanualEnv(gym.Env):
         waypoints of that role in this layout (``Task.reach_targets``, the expert's order): from the
         waypoint to the nearest grasp point the role's arm held at the end of a step (its start
         included). The expert scores about 0 everywhere; an arm that never went to a waypoint scores
-        its distance from there. Reads the layout (privileged): the evaluation's, never a policy's."""
+        its distance from there; {} when no episode ran (a runner that never reset the env). Reads
+        the layout (privileged): the evaluation's, never a policy's."""
         t = self.task
         out: dict[str, list[float]] = {}
+        if t is None:
+            return out
         for role, arm in (("acting", t.acting_arm), ("stabilizing", t.stabilizing_arm)):
             held = np.asarray(self.reached[arm])
             out[role] = [round(float(np.min(np.linalg.norm(held - np.asarray(p, float), axis=1))), 4)
