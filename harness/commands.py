@@ -101,17 +101,18 @@ def cmd_eval(args) -> int:
     if args.json:
         print(json.dumps(res, default=str))
     else:
-        print(f"{'episode':>7} {'seed':>10} {'acting':>6} {'success':>7} {'steps':>5} {'miss A/S cm':>11}  outcome")
+        print(f"{'episode':>7} {'seed':>10} {'acting':>6} {'success':>7} {'steps':>5} {'far miss A/S cm':>15}  outcome")
         for i, p in enumerate(res["per_episode"]):
             kf = {r: 100 * max(d) for r, d in p["waypoint_miss"].items() if d}
             kf_text = f"{kf.get('acting', float('nan')):.1f}/{kf.get('stabilizing', float('nan')):.1f}"
-            print(f"{i:>7} {p['seed']:>10} {p['acting_arm']:>6} {str(p['success']):>7} {p['steps']:>5} {kf_text:>11}  "
+            print(f"{i:>7} {p['seed']:>10} {p['acting_arm']:>6} {str(p['success']):>7} {p['steps']:>5} {kf_text:>15}  "
                   f"{episode_outcome(p)}")
         print(f"{res['method']} on {res['task']} ({res['split']}): {res['success_rate'] * 100:.1f}% "
               f"over {res['episodes']} episodes")
         print("outcomes: " + ", ".join(f"{k} {n}" for k, n in res["failures"].items()))
-        print("waypoint miss (median of each episode's farthest expert waypoint): " + ", ".join(
-            f"{100 * m:.1f} cm {role}" for role, m in waypoint_miss_summary(res["per_episode"]).items()))
+        print("waypoint miss (cm, the median per expert waypoint, in the expert's order): " + ", ".join(
+            f"{role} " + "/".join(f"{100 * m:.1f}" for m in ms)
+            for role, ms in waypoint_miss_summary(res["per_episode"]).items()))
         for v in res.get("videos", []):
             print(f"video: {v['video']} (episode {v['episode']}, {episode_outcome(v)}, {v['frames']} frames"
                   + (f", {len(v['voxels'])} voxel grids" if v["voxels"] else "") + ")")

@@ -39,7 +39,7 @@ PROVENANCE_COLUMNS: tuple[str, ...] = (
     "git_dirty",     # any of the cell's records was made from a tree with uncommitted changes
     "tags",          # the runner's tags() as JSON
     "failures",      # per-episode outcome counts as JSON: {"success": n, "ik_failed": m, ...}
-    "waypoint_miss",  # per role, the median over episodes of the farthest expert waypoint (m), as JSON
+    "waypoint_miss",  # per role, per expert waypoint, the median miss over the episodes (m), as JSON
     "method_label",  # the runner's report label (``Runner.label``)
     "trains",        # whether the runner trains (``Runner.trains()``): else its result holds for any demo count
     "sim",           # the simulator the test episodes ran on
@@ -87,17 +87,17 @@ def failures_json(episodes: Iterable[Mapping]) -> str:
     return json.dumps(failure_counts(episodes), sort_keys=True)
 
 
-def waypoint_miss_summary(episodes: Iterable[Mapping]) -> dict[str, float]:
-    """Per role ("acting", "stabilizing"): the median, over the episodes that have one, of the
-    episode's farthest miss of that role's expert waypoints (``record["episodes"][i]["waypoint_miss"]``,
-    ``tasks.env.BimanualEnv.waypoint_miss``), in metres. Empty for records made before it."""
+def waypoint_miss_summary(episodes: Iterable[Mapping]) -> dict[str, list[float]]:
+    """Per role ("acting", "stabilizing"), per expert waypoint in the expert's order: the median
+    over the episodes of the distance in metres (``record["episodes"][i]["waypoint_miss"]``,
+    ``tasks.env.BimanualEnv.waypoint_miss``). Empty for records made before it."""
     import statistics
-    per: dict[str, list[float]] = {}
+    per: dict[str, list[list[float]]] = {}
     for e in episodes:
         for role, dists in (e.get("waypoint_miss") or {}).items():
             if dists:
-                per.setdefault(role, []).append(max(float(d) for d in dists))
-    return {role: round(statistics.median(v), 4) for role, v in sorted(per.items())}
+                per.setdefault(role, []).append([float(d) for d in dists])
+    return {role: [round(statistics.median(col), 4) for col in zip(*rows)] for role, rows in sorted(per.items())}
 
 
 def waypoint_miss_json(episodes: Iterable[Mapping]) -> str:

@@ -8,8 +8,8 @@ aggregate the same way; the verdict compares the two:
 ``agrees``        the run orders the methods as the paper does;
 ``disagrees``     it does not: the row names the evidence, from the run's records, of the cells
                   involved: their test episodes' outcomes (failure causes) and waypoint misses
-                  (per role, the median distance in cm between the expert's waypoints and the
-                  nearest grasp point that role's arm reached; ``tasks.env``);
+                  (per role and expert waypoint, the median distance in cm from the waypoint to
+                  the nearest grasp point that role's arm reached; ``tasks.env``);
 ``not measured``  the run lacks a cell the claim needs.
 
 A comparison is "above" when the first mean is strictly higher; with a spread over seeds the
@@ -61,9 +61,10 @@ def _v(rec: pd.Series) -> str:
 @dataclass
 class Evidence:
     """A cell's test episodes, summed over its seeds: their outcomes, and per role the seeds'
-    median waypoint misses (results.parquet's ``waypoint_miss``, metres; absent in old records)."""
+    median waypoint misses (results.parquet's ``waypoint_miss``: per role a list, one per expert
+    waypoint, metres; absent in old records)."""
     outcomes: Counter = field(default_factory=Counter)
-    waypoint_miss: dict[str, list[float]] = field(default_factory=dict)
+    waypoint_miss: dict[str, list[list[float]]] = field(default_factory=dict)
 
 
 def cell_evidence(run_dir: Path | str) -> dict[Key, Evidence]:
@@ -87,7 +88,7 @@ def cell_evidence(run_dir: Path | str) -> dict[Key, Evidence]:
             kf = r.get("waypoint_miss")
             if isinstance(kf, str) and kf:
                 for role, m in json.loads(kf).items():
-                    ev.waypoint_miss.setdefault(role, []).append(float(m))
+                    ev.waypoint_miss.setdefault(role, []).append([float(x) for x in m])
     return out
 
 
@@ -100,9 +101,14 @@ def _outcomes(key: Key, evidence: Mapping[Key, Evidence], name) -> str:
                        if k != "success")
     text = f"{name(key)}: {got.outcomes.get('success', 0)}/{n} success" + (f" ({causes})" if causes else "")
     if got.waypoint_miss:
-        text += ", waypoint miss " + ", ".join(
-            f"{100 * sum(v) / len(v):.1f} cm {role}" for role, v in sorted(got.waypoint_miss.items()))
+        text += ", waypoint miss (cm, the expert's order) " + ", ".join(
+            f"{role} {miss_text(seeds)}" for role, seeds in sorted(got.waypoint_miss.items()))
     return text
+
+
+def miss_text(seeds: list[list[float]]) -> str:
+    """One role's waypoint misses in cm, averaged over seeds, waypoint by waypoint: "1.2/0.8/4.5"."""
+    return "/".join(f"{100 * sum(col) / len(col):.1f}" for col in zip(*seeds))
 
 
 def _above(a: pd.Series, others: list[pd.Series]) -> bool:
@@ -188,8 +194,8 @@ def render_claims_tex(rows: list[Claim]) -> str:
         *body, r"\bottomrule", r"\end{tabular}",
         (rf"\caption{{Where this run's ordering of methods agrees with the paper's ({summary or 'no claims'}). "
          r"Evidence: the test episodes' outcomes of the cells a disagreement involves, and their waypoint "
-         r"misses (per role, the median distance between the expert's waypoints and the nearest grasp point "
-         r"that role's arm reached).}"),
+         r"misses (per role and expert waypoint, in the expert's order, the median distance in cm from the "
+         r"waypoint to the nearest grasp point that role's arm reached).}"),
         rf"\label{{tab:{CLAIMS_ID}}}", r"\end{table}", ""])
 
 

@@ -43,16 +43,17 @@ def _outcomes(failures: list[str]) -> str:
 
 
 def _miss(values: list[str]) -> str:
-    """The seeds' median waypoint misses (results.parquet's ``waypoint_miss``), averaged, in cm:
-    "acting / stabilizing"; "-" for records made before them."""
-    per: dict[str, list[float]] = {}
+    """The median waypoint misses (results.parquet's ``waypoint_miss``) in cm, per role and expert
+    waypoint, averaged over the seeds: "A 0.3/0.2/4.5, S 0.5/0.2"; "-" for records made before them."""
+    from .claims import miss_text
+    per: dict[str, list[list[float]]] = {}
     for v in values:
         if isinstance(v, str) and v:
             for role, m in json.loads(v).items():
-                per.setdefault(role, []).append(float(m))
+                per.setdefault(role, []).append([float(x) for x in m])
     if not per:
         return "-"
-    return " / ".join(f"{100 * sum(per[r]) / len(per[r]):.1f}" if r in per else "-" for r in ("acting", "stabilizing"))
+    return ", ".join(f"{r[0].upper()} {miss_text(per[r])}" for r in ("acting", "stabilizing") if r in per)
 
 
 def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = None,
@@ -82,7 +83,7 @@ def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = Non
     keys = ["table", "method", "task", "demos", "variant", "train_sim", "sim"]
     several = df["table"].nunique() > 1        # a table column only where the run feeds several
     lines = [("| table " if several else "") + "| method | task | demos | variant | simulator (train -> test) "
-             "| test success (per seed) | episodes | outcomes | waypoint miss, cm (acting / stabilizing) "
+             "| test success (per seed) | episodes | outcomes | waypoint miss, cm "
              "| selection | the paper |",
              "|---" * (11 + several) + "|"]
     for key, g in df.sort_values(keys + ["seed"]).groupby(keys, sort=False):

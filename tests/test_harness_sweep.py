@@ -162,7 +162,8 @@ def test_records_carry_tags_config_versions_and_the_tree_state(reference):
         assert sum(fails.values()) == row["episodes"]
         assert ("success" in fails) == (row["success"] > 0)
         assert isinstance(json.loads(row["tags"]), dict) and row["git_commits"] and "git_dirty" in row
-        assert set(json.loads(row["waypoint_miss"])) == {"acting", "stabilizing"}
+        miss = json.loads(row["waypoint_miss"])        # per role, the median per waypoint
+        assert {k: len(v) for k, v in miss.items()} == {"acting": 3, "stabilizing": 2}
     # a toy2 cell's provenance spans its demos, trainings, selection and validation evaluations
     toy = df[df["method"] == "toy2"].iloc[0]
     assert toy["git_commits"] == recs[toy["record"]]["git_commit"]

@@ -764,7 +764,7 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
                     sim="pybullet", failures=json.dumps(failures), waypoint_miss=waypoint_miss)
     df = pd.DataFrame([
         row("voxact_b", "open_drawer", 10, 68.0, {"success": 17, "not_stabilized": 8}, detector="sim_mask",
-            waypoint_miss=json.dumps({"acting": 0.012, "stabilizing": 0.0734})),
+            waypoint_miss=json.dumps({"acting": [0.012, 0.004, 0.05], "stabilizing": [0.0734, 0.2]})),
         row("act", "open_drawer", 10, 16.0, {"success": 4, "drawer_not_open": 21}),
         row("voxposer", "open_drawer", 10, 100.0, {"success": 25}, detector="sim_mask"),
         row("voxact_b", "open_jar", 10, 40.0, {"success": 10, "lid_on": 15}),
@@ -779,8 +779,8 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
     od = got["VoxAct-B above every baseline on open_drawer, 10 demos"]
     assert od.verdict == "disagrees" and "(2 of the paper's 4 measured)" in od.ours
     assert "VoxPoser 100.0 [sim_mask stand-in]" in od.ours
-    assert ("VoxAct-B (ours): 17/25 success (8 not_stabilized), waypoint miss 1.2 cm acting, 7.3 cm stabilizing"
-            in od.evidence)
+    assert ("VoxAct-B (ours): 17/25 success (8 not_stabilized), waypoint miss (cm, the expert's order) "
+            "acting 1.2/0.4/5.0, stabilizing 7.3/20.0" in od.evidence)
     assert "VoxPoser: 25/25 success;" not in od.evidence and od.evidence.endswith("VoxPoser: 25/25 success")
     assert got["VoxAct-B above every baseline on open_jar, 10 demos"].verdict == "agrees"
     assert got["VoxAct-B above VoxAct-B w/o VLMs on open_drawer, 10 demos"].verdict == "agrees"
