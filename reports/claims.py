@@ -101,7 +101,7 @@ def _outcomes(key: Key, evidence: Mapping[Key, Evidence], name) -> str:
                        if k != "success")
     text = f"{name(key)}: {got.outcomes.get('success', 0)}/{n} success" + (f" ({causes})" if causes else "")
     if got.waypoint_miss:
-        text += ", waypoint miss (cm, the expert's order) " + ", ".join(
+        text += ", waypoint miss cm: " + ", ".join(
             f"{role} {miss_text(seeds)}" for role, seeds in sorted(got.waypoint_miss.items()))
     return text
 
@@ -193,9 +193,8 @@ def render_claims_tex(rows: list[Claim]) -> str:
         r"\toprule", r"Claim & The paper & This run & Verdict & Evidence \\", r"\midrule",
         *body, r"\bottomrule", r"\end{tabular}",
         (rf"\caption{{Where this run's ordering of methods agrees with the paper's ({summary or 'no claims'}). "
-         r"Evidence: the test episodes' outcomes of the cells a disagreement involves, and their waypoint "
-         r"misses (per role and expert waypoint, in the expert's order, the median distance in cm from the "
-         r"waypoint to the nearest grasp point that role's arm reached).}"),
+         r"Evidence: the test outcomes of the cells a disagreement involves and their waypoint misses "
+         r"(median cm from each expert waypoint, in order, to the nearest point the role's arm reached).}"),
         rf"\label{{tab:{CLAIMS_ID}}}", r"\end{table}", ""])
 
 

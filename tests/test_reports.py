@@ -779,7 +779,7 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
     od = got["VoxAct-B above every baseline on open_drawer, 10 demos"]
     assert od.verdict == "disagrees" and "(2 of the paper's 4 measured)" in od.ours
     assert "VoxPoser 100.0 [sim_mask stand-in]" in od.ours
-    assert ("VoxAct-B (ours): 17/25 success (8 not_stabilized), waypoint miss (cm, the expert's order) "
+    assert ("VoxAct-B (ours): 17/25 success (8 not_stabilized), waypoint miss cm: "
             "acting 1.2/0.4/5.0, stabilizing 7.3/20.0" in od.evidence)
     assert "VoxPoser: 25/25 success;" not in od.evidence and od.evidence.endswith("VoxPoser: 25/25 success")
     assert got["VoxAct-B above every baseline on open_jar, 10 demos"].verdict == "agrees"
