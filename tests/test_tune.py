@@ -86,6 +86,25 @@ def test_the_smoke_study_writes_its_trials_best_options_and_figures(reference):
                for r in recs if r.startswith("eval-"))
 
 
+def running_in_journal(out: str) -> int:
+    """The trials a study's journal holds as running (read from a copy, as `harness status` does)."""
+    import shutil
+    import tempfile
+
+    import optuna
+    from optuna.trial import TrialState
+
+    from harness.tune import JOURNAL, open_storage, repair_journal
+    if not os.path.isfile(os.path.join(out, JOURNAL)):
+        return 0
+    with tempfile.TemporaryDirectory() as tmp:
+        copy = os.path.join(tmp, JOURNAL)
+        shutil.copyfile(os.path.join(out, JOURNAL), copy)
+        repair_journal(copy)
+        study = optuna.load_study(study_name="tune_act.smoke", storage=open_storage("journal", copy))
+        return sum(t.state == TrialState.RUNNING for t in study.get_trials(deepcopy=False))
+
+
 def test_a_killed_study_resumes_to_the_uninterrupted_trials(reference, tmp_path):
     import shutil
     out = str(tmp_path / "run")
@@ -96,18 +115,25 @@ def test_a_killed_study_resumes_to_the_uninterrupted_trials(reference, tmp_path)
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     status = os.path.join(out, "tune_status.json")
     deadline = time.time() + 150
-    seen = None
+    seen, frozen_running = None, 0
     while time.time() < deadline and proc.poll() is None:
         try:
             seen = json.load(open(status))
         except (OSError, ValueError):
             seen = None
         if seen and seen["finished"] >= 1 and seen["running"]:
-            break                                      # half-way: a trial finished, others running
+            # half-way: a trial finished, others running. Freeze the driver, then read its journal:
+            # the status file can be older than the journal (a loaded machine), so the kill comes
+            # only while the journal itself holds a running trial
+            proc.send_signal(signal.SIGSTOP)
+            frozen_running = running_in_journal(out)
+            if frozen_running:
+                break
+            proc.send_signal(signal.SIGCONT)
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert seen and 1 <= seen["finished"] < 4 and seen["running"], (seen, proc.returncode)
+    assert seen and 1 <= seen["finished"] < 4 and seen["running"] and frozen_running >= 1, (seen, proc.returncode)
     # `harness status` reads the killed study (a copy of its journal) and says how to go on
     st = subprocess.run([sys.executable, "-m", "harness", "status", out, "--json"], cwd=ROOT, env=env(),
                         capture_output=True, text=True, timeout=60)
@@ -119,7 +145,7 @@ def test_a_killed_study_resumes_to_the_uninterrupted_trials(reference, tmp_path)
     assert r.returncode == 0, r.stderr[-3000:]
     s = json.loads(r.stdout)
     assert s["finished"] == 4 and s["complete"] + s["pruned"] == 4
-    assert s["interrupted_marked"] >= 1, (seen, s)     # the trials the kill left running, marked failed ...
+    assert s["interrupted_marked"] == frozen_running, (seen, s)   # the trials the kill left running, marked failed ...
     d = trials(out)
     killed = d[d["interrupted"]]
     assert len(killed) == s["interrupted_marked"] and set(killed["state"]) == {"fail"}
