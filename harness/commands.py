@@ -103,9 +103,9 @@ def cmd_eval(args) -> int:
     else:
         print(f"{'episode':>7} {'seed':>10} {'acting':>6} {'success':>7} {'steps':>5} {'far miss A/S cm':>15}  outcome")
         for i, p in enumerate(res["per_episode"]):
-            kf = {r: 100 * max(d) for r, d in p["waypoint_miss"].items() if d}
-            kf_text = f"{kf.get('acting', float('nan')):.1f}/{kf.get('stabilizing', float('nan')):.1f}"
-            print(f"{i:>7} {p['seed']:>10} {p['acting_arm']:>6} {str(p['success']):>7} {p['steps']:>5} {kf_text:>15}  "
+            far = {r: 100 * max(d) for r, d in p["waypoint_miss"].items() if d}
+            far_text = f"{far.get('acting', float('nan')):.1f}/{far.get('stabilizing', float('nan')):.1f}"
+            print(f"{i:>7} {p['seed']:>10} {p['acting_arm']:>6} {str(p['success']):>7} {p['steps']:>5} {far_text:>15}  "
                   f"{episode_outcome(p)}")
         print(f"{res['method']} on {res['task']} ({res['split']}): {res['success_rate'] * 100:.1f}% "
               f"over {res['episodes']} episodes")

@@ -14,8 +14,8 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
              video_dir: str | None = None, video_episodes: int = 0, video_voxels: bool = True) -> dict:
     """Runs ``episodes`` episodes: the first half favour the left arm, the second half the right
     (FAS: all right); each episode's record has the env's ``waypoint_miss()`` (its distances to the
-    expert's waypoints, a diagnostic read after the episode). Episode i's seed is ``split_seed * 100000 + i``. ``episode_range`` (start,
-    stop) runs just those of the ``episodes`` (a shard); seeds and arms are the same as in a full run.
+    expert's waypoints, a diagnostic read after the episode). Episode i's seed is
+    ``split_seed * 100000 + i``. ``episode_range`` (start, stop) runs just those of the ``episodes`` (a shard); seeds and arms are the same as in a full run.
     ``video_dir`` with ``video_episodes`` K > 0: MP4s of K of the episodes run, failures first
     (harness/video.py; keyframe voxel methods also their crop grids unless ``video_voxels`` is
     False); the result's ``videos`` lists them."""

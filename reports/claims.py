@@ -85,9 +85,9 @@ def cell_evidence(run_dir: Path | str) -> dict[Key, Evidence]:
                    "" if pd.isna(r["variant"]) else str(r["variant"]))
             ev = out.setdefault(key, Evidence())
             ev.outcomes.update(json.loads(r["failures"]))
-            kf = r.get("waypoint_miss")
-            if isinstance(kf, str) and kf:
-                for role, m in json.loads(kf).items():
+            miss = r.get("waypoint_miss")
+            if isinstance(miss, str) and miss:
+                for role, m in json.loads(miss).items():
                     ev.waypoint_miss.setdefault(role, []).append([float(x) for x in m])
     return out
 
