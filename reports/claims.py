@@ -85,11 +85,16 @@ def cell_evidence(run_dir: Path | str) -> dict[Key, Evidence]:
                    "" if pd.isna(r["variant"]) else str(r["variant"]))
             ev = out.setdefault(key, Evidence())
             ev.outcomes.update(json.loads(r["failures"]))
-            miss = r.get("waypoint_miss")
-            if isinstance(miss, str) and miss:
-                for role, m in json.loads(miss).items():
-                    ev.waypoint_miss.setdefault(role, []).append([float(x) for x in m])
+            add_misses(ev.waypoint_miss, r.get("waypoint_miss"))
     return out
+
+
+def add_misses(per: dict[str, list[list[float]]], value) -> None:
+    """Appends one results row's ``waypoint_miss`` (JSON: role -> a miss per waypoint, metres) to
+    ``per``'s lists, one list per seed; rows without it (older records) add nothing."""
+    if isinstance(value, str) and value:
+        for role, m in json.loads(value).items():
+            per.setdefault(role, []).append([float(x) for x in m])
 
 
 def _outcomes(key: Key, evidence: Mapping[Key, Evidence], name) -> str:

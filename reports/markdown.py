@@ -45,12 +45,10 @@ def _outcomes(failures: list[str]) -> str:
 def _miss(values: list[str]) -> str:
     """The median waypoint misses (results.parquet's ``waypoint_miss``) in cm, per role and expert
     waypoint, averaged over the seeds: "A 0.3/0.2/4.5, S 0.5/0.2"; "-" for records made before them."""
-    from .claims import miss_text
+    from .claims import add_misses, miss_text
     per: dict[str, list[list[float]]] = {}
     for v in values:
-        if isinstance(v, str) and v:
-            for role, m in json.loads(v).items():
-                per.setdefault(role, []).append([float(x) for x in m])
+        add_misses(per, v)
     if not per:
         return "-"
     return ", ".join(f"{r[0].upper()} {miss_text(per[r])}" for r in ("acting", "stabilizing") if r in per)
