@@ -20,8 +20,9 @@ profiles:
     grid.demos: [2]
     grid.seeds: [0]
     evaluation: {val_episodes: 1, test_episodes: 2, image_size: 96, max_steps: 40}
-  cpu:                       # 5 checkpoints a policy: 0, 9 and 25 validation evaluations of 10 episodes
+  cpu:                       # 5 checkpoints a policy: 0, 9 and 25 validation evaluations of 25 episodes
+    grid.tasks: [open_drawer, open_jar, put_item_in_drawer, hand_over_item]   # Table 1's VoxAct-B cells (shared stages)
     grid.seeds: [0]
-    evaluation: {val_episodes: 10, test_episodes: 25}
+    evaluation: {val_episodes: 25, test_episodes: 25}   # the paper's 25, as sweeps/table1.yaml's cpu profile
   paper:
     resources: {train: {cpus: 4, gpus: 1}, select: {gpus: 0.25}, test: {gpus: 0.25}}
