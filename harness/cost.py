@@ -9,7 +9,10 @@ Rates, each the mean over the records that measured it:
   (a selection costs its validation evaluations: counted by running the selection strategy itself
   on the checkpoints the config will save, with a constant score).
 Records come from the run folder (a resumed sweep) and from the measured runs committed under
-``results/*/records``. A stage with no measured rate is reported as unmeasured, never guessed.
+``results/*/records``. A method with no measured rate of its own takes the rate of the nearest
+registered runner it subclasses (an ablation preset of VoxAct-B trains and evaluates the same
+network: ``voxact_b``'s rate), and the estimate names every rate it borrowed so. A stage with no
+measured rate, its own or a parent's, is reported as unmeasured, never guessed.
 A stage's hours are its seconds times the CPUs (GPUs) the sweep's ``resources`` give its kind.
 """
 from __future__ import annotations
@@ -40,6 +43,29 @@ class Rates:
         if not got:
             return None
         return sum(s for s, _ in got) / sum(u for _, u in got)
+
+
+def parents(method: str) -> list[str]:
+    """The registered runners that ``method``'s runner subclasses, nearest first (none for an
+    unknown name)."""
+    from methods.runner import REGISTRY
+    cls = REGISTRY.get(method)
+    if cls is None:
+        return []
+    return [k.name for k in cls.__mro__[1:] if REGISTRY.get(getattr(k, "name", None)) is k and k.name != method]
+
+
+def rate(rates: Rates, kind: str, method: str, profile: str) -> tuple[float | None, str | None]:
+    """Seconds per unit of ``kind`` ("train": a step, "episode": an evaluation episode) for
+    ``method`` at ``profile``, and the parent whose rate it is (None: its own, or none measured)."""
+    own = rates.per_unit((kind, method, profile))
+    if own is not None:
+        return own, None
+    for p in parents(method):
+        got = rates.per_unit((kind, p, profile))
+        if got is not None:
+            return got, p
+    return None, None
 
 
 def record_dirs(run_dir: str | None) -> list[str]:
@@ -99,6 +125,7 @@ class Estimate:
     gpu_h: dict[str, float]
     unmeasured: list[str]
     stages: int
+    borrowed: list[str] = field(default_factory=list)   # "train M P (parent's rate)"
 
     @property
     def total_cpu_h(self) -> float:
@@ -112,24 +139,29 @@ class Estimate:
         parts = ", ".join(f"{k} {self.cpu_h[k]:.2f}" for k in KINDS if self.cpu_h.get(k))
         line = (f"cost estimate for the {self.stages} stages not done: {self.total_cpu_h:.2f} CPU-hours"
                 + (f" ({parts})" if parts else "") + f", {self.total_gpu_h:.2f} GPU-hours, from measured stage timings")
+        if self.borrowed:
+            line += f"; at a parent runner's rate: {', '.join(self.borrowed)}"
         if self.unmeasured:
             line += f"; not counted, no measured rate: {', '.join(self.unmeasured)}"
         return line
 
     def as_dict(self) -> dict:
         return {"cpu_hours": self.cpu_h, "gpu_hours": self.gpu_h, "total_cpu_hours": self.total_cpu_h,
-                "total_gpu_hours": self.total_gpu_h, "unmeasured": self.unmeasured, "stages": self.stages}
+                "total_gpu_hours": self.total_gpu_h, "unmeasured": self.unmeasured, "borrowed": self.borrowed,
+                "stages": self.stages}
 
 
 def stage_seconds(plan, done: set[str], rates: Rates) -> dict[str, tuple[str, float | None, str]]:
     """Each planned stage not in ``done``: (kind, the worker-seconds it will take, what rate it
-    needs). The seconds are ``None`` where no record measured that rate. A selection's seconds are
+    needs; "(P's rate)" ends it where the rate is parent P's). The seconds are ``None`` where no
+    record measured that rate, the method's or a parent's. A selection's seconds are
     its validation evaluations'; a sharded test's are its shards' (the shards are stages of their
     own, kind "shard"; the merge itself costs nothing)."""
     ev = plan.spec.evaluation
     out: dict[str, tuple[str, float | None, str]] = {}
     for c in plan.runnable:
-        key = (c.method, c.profile)
+        def what_of(kind: str, parent: str | None) -> str:
+            return f"{kind} {c.method} {c.profile}" + (f" ({parent}'s rate)" if parent else "")
         for d in c.demo_stages:
             if d["id"] in done or d["id"] in out:
                 continue
@@ -139,10 +171,10 @@ def stage_seconds(plan, done: set[str], rates: Rates) -> dict[str, tuple[str, fl
         for t in c.train_stages:
             if t["id"] in done or t["id"] in out:
                 continue
-            r = rates.per_unit(("train", *key))
-            out[t["id"]] = ("train", None if r is None else r * c.config.get("steps", 0), f"train {c.method} {c.profile}")
-        per_episode = rates.per_unit(("episode", *key))
-        what = f"evaluation {c.method} {c.profile}"
+            r, parent = rate(rates, "train", c.method, c.profile)
+            out[t["id"]] = ("train", None if r is None else r * c.config.get("steps", 0), what_of("train", parent))
+        per_episode, parent = rate(rates, "episode", c.method, c.profile)
+        what = what_of("evaluation", parent)
         if c.select_stage and c.select_stage["id"] not in done and c.select_stage["id"] not in out:
             n = validation_evaluations(c.strategy, c.config, c.policies)
             n = None if n is None else n * ev.val_episodes * len(c.tasks)
@@ -171,8 +203,11 @@ def estimate(plan, done: set[str], rates: Rates) -> Estimate:
     gpu: dict[str, float] = defaultdict(float)
     missing: set[str] = set()
     stages = stage_seconds(plan, done, rates)
+    borrowed: set[str] = set()
     for kind, seconds, what in stages.values():
         kind = "test" if kind == "shard" else kind
+        if what.endswith("'s rate)"):
+            borrowed.add(what)
         if seconds is None:
             missing.add(what)
             continue
@@ -180,7 +215,7 @@ def estimate(plan, done: set[str], rates: Rates) -> Estimate:
         gpu[kind] += seconds * res[kind].gpus / 3600.0
     # a sharded test counts once, as its shards (the merge is a stage id, not a second evaluation)
     n = len({sid for sid, (kind, _, _) in stages.items() if kind != "shard"})
-    return Estimate(dict(cpu), dict(gpu), sorted(missing), n)
+    return Estimate(dict(cpu), dict(gpu), sorted(missing), n, sorted(borrowed))
 
 
 def trial_seconds(cells, val_episodes: int, rates: Rates) -> tuple[float | None, list[str]]:
@@ -189,8 +224,7 @@ def trial_seconds(cells, val_episodes: int, rates: Rates) -> tuple[float | None,
     (named in the list). Demos are left out: a study records them once, shared by every trial."""
     total, missing = 0.0, []
     for c in cells:
-        key = (c.method, c.profile)
-        train, episode = rates.per_unit(("train", *key)), rates.per_unit(("episode", *key))
+        (train, _), (episode, _) = rate(rates, "train", c.method, c.profile), rate(rates, "episode", c.method, c.profile)
         if train is None:
             missing.append(f"train {c.method} {c.profile}")
         if episode is None:

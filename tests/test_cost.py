@@ -110,3 +110,39 @@ def test_bench_profile_rejects_an_unknown_method():
     r = subprocess.run([sys.executable, "-m", "harness", "bench", "profile", "--method", "perceiver"], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "--method: bench profile knows voxact_b, act, diffusion_policy" in r.stderr
+
+
+def test_a_preset_without_records_of_its_own_is_costed_at_its_parent_runners_rate(tmp_path):
+    """An ablation preset of VoxAct-B (a registered subclass of its runner) trains and evaluates
+    the same network: until its own stages are measured it takes voxact_b's rates, and the
+    estimate says so; once measured, its own rate wins."""
+    doc = {"name": "c", "profile": "cpu",
+           "grid": {"tasks": ["open_drawer"], "demos": [4], "seeds": [0],
+                    "methods": [{"name": "voxact_b_wo_vlm"}]},
+           "evaluation": {"val_episodes": 3, "test_episodes": 5, "shard_episodes": 0}}
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    plan = build_plan(load_spec(str(p)))
+    (cell,) = plan.runnable
+    assert cost.parents("voxact_b_wo_vlm") == ["voxact_b"] and cost.parents("voxact_b") == []
+    assert cost.parents("no_such_method") == []
+    parent = [{"stage": "train", "method": "voxact_b", "profile": "cpu", "config": {"steps": 100}, "wall_s": 20.0},
+              {"stage": "test", "method": "voxact_b", "profile": "cpu", "episodes": [{}] * 2, "wall_s": 6.0}]
+    _records(tmp_path / "r1", parent)
+    est = cost.estimate(plan, set(), cost.measured_rates([str(tmp_path / "r1")]))
+    steps = cell.config["steps"]
+    assert abs(est.cpu_h["train"] - 2 * steps * 0.2 / 3600) < 1e-9           # two policies at 0.2 s a step
+    assert abs(est.cpu_h["test"] - 5 * 3.0 / 3600) < 1e-9
+    assert est.unmeasured == ["demos at 128 px on pybullet"]                 # no demos record here
+    assert est.borrowed == ["evaluation voxact_b_wo_vlm cpu (voxact_b's rate)", "train voxact_b_wo_vlm cpu (voxact_b's rate)"]
+    assert "at a parent runner's rate: evaluation voxact_b_wo_vlm cpu (voxact_b's rate)" in est.text()
+    own = parent + [{"stage": "train", "method": "voxact_b_wo_vlm", "profile": "cpu", "config": {"steps": 100},
+                     "wall_s": 40.0}]
+    _records(tmp_path / "r2", own)
+    est = cost.estimate(plan, set(), cost.measured_rates([str(tmp_path / "r2")]))
+    assert abs(est.cpu_h["train"] - 2 * steps * 0.4 / 3600) < 1e-9
+    assert est.borrowed == ["evaluation voxact_b_wo_vlm cpu (voxact_b's rate)"]
+    # with nothing measured, the preset is unmeasured, as any method
+    est = cost.estimate(plan, set(), cost.Rates())
+    assert est.borrowed == [] and est.unmeasured == ["demos at 128 px on pybullet", "evaluation voxact_b_wo_vlm cpu",
+                                                     "train voxact_b_wo_vlm cpu"]
