@@ -242,10 +242,11 @@ TABLE_SPECS: dict[str, TableSpec] = {
         ),
         TableSpec(
             id="checkpoint-selection",
-            caption=("Checkpoint selection's worth (not in the paper): VoxAct-B on Open Drawer with {demos} "
+            caption=("Checkpoint selection's worth (not in the paper): VoxAct-B with {demos} "
                      "demonstrations, the same trained checkpoints tested after each selection "
-                     "strategy; the last column is the validation evaluations the selection cost."),
-            groups=(_task_group("open_drawer", [("", 10, "")]),),
+                     "strategy; the last column is the validation evaluations the selection cost "
+                     "(a cell's mean)."),
+            groups=tuple(_task_group(t, [("", 10, "")]) for t in _TASKS_4),
             rows=(_row("voxact_b_latest", label="Latest checkpoints"),
                   _row("voxact_b", ours=True, label="Coordinate search (ours, the paper's)"),
                   _row("voxact_b_full_grid", label="Full grid")),

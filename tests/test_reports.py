@@ -716,11 +716,14 @@ def test_the_checkpoint_selection_table_shows_each_strategy_and_its_validation_c
     assert spec["table"] == "checkpoint-selection"
     keys = [m.get("label", m["name"]) for m in spec["grid"]["methods"]]
     assert keys == ["voxact_b_latest", "voxact_b", "voxact_b_full_grid"]
-    got = {"voxact_b_latest": (60.0, 0), "voxact_b": (68.0, 9), "voxact_b_full_grid": (72.0, 25)}
-    rows = [dict(schema_version=REPORT_SCHEMA_VERSION, table="checkpoint-selection", method=m, task="open_drawer",
+    # two of the four task columns measured; a row's cost is its cells' mean (9 and 7 evaluations: 8)
+    got = {"voxact_b_latest": {"open_drawer": (60.0, 0), "open_jar": (20.0, 0)},
+           "voxact_b": {"open_drawer": (68.0, 9), "open_jar": (40.0, 7)},
+           "voxact_b_full_grid": {"open_drawer": (72.0, 25), "open_jar": (44.0, 25)}}
+    rows = [dict(schema_version=REPORT_SCHEMA_VERSION, table="checkpoint-selection", method=m, task=task,
                  demos=10, variant="", seed=seed, success=v + seed, detector="sim_mask", n_seeds_asked=2,
                  split="test", sim="pybullet", selection_evaluations=n)
-            for m, (v, n) in got.items() for seed in (0, 2)]
+            for m, per_task in got.items() for task, (v, n) in per_task.items() for seed in (0, 2)]
     run = _write_run(tmp_path / "run", pd.DataFrame(rows))
     result = build_report(load_results(run), tmp_path / "out", compile_latex=shutil.which("pdflatex") is not None,
                           labels=LABELS)
@@ -728,7 +731,9 @@ def test_the_checkpoint_selection_table_shows_each_strategy_and_its_validation_c
     parsed = _parse(_tabular((tmp_path / "out" / "checkpoint-selection.tex").read_text()))
     assert [r[0] for r in parsed["body"]] == ["Latest checkpoints", "Coordinate search (ours, the paper's)",
                                               "Full grid"]
-    assert [[_number(c) for c in r[1:]] for r in parsed["body"]] == [[61.0, 0.0], [69.0, 9.0], [73.0, 25.0]]
+    # columns: open_jar, open_drawer, put_item_in_drawer, hand_over_item (not measured), the cost
+    assert [[_number(c) for c in r[1:]] for r in parsed["body"]] == [
+        [21.0, 61.0, None, None, 0.0], [41.0, 69.0, None, None, 8.0], [45.0, 73.0, None, None, 25.0]]
     if shutil.which("pdflatex") is not None:
         assert result["pages"] == 1
 
