@@ -20,7 +20,7 @@ import re
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -155,7 +155,7 @@ def build_report(
     compile_latex: bool = True,
     latex_timeout_s: float = 120.0,
     labels: Mapping[str, str] | None = None,
-    run_dir: Path | str | None = None,
+    run_dir: Path | str | Sequence[Path | str] | None = None,
 ) -> dict[str, Any]:
     """Render every table that has data in ``df`` (the long-form frame of :mod:`reports.data`).
 
@@ -166,9 +166,11 @@ def build_report(
     gets a row of its own below the paper's, marked "not in the paper". Returns ``{"out_dir", "files", "tables", "pages", "pdf", "unplaced"}``: ``pages`` is
     the PDF's page count (None when pdflatex is absent or ``compile_latex`` is False) and
     ``unplaced`` the cells of ``df`` no table has a place for. ``run_dir`` (the run folder the
-    results come from) adds the training curves, the failure breakdown and the pages
-    ``index.html`` / ``gallery.html`` with the run's evaluation videos (reports/html.py).
+    results come from, or several) adds the ordering's evidence, the training curves, the failure
+    breakdown and the pages ``index.html`` / ``gallery.html`` with the runs' evaluation videos
+    (reports/html.py).
     """
+    runs = [] if run_dir is None else [Path(run_dir)] if isinstance(run_dir, (str, Path)) else [Path(r) for r in run_dir]
     if std and ci:
         raise ValueError("std and ci are exclusive")
     options = RenderOptions(spread="std" if std else "ci" if ci else "none", compare_paper=compare_paper)
@@ -190,7 +192,7 @@ def build_report(
     ordering = None
     if compare_paper and not published and rendered:     # the paper's orderings checked on the run
         from .claims import CLAIMS_ID, claims, cell_evidence, render_claims_markdown, render_claims_tex
-        ordering = claims(agg, paper_agg, cell_evidence(run_dir) if run_dir is not None else {}, labels)
+        ordering = claims(agg, paper_agg, cell_evidence(runs), labels)
         if ordering:
             rendered[CLAIMS_ID] = RenderedTable(CLAIMS_ID, render_claims_tex(ordering),
                                                 sum(c.verdict != "not measured" for c in ordering), len(ordering))
@@ -222,12 +224,15 @@ def build_report(
                               if checkpoints is not None else []),
     }
     videos: list[dict] = []
-    if run_dir is not None:
+    if runs:
         from .runfolder import load_failures, load_training_logs, load_videos
-        made["training_curves"] = plot_training_curves(load_training_logs(run_dir), fig_dir / "training_curves",
+
+        def joined(load) -> pd.DataFrame:   # a cell two folders share (identical records) counts once
+            return pd.concat([load(r) for r in runs], ignore_index=True).drop_duplicates(ignore_index=True)
+        made["training_curves"] = plot_training_curves(joined(load_training_logs), fig_dir / "training_curves",
                                                        labels=labels)
-        made["failure_breakdown"] = plot_failure_breakdown(load_failures(run_dir), fig_dir / "failure_breakdown")
-        videos = load_videos(run_dir)
+        made["failure_breakdown"] = plot_failure_breakdown(joined(load_failures), fig_dir / "failure_breakdown")
+        videos = [v for r in runs for v in load_videos(r, relative_to=out)]
     else:
         made.update(training_curves=[], failure_breakdown=[])
     for name, paths in made.items():
@@ -244,11 +249,11 @@ def build_report(
             compiled, pages = result
             files += compiled
             pdf = out / "tables.pdf"
-    if run_dir is not None:
+    if runs:
         from .html import run_title, write_pages
         pngs = {n: p for n in FIGURE_NAMES for p in made.get(n, []) if p.suffix == ".png"}
-        files += write_pages(out, run_dir, agg=agg, table_ids=[t for t in table_ids if t != HPARAM_TABLE_ID],
-                             figures=pngs, videos=videos, labels=labels, title=run_title(run_dir),
+        files += write_pages(out, agg=agg, table_ids=[t for t in table_ids if t != HPARAM_TABLE_ID],
+                             figures=pngs, videos=videos, labels=labels, title=run_title(runs),
                              captions=FIGURE_CAPTIONS)
     return {
         "out_dir": out,

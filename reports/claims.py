@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -67,18 +67,23 @@ class Evidence:
     waypoint_miss: dict[str, list[list[float]]] = field(default_factory=dict)
 
 
-def cell_evidence(run_dir: Path | str) -> dict[Key, Evidence]:
+def cell_evidence(run_dir: Path | str | Sequence[Path | str]) -> dict[Key, Evidence]:
     """Per cell, the evidence of its test episodes (results.parquet's ``failures`` and
-    ``waypoint_miss``)."""
-    path = Path(run_dir) / "results" / "results.parquet"
+    ``waypoint_miss``), summed over the run folders when several are given."""
+    out: dict[Key, Evidence] = {}
+    for run in ([run_dir] if isinstance(run_dir, (str, Path)) else run_dir):
+        _add_evidence(out, Path(run) / "results" / "results.parquet")
+    return out
+
+
+def _add_evidence(out: dict[Key, Evidence], path: Path) -> None:
     if not path.is_file():
-        return {}
+        return
     df = pd.read_parquet(path)
     if "failures" not in df.columns:
-        return {}
+        return
     if "split" in df.columns:
         df = df[df["split"] == "test"]
-    out: dict[Key, Evidence] = {}
     for _, r in df.iterrows():
         if isinstance(r["failures"], str) and r["failures"]:
             key = (str(r["table"]), str(r["method"]), str(r["task"]), int(r["demos"]),
@@ -86,7 +91,6 @@ def cell_evidence(run_dir: Path | str) -> dict[Key, Evidence]:
             ev = out.setdefault(key, Evidence())
             ev.outcomes.update(json.loads(r["failures"]))
             add_misses(ev.waypoint_miss, r.get("waypoint_miss"))
-    return out
 
 
 def add_misses(per: dict[str, list[list[float]]], value) -> None:

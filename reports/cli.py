@@ -2,8 +2,12 @@
 
 The harness CLI calls :func:`main` with the arguments after ``report``::
 
-    report RUN_DIR [--out DIR] [--compare-paper] [--std | --ci] [--no-pdf]
+    report RUN_DIR [--out DIR] [--compare-paper] [--std | --ci] [--no-pdf] [--readme FILE]
+    report RUN_DIR RUN_DIR ... --out DIR [--compare-paper] [--std | --ci] [--no-pdf]
     report --paper [--out DIR] [--compare-paper] [--std | --ci] [--no-pdf]
+
+Several run folders make one report of them all (every table they feed, one ordering page);
+a cell's seed must come from one of them.
 
 Exit status 0 on success, 2 on bad input (one ``error: ...`` line on stderr, nothing written),
 1 when pdflatex fails on the generated files.
@@ -17,7 +21,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from .build import ReportBuildError, build_report
-from .data import ReportInputError, load_checkpoints, load_method_labels, load_paper, load_results, paper_hyperparameters
+from .data import ReportInputError, load_paper, load_runs, paper_hyperparameters
 
 PAPER_OUT_DIR = Path("reports_out") / "paper"
 
@@ -34,12 +38,12 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="python -m harness report",
                 description="Rebuild the VoxAct-B paper's tables (LaTeX, PDF, PNG) and figures.")
-    p.add_argument("run_dir", nargs="?", type=Path, metavar="RUN_DIR",
-                   help="run folder holding results/results.parquet")
+    p.add_argument("run_dirs", nargs="*", type=Path, metavar="RUN_DIR",
+                   help="run folder holding results/results.parquet; several make one report (needs --out)")
     p.add_argument("--paper", action="store_true",
                    help="render the paper's published numbers (no RUN_DIR)")
     p.add_argument("--out", type=Path, default=None,
-                   help=f"output folder (default: RUN_DIR/report, or {PAPER_OUT_DIR} with --paper)")
+                   help=f"output folder (default: RUN_DIR/report for one run folder, or {PAPER_OUT_DIR} with --paper)")
     p.add_argument("--compare-paper", action="store_true",
                    help="show the paper's value and the difference beside each number")
     spread = p.add_mutually_exclusive_group()
@@ -55,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def run_report(run_dir: Path | None, *, paper: bool = False, out: Path | None = None,
+def run_report(run_dir: Path | Sequence[Path] | None, *, paper: bool = False, out: Path | None = None,
                compare_paper: bool = False, std: bool = False, ci: bool = False,
                paper_yaml: Path | None = None, compile_latex: bool = True,
                hparams: Mapping[str, Mapping[str, Any]] | None = None,
@@ -65,11 +69,13 @@ def run_report(run_dir: Path | None, *, paper: bool = False, out: Path | None = 
     ``hparams`` (method -> paper config) adds the hyperparameter table; with ``paper`` it
     defaults to the YAML's ``hyperparameters`` section. ``labels`` (method -> label) names the
     rows; a run's own ``method_label`` column (the runners that made it) takes precedence.
+    ``run_dir``: one run folder, or several for one report of them all (``out`` then required).
     """
     labels = dict(labels or {})
     checkpoints = None
+    runs = [] if run_dir is None else [Path(run_dir)] if isinstance(run_dir, (str, Path)) else [Path(r) for r in run_dir]
     if paper:
-        if run_dir is not None:
+        if runs:
             raise ReportInputError("--paper renders the paper's numbers and takes no RUN_DIR "
                                    "(use RUN_DIR --compare-paper to set a run beside the paper)")
         df = load_paper(paper_yaml)
@@ -77,16 +83,17 @@ def run_report(run_dir: Path | None, *, paper: bool = False, out: Path | None = 
             hparams = paper_hyperparameters(paper_yaml)
         out_dir = out or PAPER_OUT_DIR
     else:
-        if run_dir is None:
+        if not runs:
             raise ReportInputError("RUN_DIR is required (or --paper for the paper's numbers)")
-        df = load_results(run_dir)
-        labels.update(load_method_labels(run_dir))
-        checkpoints = load_checkpoints(run_dir)
-        out_dir = out or Path(run_dir) / "report"
+        if len(runs) > 1 and out is None:
+            raise ReportInputError(f"--out: {len(runs)} run folders make one report; name its folder")
+        df, run_labels, checkpoints = load_runs(runs)
+        labels.update(run_labels)
+        out_dir = out or runs[0] / "report"
     paper_df = load_paper(paper_yaml) if compare_paper else None
     return build_report(df, out_dir, paper_df=paper_df, std=std, ci=ci, compare_paper=compare_paper,
                         hparams=hparams, checkpoints=checkpoints, compile_latex=compile_latex, labels=labels,
-                        run_dir=None if paper else run_dir)
+                        run_dir=None if paper else runs)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -111,15 +118,15 @@ def main(argv: Sequence[str] | None = None,
     try:
         if args.readme is not None:      # checked before anything is written
             from .markdown import replace_block, results_markdown
-            if args.paper or args.run_dir is None:
-                raise ReportInputError("--readme: needs a RUN_DIR (a run's results go into the README)")
+            if args.paper or len(args.run_dirs) != 1:
+                raise ReportInputError("--readme: needs one RUN_DIR (each run's results have a block of their own)")
             try:
-                readme_text = replace_block(args.readme.read_text(), str(args.run_dir).rstrip("/"),
-                                            results_markdown(args.run_dir, labels, args.paper_yaml),
+                readme_text = replace_block(args.readme.read_text(), str(args.run_dirs[0]).rstrip("/"),
+                                            results_markdown(args.run_dirs[0], labels, args.paper_yaml),
                                             where=str(args.readme))
             except OSError as exc:
                 raise ReportInputError(f"--readme: cannot read {args.readme} ({exc.strerror})") from None
-        result = run_report(args.run_dir, paper=args.paper, out=args.out,
+        result = run_report(args.run_dirs or None, paper=args.paper, out=args.out,
                             compare_paper=args.compare_paper, std=args.std, ci=args.ci,
                             paper_yaml=args.paper_yaml, compile_latex=not args.no_pdf, hparams=hparams,
                             labels=labels)
@@ -134,7 +141,7 @@ def main(argv: Sequence[str] | None = None,
     if readme_text is not None:
         from tasks.atomic import atomic_write
         atomic_write(str(args.readme), readme_text)
-        print(f"readme: {args.readme}: the results block of {str(args.run_dir).rstrip('/')} regenerated")
+        print(f"readme: {args.readme}: the results block of {str(args.run_dirs[0]).rstrip('/')} regenerated")
     print(f"report: {out} ({len(result['tables'])} tables: {', '.join(result['tables'])})")
     print(f"  tables.tex: {out / 'tables.tex'}")
     if result["pdf"] is not None:

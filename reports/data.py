@@ -272,6 +272,54 @@ def load_results(run_dir: Path | str) -> pd.DataFrame:
     return out[list(LONG_COLUMNS)].reset_index(drop=True)
 
 
+def load_runs(run_dirs: Iterable[Path | str]) -> tuple[pd.DataFrame, dict[str, str], pd.DataFrame | None]:
+    """Several run folders as one report's input: their results (:func:`load_results`), method
+    labels and checkpoint evaluations, concatenated. A cell's seed must come from one folder:
+    the same (table, method, task, demos, variant, seed) in two of them is a
+    :class:`ReportInputError` naming both (two measurements of one seed would be averaged
+    silently). The same cell in two tables (Table 1's VoxAct-B cell, which the ablation and
+    selection sweeps share) is two keys, not a clash."""
+    frames, labels, checkpoints = [], {}, []
+    where: dict[tuple, Path] = {}
+    for run in map(Path, run_dirs):
+        df = load_results(run)
+        for key in dict.fromkeys(df[[*KEY_COLUMNS, "seed"]].itertuples(index=False, name=None)):
+            if key in where:
+                table, method, task, demos, variant, seed = key
+                raise ReportInputError(
+                    f"{table} {method} {task} {demos} demos{' ' + variant if variant else ''} seed {seed} "
+                    f"is in both {where[key]} and {run}: report them separately")
+            where[key] = run
+        frames.append(df)
+        for method, label in load_method_labels(run).items():
+            labels.setdefault(method, label)
+        ck = load_checkpoints(run)
+        if ck is not None:
+            checkpoints.append((run, ck))
+    if not frames:
+        raise ReportInputError("RUN_DIR is required (or --paper for the paper's numbers)")
+    return pd.concat(frames, ignore_index=True), labels, _merge_checkpoints(checkpoints)
+
+
+def _merge_checkpoints(parts: list[tuple[Path, pd.DataFrame]]) -> pd.DataFrame | None:
+    """The runs' checkpoint evaluations, one cell's once where two folders hold the same ones (a
+    cell they share); a cell id whose evaluations differ between folders (another validation
+    protocol) is kept for each, named ``cell (folder)``."""
+    seen: dict[str, frozenset] = {}
+    out = []
+    for run, ck in parts:
+        for cell, g in ck.groupby("cell", sort=False):
+            rows = frozenset(map(tuple, g[list(CHECKPOINT_COLUMNS)].astype(str).to_numpy()))
+            if cell in seen:
+                if seen[cell] == rows:
+                    continue
+                g = g.assign(cell=f"{cell} ({run.name})")
+            else:
+                seen[cell] = rows
+            out.append(g)
+    return pd.concat(out, ignore_index=True) if out else None
+
+
 def load_method_labels(run_dir: Path | str) -> dict[str, str]:
     """method -> the label its runner gave (results.parquet's optional ``method_label`` column);
     empty for results written before the column existed."""

@@ -125,16 +125,14 @@ def gallery_html(videos: Sequence[Mapping], up: str, title: str) -> str:
     return _page(f"{title}: gallery", body)
 
 
-def write_pages(out_dir: Path | str, run_dir: Path | str | None, *, agg: pd.DataFrame, table_ids: Sequence[str],
+def write_pages(out_dir: Path | str, *, agg: pd.DataFrame, table_ids: Sequence[str],
                 figures: Mapping[str, Path], videos: Sequence[Mapping] = (), labels: Mapping[str, str] | None = None,
                 title: str = "report", captions: Mapping[str, str] | None = None) -> list[Path]:
     """Writes ``index.html`` and ``gallery.html`` into ``out_dir``; ``figures``: name -> PNG
-    (in ``out_dir``), ``videos``: :func:`reports.runfolder.load_videos` of ``run_dir``."""
+    (in ``out_dir``), ``videos``: :func:`reports.runfolder.load_videos` of the run folders, their
+    paths relative to ``out_dir``."""
     out = Path(out_dir)
     up = ""
-    if run_dir is not None:
-        up = os.path.relpath(Path(run_dir).resolve(), out.resolve()).replace(os.sep, "/")
-        up = "" if up == "." else up + "/"
     parts = [f"<h1>{html.escape(title)}</h1>",
              "<p>" + " &middot; ".join(x for x in (
                  "<a href=\"#tables\">tables</a>", "<a href=\"#figures\">figures</a>",
@@ -169,10 +167,12 @@ def write_pages(out_dir: Path | str, run_dir: Path | str | None, *, agg: pd.Data
     return [index, gallery]
 
 
-def run_title(run_dir: Path | str | None) -> str:
-    """The sweep's name (plan.json), else the folder's."""
+def run_title(run_dir: Path | str | Sequence[Path | str] | None) -> str:
+    """The sweep's name (plan.json), else the folder's; several folders' names joined by " + "."""
     if run_dir is None:
         return "report"
+    if not isinstance(run_dir, (str, Path)):
+        return " + ".join(run_title(r) for r in run_dir) or "report"
     try:
         return str(json.loads((Path(run_dir) / "plan.json").read_text())["name"])
     except (OSError, ValueError, KeyError, TypeError):

@@ -11,6 +11,7 @@ failure causes per cell, and the evaluation videos (each function reads files on
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import pandas as pd
@@ -93,11 +94,12 @@ def load_failures(run_dir: Path | str) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=list(FAILURE_COLUMNS))
 
 
-def load_videos(run_dir: Path | str) -> list[dict]:
+def load_videos(run_dir: Path | str, relative_to: Path | str | None = None) -> list[dict]:
     """Every evaluation video of the run (its sidecar's fields; ``video``, ``first``, ``last`` and
-    ``voxels`` relative to the run folder; ``cell``: the folder under ``videos/`` less the task),
-    in folder order. A sidecar whose MP4 is missing is left out."""
+    ``voxels`` relative to ``relative_to``, by default the run folder; ``cell``: the folder under
+    ``videos/`` less the task), in folder order. A sidecar whose MP4 is missing is left out."""
     run = Path(run_dir)
+    base = Path(os.path.relpath(run.resolve(), Path(relative_to).resolve())) if relative_to is not None else Path(".")
     out = []
     for side in sorted((run / "videos").glob("**/*.json")):
         try:
@@ -108,8 +110,8 @@ def load_videos(run_dir: Path | str) -> list[dict]:
         if not isinstance(v, dict) or not (d / str(v.get("video", ""))).is_file():
             continue
         rel = d.relative_to(run)
-        v.update({k: (rel / v[k]).as_posix() for k in ("video", "first", "last") if v.get(k)})
-        v["voxels"] = [(rel / p).as_posix() for p in v.get("voxels", [])]
+        v.update({k: (base / rel / v[k]).as_posix() for k in ("video", "first", "last") if v.get(k)})
+        v["voxels"] = [(base / rel / p).as_posix() for p in v.get("voxels", [])]
         v["cell"] = "/".join(rel.parts[1:-1])
         out.append(v)
     return out

@@ -819,3 +819,47 @@ def test_the_report_builds_from_each_committed_run(run: str, tmp_path: Path, cap
     if shutil.which("pdflatex") is not None:
         assert (tmp_path / "out" / "tables.pdf").is_file()
         assert len(list((tmp_path / "out").glob("tables-p*.png"))) == len(tables)
+
+
+def test_one_report_of_several_committed_runs(tmp_path: Path, capsys) -> None:
+    """``python -m harness report RUN RUN ... --out DIR``: one PDF of every table the runs feed and
+    one ordering page; the VoxAct-B cell that Table 1 and the selection sweep share counts once
+    in the checkpoint evaluations. Two folders holding one cell's seed (two measurements of it)
+    are refused, as is a combined report without --out or with --readme; nothing is written."""
+    root = Path(__file__).resolve().parents[1] / "results"
+    runs = [str(root / r) for r in ("table1-cpu", "selection-cpu", "cross_sim-cpu", "tuned_act-cpu")]
+    pdf = shutil.which("pdflatex") is not None
+    rc = main([*runs, "--compare-paper", "--out", str(tmp_path / "all")] + ([] if pdf else ["--no-pdf"]))
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "fit no table cell" not in out
+    tables = sorted(p.stem for p in (tmp_path / "all").glob("*.tex") if p.stem != "tables")
+    singles = set()
+    for r in runs:
+        assert main([r, "--compare-paper", "--no-pdf", "--out", str(tmp_path / Path(r).name)]) == 0
+        singles |= {p.stem for p in (tmp_path / Path(r).name).glob("*.tex") if p.stem != "tables"}
+    assert tables == sorted(singles)                     # every table of every run, once
+    assert {"sim-results", "cross-sim", "checkpoint-selection", "tuned-vs-default", "ordering"} <= set(tables)
+    one = (tmp_path / "table1-cpu" / "ordering.md").read_text()
+    assert (tmp_path / "all" / "ordering.md").read_text() == one   # the other runs feed none of the claims
+    if pdf:
+        assert len(list((tmp_path / "all").glob("tables-p*.png"))) == len(tables)
+    capsys.readouterr()
+    # a clash: Table 1's open_drawer cells, measured again (task v2) in baselines_open_drawer
+    rc = main([runs[0], str(root / "baselines_open_drawer"), "--out", str(tmp_path / "clash")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "is in both" in err[0] and "seed 0" in err[0]
+    assert not (tmp_path / "clash").exists()
+    assert main(runs[:2]) == 2 and "--out" in capsys.readouterr().err
+    assert main([*runs[:2], "--readme", str(tmp_path / "README.md"), "--out", str(tmp_path / "x")]) == 2
+    assert "--readme" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
+def test_a_checkpoint_cell_evaluated_differently_in_two_runs_is_kept_for_each(tmp_path: Path) -> None:
+    from reports.data import _merge_checkpoints
+    a = pd.DataFrame({"cell": ["c", "c", "d"], "policy": ["acting"] * 3, "checkpoint_step": [1, 2, 1],
+                      "success": [10.0, 20.0, 5.0], "chosen": [False, True, True]})
+    b = a.assign(success=[10.0, 30.0, 5.0])             # cell c's second checkpoint scored otherwise
+    got = _merge_checkpoints([(Path("runs/one"), a), (Path("runs/two"), b)])
+    assert sorted(set(got["cell"])) == ["c", "c (two)", "d"]
+    assert len(got) == 5                                  # d once: the same evaluations in both
