@@ -9,10 +9,10 @@ Rates, each the mean over the records that measured it:
   (a selection costs its validation evaluations: counted by running the selection strategy itself
   on the checkpoints the config will save, with a constant score).
 Records come from the run folder (a resumed sweep) and from the measured runs committed under
-``results/*/records``. A method with no measured rate of its own takes the rate of the nearest
-registered runner it subclasses (an ablation preset of VoxAct-B trains and evaluates the same
+``results/*/records``. A method with no measured rate of its own takes the rate of the method
+its runner names in ``rates_of`` (an ablation preset of VoxAct-B trains and evaluates the same
 network: ``voxact_b``'s rate), and the estimate names every rate it borrowed so. A stage with no
-measured rate, its own or a parent's, is reported as unmeasured, never guessed.
+measured rate, its own or a stand-in's, is reported as unmeasured, never guessed.
 A stage's hours are its seconds times the CPUs (GPUs) the sweep's ``resources`` give its kind.
 """
 from __future__ import annotations
@@ -45,27 +45,23 @@ class Rates:
         return sum(s for s, _ in got) / sum(u for _, u in got)
 
 
-def parents(method: str) -> list[str]:
-    """The registered runners that ``method``'s runner subclasses, nearest first (none for an
-    unknown name)."""
+def stand_in(method: str) -> str | None:
+    """The registered method whose rates stand in for ``method``'s (its runner's ``rates_of``)."""
     from methods.runner import REGISTRY
     cls = REGISTRY.get(method)
-    if cls is None:
-        return []
-    return [k.name for k in cls.__mro__[1:] if REGISTRY.get(getattr(k, "name", None)) is k and k.name != method]
+    other = getattr(cls, "rates_of", None)
+    return other if other in REGISTRY and other != method else None
 
 
 def rate(rates: Rates, kind: str, method: str, profile: str) -> tuple[float | None, str | None]:
     """Seconds per unit of ``kind`` ("train": a step, "episode": an evaluation episode) for
-    ``method`` at ``profile``, and the parent whose rate it is (None: its own, or none measured)."""
+    ``method`` at ``profile``, and the stand-in whose rate it is (None: its own, or none measured)."""
     own = rates.per_unit((kind, method, profile))
     if own is not None:
         return own, None
-    for p in parents(method):
-        got = rates.per_unit((kind, p, profile))
-        if got is not None:
-            return got, p
-    return None, None
+    other = stand_in(method)
+    got = rates.per_unit((kind, other, profile)) if other else None
+    return (got, other) if got is not None else (None, None)
 
 
 def record_dirs(run_dir: str | None) -> list[str]:
@@ -125,7 +121,7 @@ class Estimate:
     gpu_h: dict[str, float]
     unmeasured: list[str]
     stages: int
-    borrowed: list[str] = field(default_factory=list)   # "train M P (parent's rate)"
+    borrowed: list[str] = field(default_factory=list)   # "train M P (S's rate)": a stand-in's rate
 
     @property
     def total_cpu_h(self) -> float:
@@ -140,7 +136,7 @@ class Estimate:
         line = (f"cost estimate for the {self.stages} stages not done: {self.total_cpu_h:.2f} CPU-hours"
                 + (f" ({parts})" if parts else "") + f", {self.total_gpu_h:.2f} GPU-hours, from measured stage timings")
         if self.borrowed:
-            line += f"; at a parent runner's rate: {', '.join(self.borrowed)}"
+            line += f"; at a stand-in's rate (the runner's rates_of): {', '.join(self.borrowed)}"
         if self.unmeasured:
             line += f"; not counted, no measured rate: {', '.join(self.unmeasured)}"
         return line
@@ -153,8 +149,8 @@ class Estimate:
 
 def stage_seconds(plan, done: set[str], rates: Rates) -> dict[str, tuple[str, float | None, str]]:
     """Each planned stage not in ``done``: (kind, the worker-seconds it will take, what rate it
-    needs; "(P's rate)" ends it where the rate is parent P's). The seconds are ``None`` where no
-    record measured that rate, the method's or a parent's. A selection's seconds are
+    needs; "(S's rate)" ends it where the rate is stand-in S's). The seconds are ``None`` where no
+    record measured that rate, the method's or its stand-in's. A selection's seconds are
     its validation evaluations'; a sharded test's are its shards' (the shards are stages of their
     own, kind "shard"; the merge itself costs nothing)."""
     ev = plan.spec.evaluation

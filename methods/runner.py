@@ -99,6 +99,10 @@ class Runner(ABC):
     policies: ClassVar[tuple[str, ...]] = ()
     #: bumped when the runner's behaviour changes (training, rollout): part of every stage's cache key
     version: ClassVar[int] = 1
+    #: the registered method whose measured stage rates (seconds a training step, an evaluation
+    #: episode) stand in for this one's in cost estimates until its own are measured; set only
+    #: where the network and batch are the same (an ablation preset), else None
+    rates_of: ClassVar[str | None] = None
 
     def __init_subclass__(cls, **kw):
         """A runner that can neither act nor run an episode itself is an error where it is defined

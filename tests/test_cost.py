@@ -112,10 +112,11 @@ def test_bench_profile_rejects_an_unknown_method():
     assert r.returncode == 2 and "--method: bench profile knows voxact_b, act, diffusion_policy" in r.stderr
 
 
-def test_a_preset_without_records_of_its_own_is_costed_at_its_parent_runners_rate(tmp_path):
-    """An ablation preset of VoxAct-B (a registered subclass of its runner) trains and evaluates
-    the same network: until its own stages are measured it takes voxact_b's rates, and the
-    estimate says so; once measured, its own rate wins."""
+def test_a_preset_without_records_of_its_own_is_costed_at_its_stand_ins_rate(tmp_path):
+    """An ablation preset of VoxAct-B trains and evaluates the same network (its runner's
+    ``rates_of``): until its own stages are measured it takes voxact_b's rates, and the estimate
+    says so; once measured, its own rate wins. Bimanual PerActs subclasses VoxAct-B's runner with
+    another network (100^3 voxels): no stand-in."""
     doc = {"name": "c", "profile": "cpu",
            "grid": {"tasks": ["open_drawer"], "demos": [4], "seeds": [0],
                     "methods": [{"name": "voxact_b_wo_vlm"}]},
@@ -124,8 +125,8 @@ def test_a_preset_without_records_of_its_own_is_costed_at_its_parent_runners_rat
     p.write_text(yaml.safe_dump(doc))
     plan = build_plan(load_spec(str(p)))
     (cell,) = plan.runnable
-    assert cost.parents("voxact_b_wo_vlm") == ["voxact_b"] and cost.parents("voxact_b") == []
-    assert cost.parents("no_such_method") == []
+    assert cost.stand_in("voxact_b_wo_vlm") == "voxact_b" and cost.stand_in("voxact_b") is None
+    assert cost.stand_in("bimanual_peracts") is None and cost.stand_in("no_such_method") is None
     parent = [{"stage": "train", "method": "voxact_b", "profile": "cpu", "config": {"steps": 100}, "wall_s": 20.0},
               {"stage": "test", "method": "voxact_b", "profile": "cpu", "episodes": [{}] * 2, "wall_s": 6.0}]
     _records(tmp_path / "r1", parent)
@@ -135,7 +136,7 @@ def test_a_preset_without_records_of_its_own_is_costed_at_its_parent_runners_rat
     assert abs(est.cpu_h["test"] - 5 * 3.0 / 3600) < 1e-9
     assert est.unmeasured == ["demos at 128 px on pybullet"]                 # no demos record here
     assert est.borrowed == ["evaluation voxact_b_wo_vlm cpu (voxact_b's rate)", "train voxact_b_wo_vlm cpu (voxact_b's rate)"]
-    assert "at a parent runner's rate: evaluation voxact_b_wo_vlm cpu (voxact_b's rate)" in est.text()
+    assert "at a stand-in's rate (the runner's rates_of): evaluation voxact_b_wo_vlm cpu (voxact_b's rate)" in est.text()
     own = parent + [{"stage": "train", "method": "voxact_b_wo_vlm", "profile": "cpu", "config": {"steps": 100},
                      "wall_s": 40.0}]
     _records(tmp_path / "r2", own)

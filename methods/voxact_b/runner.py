@@ -244,7 +244,8 @@ class VoxActBRunner(Runner):
 
 def _preset(name: str, label: str, doc: str, **preset):
     cls = type(f"VoxActB_{name}", (VoxActBRunner,), {"name": name, "label": label, "PRESET": preset, "__doc__": doc,
-                                                      "__module__": __name__})
+                                                      "__module__": __name__,
+                                                      "rates_of": VoxActBRunner.name})   # the same network
     cls.policies = ("left", "right") if preset.get("policy_mode") == "left_right" else ("acting", "stabilizing")
     return register(cls)
 
