@@ -28,7 +28,7 @@ import pandas as pd
 
 from tasks.atomic import atomic_write
 
-from .data import ReportInputError, aggregate, load_paper, provenance_warnings
+from .data import ReportInputError, aggregate, load_paper, provenance_warnings, run_folders
 from .figures import (plot_checkpoint_curves, plot_failure_breakdown, plot_success_vs_alpha, plot_success_vs_demos,
                       plot_training_curves)
 from .tables import (
@@ -170,7 +170,7 @@ def build_report(
     breakdown and the pages ``index.html`` / ``gallery.html`` with the runs' evaluation videos
     (reports/html.py).
     """
-    runs = [] if run_dir is None else [Path(run_dir)] if isinstance(run_dir, (str, Path)) else [Path(r) for r in run_dir]
+    runs = run_folders(run_dir)
     if std and ci:
         raise ValueError("std and ci are exclusive")
     options = RenderOptions(spread="std" if std else "ci" if ci else "none", compare_paper=compare_paper)

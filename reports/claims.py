@@ -25,6 +25,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from .data import run_folders
 from .tables import escape_latex
 
 
@@ -71,8 +72,8 @@ def cell_evidence(run_dir: Path | str | Sequence[Path | str]) -> dict[Key, Evide
     """Per cell, the evidence of its test episodes (results.parquet's ``failures`` and
     ``waypoint_miss``), summed over the run folders when several are given."""
     out: dict[Key, Evidence] = {}
-    for run in ([run_dir] if isinstance(run_dir, (str, Path)) else run_dir):
-        _add_evidence(out, Path(run) / "results" / "results.parquet")
+    for run in run_folders(run_dir):
+        _add_evidence(out, run / "results" / "results.parquet")
     return out
 
 

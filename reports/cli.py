@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from .build import ReportBuildError, build_report
-from .data import ReportInputError, load_paper, load_runs, paper_hyperparameters
+from .data import ReportInputError, load_paper, load_runs, paper_hyperparameters, run_folders
 
 PAPER_OUT_DIR = Path("reports_out") / "paper"
 
@@ -73,7 +73,7 @@ def run_report(run_dir: Path | Sequence[Path] | None, *, paper: bool = False, ou
     """
     labels = dict(labels or {})
     checkpoints = None
-    runs = [] if run_dir is None else [Path(run_dir)] if isinstance(run_dir, (str, Path)) else [Path(r) for r in run_dir]
+    runs = run_folders(run_dir)
     if paper:
         if runs:
             raise ReportInputError("--paper renders the paper's numbers and takes no RUN_DIR "

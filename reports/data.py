@@ -272,6 +272,13 @@ def load_results(run_dir: Path | str) -> pd.DataFrame:
     return out[list(LONG_COLUMNS)].reset_index(drop=True)
 
 
+def run_folders(run_dir: Path | str | Iterable[Path | str] | None) -> list[Path]:
+    """One run folder, several, or none, as a list."""
+    if run_dir is None:
+        return []
+    return [Path(run_dir)] if isinstance(run_dir, (str, Path)) else [Path(r) for r in run_dir]
+
+
 def load_runs(run_dirs: Iterable[Path | str]) -> tuple[pd.DataFrame, dict[str, str], pd.DataFrame | None]:
     """Several run folders as one report's input: their results (:func:`load_results`), method
     labels and checkpoint evaluations, concatenated. A cell's seed must come from one folder:

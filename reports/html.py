@@ -81,12 +81,12 @@ def _outcome(v: Mapping) -> str:
             else f"<span class=\"bad\">{html.escape(str(v.get('failure', 'failure')))}</span>")
 
 
-def _video_block(v: Mapping, up: str) -> str:
+def _video_block(v: Mapping) -> str:
     vox = v.get("voxels") or []
-    links = (" &middot; voxel grids: " + " ".join(f"<a href=\"{_href(up + p)}\">{i + 1}</a>" for i, p in enumerate(vox))
+    links = (" &middot; voxel grids: " + " ".join(f"<a href=\"{_href(p)}\">{i + 1}</a>" for i, p in enumerate(vox))
              if vox else "")
-    return (f"<div class=\"video\"><video controls muted preload=\"metadata\" src=\"{_href(up + v['video'])}\" "
-            f"poster=\"{_href(up + v['first'])}\"></video>{html.escape(str(v.get('task', '')))} episode "
+    return (f"<div class=\"video\"><video controls muted preload=\"metadata\" src=\"{_href(v['video'])}\" "
+            f"poster=\"{_href(v['first'])}\"></video>{html.escape(str(v.get('task', '')))} episode "
             f"{int(v.get('episode', 0))} (seed {v.get('seed')}, {html.escape(str(v.get('acting_arm', '')))} acting): "
             f"{_outcome(v)}, {int(v.get('frames', 0))} frames{links}</div>")
 
@@ -96,7 +96,7 @@ def _page(title: str, body: str) -> str:
             f"<style>{STYLE}</style></head><body>\n{body}\n</body></html>\n")
 
 
-def gallery_html(videos: Sequence[Mapping], up: str, title: str) -> str:
+def gallery_html(videos: Sequence[Mapping], title: str) -> str:
     """Per (cell, task) the first success and the first failure among its videos."""
     groups: dict[tuple[str, str], list[Mapping]] = {}
     for v in videos:
@@ -110,13 +110,13 @@ def gallery_html(videos: Sequence[Mapping], up: str, title: str) -> str:
                 tds.append(f"<td>no {kind} among the recorded episodes</td>")
                 continue
             vox = v.get("voxels") or []
-            grids = ("<div class=\"voxels\">" + "".join(f"<a href=\"{_href(up + p)}\"><img src=\"{_href(up + p)}\" "
+            grids = ("<div class=\"voxels\">" + "".join(f"<a href=\"{_href(p)}\"><img src=\"{_href(p)}\" "
                                                         f"alt=\"voxel grid {i + 1}\"></a>" for i, p in enumerate(vox[:4]))
                      + "</div>") if vox else ""
             tds.append(f"<td>{_outcome(v)} &middot; episode {int(v.get('episode', 0))} (seed {v.get('seed')}) &middot; "
-                       f"<a href=\"{_href(up + v['video'])}\">video</a><div class=\"pair\"><div>first frame"
-                       f"<img src=\"{_href(up + v['first'])}\" alt=\"first frame\"></div><div>last frame"
-                       f"<img src=\"{_href(up + v['last'])}\" alt=\"last frame\"></div></div>{grids}</td>")
+                       f"<a href=\"{_href(v['video'])}\">video</a><div class=\"pair\"><div>first frame"
+                       f"<img src=\"{_href(v['first'])}\" alt=\"first frame\"></div><div>last frame"
+                       f"<img src=\"{_href(v['last'])}\" alt=\"last frame\"></div></div>{grids}</td>")
         rows.append(f"<tr><td><b>{html.escape(cell)}</b><br>{html.escape(task)}</td>{''.join(tds)}</tr>")
     body = (f"<h1>{html.escape(title)}: gallery</h1><p><a href=\"index.html\">&larr; the report</a></p>"
             + (f"<table class=\"gallery\"><tr><th>cell</th><th>a success</th><th>a failure</th></tr>{''.join(rows)}"
@@ -132,7 +132,6 @@ def write_pages(out_dir: Path | str, *, agg: pd.DataFrame, table_ids: Sequence[s
     (in ``out_dir``), ``videos``: :func:`reports.runfolder.load_videos` of the run folders, their
     paths relative to ``out_dir``."""
     out = Path(out_dir)
-    up = ""
     parts = [f"<h1>{html.escape(title)}</h1>",
              "<p>" + " &middot; ".join(x for x in (
                  "<a href=\"#tables\">tables</a>", "<a href=\"#figures\">figures</a>",
@@ -156,14 +155,14 @@ def write_pages(out_dir: Path | str, *, agg: pd.DataFrame, table_ids: Sequence[s
     for v in videos:
         by_cell.setdefault(str(v.get("cell", "")), []).append(v)
     for cell, vs in by_cell.items():
-        parts.append(f"<h3>{html.escape(cell)}</h3><div class=\"videos\">{''.join(_video_block(v, up) for v in vs)}</div>")
+        parts.append(f"<h3>{html.escape(cell)}</h3><div class=\"videos\">{''.join(_video_block(v) for v in vs)}</div>")
     if not videos:
         parts.append("<p>No evaluation videos in this run (<code>evaluation.videos: K</code> in the sweep, or "
                      "<code>harness eval --video DIR</code>).</p>")
     index = out / "index.html"
     gallery = out / "gallery.html"
     atomic_write(index, _page(title, "\n".join(parts)))
-    atomic_write(gallery, gallery_html(videos, up, title))
+    atomic_write(gallery, gallery_html(videos, title))
     return [index, gallery]
 
 
