@@ -827,7 +827,7 @@ def test_one_report_of_several_committed_runs(tmp_path: Path, capsys) -> None:
     in the checkpoint evaluations. Two folders holding one cell's seed (two measurements of it)
     are refused, as is a combined report without --out or with --readme; nothing is written."""
     root = Path(__file__).resolve().parents[1] / "results"
-    runs = [str(root / r) for r in ("table1-cpu", "selection-cpu", "cross_sim-cpu", "tuned_act-cpu")]
+    runs = [str(root / r) for r in ("table1-cpu", "ablations-cpu", "selection-cpu", "cross_sim-cpu", "tuned_act-cpu")]
     pdf = shutil.which("pdflatex") is not None
     rc = main([*runs, "--compare-paper", "--out", str(tmp_path / "all")] + ([] if pdf else ["--no-pdf"]))
     assert rc == 0
@@ -839,9 +839,12 @@ def test_one_report_of_several_committed_runs(tmp_path: Path, capsys) -> None:
         assert main([r, "--compare-paper", "--no-pdf", "--out", str(tmp_path / Path(r).name)]) == 0
         singles |= {p.stem for p in (tmp_path / Path(r).name).glob("*.tex") if p.stem != "tables"}
     assert tables == sorted(singles)                     # every table of every run, once
-    assert {"sim-results", "cross-sim", "checkpoint-selection", "tuned-vs-default", "ordering"} <= set(tables)
-    one = (tmp_path / "table1-cpu" / "ordering.md").read_text()
-    assert (tmp_path / "all" / "ordering.md").read_text() == one   # the other runs feed none of the claims
+    assert {"sim-results", "abl-results", "cross-sim", "checkpoint-selection", "tuned-vs-default",
+            "ordering"} <= set(tables)
+    # the ordering page: Table 1's claims and the ablations' (each run's own rows, no other)
+    def rows(d):
+        return set((tmp_path / d / "ordering.md").read_text().splitlines()[2:])
+    assert rows("all") == rows("table1-cpu") | rows("ablations-cpu")
     if pdf:
         assert len(list((tmp_path / "all").glob("tables-p*.png"))) == len(tables)
     capsys.readouterr()

@@ -6,6 +6,9 @@ table: checkpoint-selection
 grid:
   tasks:
   - open_drawer
+  - open_jar
+  - put_item_in_drawer
+  - hand_over_item
   methods:
   - name: voxact_b
     label: voxact_b_latest
@@ -56,7 +59,7 @@ grid:
   sims: null
 exclude: []
 evaluation:
-  val_episodes: 10
+  val_episodes: 25
   test_episodes: 25
   val_seed: null
   test_seed: null
