@@ -1,7 +1,9 @@
 """What a sweep will cost before it runs: CPU-hours and GPU-hours per stage kind, estimated from
 the stage timings that earlier runs measured (their records' ``wall_s``).
 
-Rates, each the mean over the records that measured it:
+Rates, each the median over the records that measured it of a record's seconds per unit (a
+record measured on a loaded machine, e.g. beside another sweep, does not set the rate; a record
+that several committed runs share, a stage id copied between run folders, counts once):
 - demos: seconds per recorded demo, by image size and simulator (what a demo's recording cost
   depends on; records from before the simulator was recorded ran on PyBullet, the only one then);
 - train: seconds per training step, by method and profile (times the config's ``steps``);
@@ -21,7 +23,9 @@ import glob
 import json
 import os
 from collections import defaultdict
+import statistics
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from harness import select as selection
 
@@ -39,10 +43,8 @@ class Rates:
             self.samples[key].append((seconds, units))
 
     def per_unit(self, key: tuple) -> float | None:
-        got = self.samples.get(key)
-        if not got:
-            return None
-        return sum(s for s, _ in got) / sum(u for _, u in got)
+        got = [s / u for s, u in self.samples.get(key, ()) if u > 0]
+        return statistics.median(got) if got else None
 
 
 def stand_in(method: str) -> str | None:
@@ -73,8 +75,12 @@ def record_dirs(run_dir: str | None) -> list[str]:
 
 def measured_rates(dirs: list[str]) -> Rates:
     rates = Rates()
+    seen: set[str] = set()            # a record's file name is its stage id: one measurement
     for d in dirs:
         for path in sorted(glob.glob(os.path.join(d, "*.json"))):
+            if os.path.basename(path) in seen:
+                continue
+            seen.add(os.path.basename(path))
             try:
                 r = json.load(open(path))
             except (OSError, ValueError):
@@ -147,47 +153,56 @@ class Estimate:
                 "stages": self.stages}
 
 
-def stage_seconds(plan, done: set[str], rates: Rates) -> dict[str, tuple[str, float | None, str]]:
-    """Each planned stage not in ``done``: (kind, the worker-seconds it will take, what rate it
-    needs; "(S's rate)" ends it where the rate is stand-in S's). The seconds are ``None`` where no
-    record measured that rate, the method's or its stand-in's. A selection's seconds are
+class StageCost(NamedTuple):
+    kind: str                  # demos, train, select, test, or shard (a sharded test's part)
+    seconds: float | None      # worker-seconds; None where no record measured the rate it needs
+    what: str                  # the rate it needs, e.g. "train act cpu"
+    stand_in: str | None = None   # the method whose rate it borrowed (the runner's rates_of)
+
+
+def stage_seconds(plan, done: set[str], rates: Rates) -> dict[str, StageCost]:
+    """Each planned stage not in ``done``: what it will cost (``StageCost``). The seconds are
+    ``None`` where no record measured that rate, the method's or its stand-in's. A selection's seconds are
     its validation evaluations'; a sharded test's are its shards' (the shards are stages of their
     own, kind "shard"; the merge itself costs nothing)."""
     ev = plan.spec.evaluation
-    out: dict[str, tuple[str, float | None, str]] = {}
+    out: dict[str, StageCost] = {}
+
+    def times(r: float | None, units: float) -> float | None:
+        return None if r is None else r * units
+
     for c in plan.runnable:
-        def what_of(kind: str, parent: str | None) -> str:
-            return f"{kind} {c.method} {c.profile}" + (f" ({parent}'s rate)" if parent else "")
         for d in c.demo_stages:
             if d["id"] in done or d["id"] in out:
                 continue
             sim = d["spec"]["sim"]
             r = rates.per_unit(("demos", c.image_size, sim))
-            out[d["id"]] = ("demos", None if r is None else r * d["spec"]["num"], f"demos at {c.image_size} px on {sim}")
+            out[d["id"]] = StageCost("demos", times(r, d["spec"]["num"]), f"demos at {c.image_size} px on {sim}")
+        train, train_from = rate(rates, "train", c.method, c.profile)
         for t in c.train_stages:
-            if t["id"] in done or t["id"] in out:
-                continue
-            r, parent = rate(rates, "train", c.method, c.profile)
-            out[t["id"]] = ("train", None if r is None else r * c.config.get("steps", 0), what_of("train", parent))
-        per_episode, parent = rate(rates, "episode", c.method, c.profile)
-        what = what_of("evaluation", parent)
+            if t["id"] not in done and t["id"] not in out:
+                out[t["id"]] = StageCost("train", times(train, c.config.get("steps", 0)),
+                                         f"train {c.method} {c.profile}", train_from)
+        episode, episode_from = rate(rates, "episode", c.method, c.profile)
+        what = f"evaluation {c.method} {c.profile}"
         if c.select_stage and c.select_stage["id"] not in done and c.select_stage["id"] not in out:
             n = validation_evaluations(c.strategy, c.config, c.policies)
-            n = None if n is None else n * ev.val_episodes * len(c.tasks)
-            out[c.select_stage["id"]] = ("select", 0.0 if n == 0 else None if n is None or per_episode is None
-                                         else per_episode * n,
-                                         what if n is not None else f"checkpoints of {c.method} (its config has no steps)")
+            if n is None:
+                out[c.select_stage["id"]] = StageCost("select", None, f"checkpoints of {c.method} (its config has no steps)")
+            else:
+                out[c.select_stage["id"]] = StageCost("select", 0.0 if n == 0 else
+                                                      times(episode, n * ev.val_episodes * len(c.tasks)), what, episode_from)
         for t in c.test_stages:
             if t["id"] in done or t["id"] in out:
                 continue
             if t["shards"]:
-                out[t["id"]] = ("test", 0.0, what)
+                out[t["id"]] = StageCost("test", 0.0, what, episode_from)
                 for sh in t["shards"]:
                     if sh["id"] not in done and sh["id"] not in out:
                         a, b = sh["episodes"]
-                        out[sh["id"]] = ("shard", None if per_episode is None else per_episode * (b - a), what)
+                        out[sh["id"]] = StageCost("shard", times(episode, b - a), what, episode_from)
             else:
-                out[t["id"]] = ("test", None if per_episode is None else per_episode * ev.test_episodes, what)
+                out[t["id"]] = StageCost("test", times(episode, ev.test_episodes), what, episode_from)
     return out
 
 
@@ -200,17 +215,17 @@ def estimate(plan, done: set[str], rates: Rates) -> Estimate:
     missing: set[str] = set()
     stages = stage_seconds(plan, done, rates)
     borrowed: set[str] = set()
-    for kind, seconds, what in stages.values():
-        kind = "test" if kind == "shard" else kind
-        if what.endswith("'s rate)"):
-            borrowed.add(what)
-        if seconds is None:
-            missing.add(what)
+    for st in stages.values():
+        kind = "test" if st.kind == "shard" else st.kind
+        if st.stand_in:
+            borrowed.add(f"{st.what} ({st.stand_in}'s rate)")
+        if st.seconds is None:
+            missing.add(st.what)
             continue
-        cpu[kind] += seconds * res[kind].cpus / 3600.0
-        gpu[kind] += seconds * res[kind].gpus / 3600.0
+        cpu[kind] += st.seconds * res[kind].cpus / 3600.0
+        gpu[kind] += st.seconds * res[kind].gpus / 3600.0
     # a sharded test counts once, as its shards (the merge is a stage id, not a second evaluation)
-    n = len({sid for sid, (kind, _, _) in stages.items() if kind != "shard"})
+    n = sum(1 for st in stages.values() if st.kind != "shard")
     return Estimate(dict(cpu), dict(gpu), sorted(missing), n, sorted(borrowed))
 
 

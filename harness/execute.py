@@ -183,7 +183,7 @@ class Sweep:
         self.stage_method = {sid: labels[m["cells"][0]] for sid, m in self.stage_meta.items()}
         # each stage's prior for the ETA: the work earlier runs' records predict for it (harness/cost.py)
         from harness.cost import measured_rates, record_dirs, stage_seconds
-        self.prior_s = {sid: sec for sid, (_, sec, _) in
+        self.prior_s = {sid: st.seconds for sid, st in
                         stage_seconds(plan, self.done, measured_rates(record_dirs(store.root))).items()}
         self._last_render = 0.0
         self._last_line = ""

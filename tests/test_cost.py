@@ -67,10 +67,28 @@ def test_estimate_scales_measured_rates_and_names_what_was_never_measured(tmp_pa
     assert cost.estimate(plan, done, rates).cpu_h["train"] < est.cpu_h["train"]   # done stages cost nothing
     # per stage (the sweep's ETA priors): a train stage's seconds, a test's, and the unmeasured noop's
     per = cost.stage_seconds(plan, set(), rates)
-    assert all(per[s["id"]] == ("train", steps * 0.1, "train act cpu") for s in act.train_stages)
-    assert all(per[t["id"]][:2] == ("test", 5 * 2.0) for t in act.test_stages)
+    assert all(per[s["id"]] == cost.StageCost("train", steps * 0.1, "train act cpu") for s in act.train_stages)
+    assert all((per[t["id"]].kind, per[t["id"]].seconds) == ("test", 5 * 2.0) for t in act.test_stages)
     noop = next(c for c in plan.runnable if c.method == "noop")
-    assert all(per[t["id"]][1] is None for t in noop.test_stages)
+    assert all(per[t["id"]].seconds is None for t in noop.test_stages)
+
+
+def test_a_rate_is_the_median_record_and_a_record_shared_by_runs_counts_once(tmp_path):
+    """A rate is the median of its records' seconds per unit: one record measured on a loaded
+    machine (here 90 s a demo against 5-7) does not set it. The same record (same stage id, the
+    file name) in two committed runs is one measurement, not two."""
+    loaded = {"stage": "demos", "spec": {"image_size": 64}, "demos_recorded": 10, "wall_s": 900.0}
+    quiet = [{"stage": "demos", "spec": {"image_size": 64}, "demos_recorded": n, "wall_s": w}
+             for n, w in ((10, 50.0), (100, 600.0))]                                      # 5 and 6 s a demo
+    for run in ("a", "b", "c"):              # the loaded record copied into three run folders
+        (tmp_path / run).mkdir()
+        (tmp_path / run / "demos-x.json").write_text(json.dumps(loaded))
+    for i, r in enumerate(quiet):
+        (tmp_path / "a" / f"demos-q{i}.json").write_text(json.dumps(r))
+    rates = cost.measured_rates([str(tmp_path / d) for d in ("a", "b", "c")])
+    assert sorted(rates.samples[("demos", 64, "pybullet")]) == [(50.0, 10), (600.0, 100), (900.0, 10)]
+    assert rates.per_unit(("demos", 64, "pybullet")) == 6.0                       # median of 90, 5, 6
+    assert rates.per_unit(("demos", 128, "pybullet")) is None
 
 
 def test_dry_run_prints_the_estimate(tmp_path):
@@ -131,6 +149,8 @@ def test_a_preset_without_records_of_its_own_is_costed_at_its_stand_ins_rate(tmp
               {"stage": "test", "method": "voxact_b", "profile": "cpu", "episodes": [{}] * 2, "wall_s": 6.0}]
     _records(tmp_path / "r1", parent)
     est = cost.estimate(plan, set(), cost.measured_rates([str(tmp_path / "r1")]))
+    per = cost.stage_seconds(plan, set(), cost.measured_rates([str(tmp_path / "r1")]))
+    assert {st.stand_in for st in per.values()} == {None, "voxact_b"}     # demos: no stand-in; the rest voxact_b's
     steps = cell.config["steps"]
     assert abs(est.cpu_h["train"] - 2 * steps * 0.2 / 3600) < 1e-9           # two policies at 0.2 s a step
     assert abs(est.cpu_h["test"] - 5 * 3.0 / 3600) < 1e-9
