@@ -14,11 +14,20 @@ aggregate the same way; the verdict compares the two:
 
 A comparison is "above" when the first mean is strictly higher; with a spread over seeds the
 row shows each mean with its seed count, so a reader can see how close a call is.
+
+Each measured verdict also says whether it stands beyond the test episodes' noise: a gap
+between two of the run's cells counts when its 95% interval excludes zero (Newcombe's hybrid
+score interval for a difference of two proportions, over each cell's test episodes pooled
+across its seeds; it leaves seed-to-seed spread out, so with one seed it is the whole noise a
+run can show, with several an optimistic one). ``agrees`` is beyond noise when every gap it rests
+on is; ``disagrees`` when one cell sits beyond noise on the wrong side. Otherwise the call is
+"within noise": 25 episodes give a success rate a standard error of up to 10 points.
 """
 from __future__ import annotations
 
 import json
 from collections import Counter
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +53,11 @@ class Claim:
     ours: str           # the run's numbers
     verdict: str        # "agrees" | "disagrees" | "not measured"
     evidence: str = ""  # for a disagreement: the outcomes and waypoint misses of the cells involved
+    noise: str = ""     # a measured verdict: "beyond" or "within" the test episodes' noise; "" unknown
+
+    @property
+    def shown_verdict(self) -> str:
+        return f"{self.verdict} ({self.noise} noise)" if self.noise else self.verdict
 
 
 def _index(agg: pd.DataFrame | None) -> dict[Key, pd.Series]:
@@ -125,6 +139,38 @@ def _above(a: pd.Series, others: list[pd.Series]) -> bool:
     return all(float(a["mean"]) > float(o["mean"]) for o in others)
 
 
+def wilson(successes: float, n: float, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a proportion (95% at the default z)."""
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def gap_interval(a: pd.Series, b: pd.Series) -> tuple[float, float] | None:
+    """95% interval of the success-rate gap a - b (fractions), Newcombe's hybrid score method
+    over each cell's test episodes (``n_episodes``); None where a cell does not say how many."""
+    na, nb = float(a.get("n_episodes", math.nan)), float(b.get("n_episodes", math.nan))
+    if not (na > 0 and nb > 0):
+        return None
+    pa, pb = float(a["mean"]) / 100.0, float(b["mean"]) / 100.0
+    (la, ua), (lb, ub) = wilson(round(pa * na), na), wilson(round(pb * nb), nb)
+    pa, pb = round(pa * na) / na, round(pb * nb) / nb
+    d = pa - pb
+    return d - math.sqrt((pa - la) ** 2 + (ub - pb) ** 2), d + math.sqrt((ua - pa) ** 2 + (pb - lb) ** 2)
+
+
+def _noise(first: pd.Series, others: list[pd.Series], holds: bool) -> str:
+    """"beyond" when the run's call (``holds``: first above every one of ``others``) stands
+    beyond the test episodes' noise, "within" when not, "" when a cell lacks its episode count."""
+    gaps = [gap_interval(first, o) for o in others]
+    if any(g is None for g in gaps):
+        return ""
+    if holds:
+        return "beyond" if all(lo > 0 for lo, _ in gaps) else "within"
+    return "beyond" if any(hi < 0 for _, hi in gaps) else "within"
+
+
 def _compare(claim: str, first: Key, seconds: list[Key], ours: dict, paper: dict, evidence,
              name) -> Claim | None:
     """``first`` above every one of ``seconds``, in the paper and in the run (on the cells of
@@ -146,10 +192,12 @@ def _compare(claim: str, first: Key, seconds: list[Key], ours: dict, paper: dict
     o_text = f"{name(first)} {_v(ours[first])} vs " + ", ".join(f"{name(k)} {_v(ours[k])}" for k in measured)
     if len(measured) < len(keys):
         o_text += f" ({len(measured)} of the paper's {len(keys)} measured)"
-    if _above(ours[first], [ours[k] for k in measured]) == p_holds:
-        return Claim(claim, p_text, o_text, "agrees")
+    o_holds = _above(ours[first], [ours[k] for k in measured])
+    noise = _noise(ours[first], [ours[k] for k in measured], o_holds)
+    if o_holds == p_holds:
+        return Claim(claim, p_text, o_text, "agrees", noise=noise)
     why = "; ".join(e for e in (_outcomes(k, evidence, name) for k in [first, *measured]) if e)
-    return Claim(claim, p_text, o_text, "disagrees", why)
+    return Claim(claim, p_text, o_text, "disagrees", why, noise=noise)
 
 
 def claims(agg: pd.DataFrame, paper_agg: pd.DataFrame, evidence: Mapping[Key, Evidence] | None = None,
@@ -192,24 +240,43 @@ def claims(agg: pd.DataFrame, paper_agg: pd.DataFrame, evidence: Mapping[Key, Ev
 
 
 def render_claims_tex(rows: list[Claim]) -> str:
-    """The claims as a LaTeX table (a page of the report's PDF)."""
-    counts = Counter(r.verdict for r in rows)
-    body = [" & ".join(escape_latex(x) for x in (r.claim, r.paper, r.ours, r.verdict, r.evidence)) + r" \\"
-            for r in rows]
-    summary = ", ".join(f"{counts[v]} {v}" for v in ("agrees", "disagrees", "not measured") if counts[v])
+    """The claims as a LaTeX table (a page of the report's PDF): the measured ones as rows, the
+    ones the run has no cells for listed below it (a row each would run off the page)."""
+    measured = [r for r in rows if r.verdict != "not measured"]
+    body = [" & ".join(escape_latex(x) for x in (r.claim, r.paper, r.ours, r.shown_verdict, r.evidence)) + r" \\"
+            for r in measured]
+    unmeasured = [f"{r.claim} ({r.evidence})" if r.evidence else r.claim for r in rows if r.verdict == "not measured"]
+    summary = verdict_summary(rows)
     return "\n".join([
         r"\begin{table}[h]", r"\centering", r"\scriptsize",
-        r"\begin{tabular}{>{\raggedright}p{3.4cm}>{\raggedright}p{3.4cm}>{\raggedright}p{3.4cm}l>{\raggedright\arraybackslash}p{4.2cm}}",
+        r"\begin{tabular}{>{\raggedright}p{3.4cm}>{\raggedright}p{3.4cm}>{\raggedright}p{3.4cm}>{\raggedright}p{1.5cm}>{\raggedright\arraybackslash}p{4.2cm}}",
         r"\toprule", r"Claim & The paper & This run & Verdict & Evidence \\", r"\midrule",
         *body, r"\bottomrule", r"\end{tabular}",
+        *([r"\par\smallskip\begin{minipage}{17.5cm}\raggedright Not measured: "
+           + escape_latex("; ".join(unmeasured)) + r".\end{minipage}\par\smallskip"] if unmeasured else []),
         (rf"\caption{{Where this run's ordering of methods agrees with the paper's ({summary or 'no claims'}). "
          r"Evidence: the test outcomes of the cells a disagreement involves and their waypoint misses "
-         r"(median cm from each expert waypoint, in order, to the nearest point the role's arm reached).}"),
+         r"(median cm from each expert waypoint, in order, to the nearest point the role's arm reached). "
+         r"Beyond noise: every gap the verdict rests on has a 95\% interval over the pooled test episodes "
+         r"(Newcombe) that excludes zero; seed-to-seed spread is not in it.}"),
         rf"\label{{tab:{CLAIMS_ID}}}", r"\end{table}", ""])
+
+
+def verdict_summary(rows: list[Claim]) -> str:
+    """"2 agree (1 beyond the test episodes' noise), 4 disagree (4 beyond), 16 not measured"."""
+    parts = []
+    for v, word in (("agrees", "agree"), ("disagrees", "disagree"), ("not measured", "not measured")):
+        got = [r for r in rows if r.verdict == v]
+        if not got:
+            continue
+        beyond = sum(r.noise == "beyond" for r in got)
+        known = sum(bool(r.noise) for r in got)
+        parts.append(f"{len(got)} {word}" + (f" ({beyond} of them beyond the test episodes' noise)" if known else ""))
+    return ", ".join(parts)
 
 
 def render_claims_markdown(rows: list[Claim]) -> str:
     lines = ["| claim | the paper | this run | verdict | evidence |", "|---|---|---|---|---|"]
-    lines += [f"| {r.claim} | {r.paper} | {r.ours} | {r.verdict} | {r.evidence or '-'} |" for r in rows]
+    lines += [f"| {r.claim} | {r.paper} | {r.ours} | {r.shown_verdict} | {r.evidence or '-'} |" for r in rows]
     return "\n".join(lines)
 

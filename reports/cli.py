@@ -158,10 +158,8 @@ def main(argv: Sequence[str] | None = None,
     if (out / "index.html") in result["files"]:
         print(f"  index.html: {out / 'index.html'} (tables, figures and videos; gallery.html beside it)")
     if result.get("ordering"):
-        from collections import Counter
-        n = Counter(c.verdict for c in result["ordering"])
-        print(f"  ordering.md: {out / 'ordering.md'} (the paper's orderings: {n['agrees']} agree, "
-              f"{n['disagrees']} disagree, {n['not measured']} not measured)")
+        from .claims import verdict_summary
+        print(f"  ordering.md: {out / 'ordering.md'} (the paper's orderings: {verdict_summary(result['ordering'])})")
     if result["unplaced"]:
         shown = "; ".join("/".join(str(v) for v in key) for key in result["unplaced"][:5])
         more = f" (+{len(result['unplaced']) - 5} more)" if len(result["unplaced"]) > 5 else ""

@@ -78,11 +78,12 @@ from harness.schema import SCHEMA_VERSION as REPORT_SCHEMA_VERSION
 
 KEY_COLUMNS: tuple[str, ...] = ("table", "method", "task", "demos", "variant")
 LONG_COLUMNS: tuple[str, ...] = (*KEY_COLUMNS, "seed", "success", "n_seeds", "detector", "n_seeds_asked",
-                                 "git_commits", "git_dirty", "sim", "selection_evaluations")
+                                 "git_commits", "git_dirty", "sim", "selection_evaluations", "episodes")
 AGG_COLUMNS: tuple[str, ...] = (
     *KEY_COLUMNS, "mean", "std", "ci_lo", "ci_hi", "n_seeds", "n_seeds_asked", "detector", "stand_in",
     "git_commits", "git_dirty", "mixed_provenance", "sim",
     "selection_evaluations",   # mean over seeds of the validation evaluations the checkpoint selection cost
+    "n_episodes",              # test episodes summed over the seeds (NaN where a row does not say)
 )
 
 # The reference methods: the scripted expert (the demonstrator, an upper bound) and noop (both arms
@@ -265,6 +266,8 @@ def load_results(run_dir: Path | str) -> pd.DataFrame:
     # the validation evaluations of the cell's checkpoint selection (none for results without it)
     out["selection_evaluations"] = (pd.to_numeric(df["selection_evaluations"], errors="coerce")
                                     if "selection_evaluations" in df.columns else np.nan)
+    # the test episodes behind a seed's success rate (NaN for results without the column)
+    out["episodes"] = pd.to_numeric(df["episodes"], errors="coerce") if "episodes" in df.columns else np.nan
     out["n_seeds"] = np.nan
     training_free = (set(df.loc[~df["trains"].astype(bool), "method"].astype(str))
                      if "trains" in df.columns else set())
@@ -468,10 +471,14 @@ def aggregate(df: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.Data
             rec.update(mean=float(per_seed.mean()),
                        std=float(per_seed.std(ddof=1)) if n > 1 else math.nan,
                        ci_lo=lo if n > 1 else math.nan, ci_hi=hi if n > 1 else math.nan, n_seeds=n)
+            per_seed_episodes = pd.to_numeric(seeded.groupby("seed")["episodes"].mean(), errors="coerce") \
+                if "episodes" in seeded else pd.Series(dtype=float)
+            rec["n_episodes"] = (float(per_seed_episodes.sum()) if len(per_seed_episodes)
+                                 and per_seed_episodes.notna().all() else math.nan)
         else:
             n_col = group.get("n_seeds", pd.Series(dtype=float)).dropna()
             rec.update(mean=float(group["success"].mean()), std=math.nan, ci_lo=math.nan,
-                       ci_hi=math.nan, n_seeds=int(n_col.max()) if len(n_col) else 1)
+                       ci_hi=math.nan, n_seeds=int(n_col.max()) if len(n_col) else 1, n_episodes=math.nan)
         rec["n_seeds_asked"] = int(asked_col.max()) if len(asked_col) else rec["n_seeds"]
         rec["detector"] = ",".join(detectors)
         rec["stand_in"] = any(is_stand_in_detector(d) for d in detectors)

@@ -3,6 +3,7 @@ bad input, the display options, and the figures."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import shutil
@@ -766,10 +767,13 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
     def row(method, task, demos, success, failures, table="sim-results", detector="", waypoint_miss=""):
         return dict(schema_version=REPORT_SCHEMA_VERSION, table=table, method=method, task=task, demos=demos,
                     variant="", seed=0, success=success, detector=detector, n_seeds_asked=1, split="test",
-                    sim="pybullet", failures=json.dumps(failures), waypoint_miss=waypoint_miss)
+                    sim="pybullet", failures=json.dumps(failures), waypoint_miss=waypoint_miss,
+                    episodes=sum(failures.values()))
     df = pd.DataFrame([
         row("voxact_b", "open_drawer", 10, 68.0, {"success": 17, "not_stabilized": 8}, detector="sim_mask",
             waypoint_miss=json.dumps({"acting": [0.012, 0.004, 0.05], "stabilizing": [0.0734, 0.2]})),
+        row("voxact_b", "put_item_in_drawer", 10, 20.0, {"success": 5, "ik_failed": 20}),
+        row("act", "put_item_in_drawer", 10, 12.0, {"success": 3, "drawer_not_open": 22}),
         row("act", "open_drawer", 10, 16.0, {"success": 4, "drawer_not_open": 21}),
         row("voxposer", "open_drawer", 10, 100.0, {"success": 25}, detector="sim_mask"),
         row("voxact_b", "open_jar", 10, 40.0, {"success": 10, "lid_on": 15}),
@@ -789,15 +793,36 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
     assert "VoxPoser: 25/25 success;" not in od.evidence and od.evidence.endswith("VoxPoser: 25/25 success")
     assert got["VoxAct-B above every baseline on open_jar, 10 demos"].verdict == "agrees"
     assert got["VoxAct-B above VoxAct-B w/o VLMs on open_drawer, 10 demos"].verdict == "agrees"
+    # how sure each call is, over 25 test episodes a cell: 40 vs 8 and 68 vs 20 stand beyond the
+    # episodes' noise, VoxPoser's 100 above 68 too (a disagreement beyond noise); 20 vs 12 does not
+    assert od.noise == "beyond" and od.shown_verdict == "disagrees (beyond noise)"
+    assert got["VoxAct-B above every baseline on open_jar, 10 demos"].noise == "beyond"
+    assert got["VoxAct-B above VoxAct-B w/o VLMs on open_drawer, 10 demos"].noise == "beyond"
+    put = got["VoxAct-B above every baseline on put_item_in_drawer, 10 demos"]
+    assert put.verdict == "agrees" and put.noise == "within"
     assert got["VoxAct-B (ours): 100 demos above 10 on open_drawer (the paper: not so)"].verdict == "not measured"
     assert not any("hand_over_item" in c for c in got)            # nothing of it measured: not listed
     assert not any(c.startswith("VoxPoser: 100 demos") for c in got)   # the paper's tie orders nothing
     result = build_report(load_results(run), tmp_path / "out", compare_paper=True, run_dir=run, labels=LABELS,
                           compile_latex=shutil.which("pdflatex") is not None)
     assert result["tables"][-1] == "ordering" and (tmp_path / "out" / "ordering.md").is_file()
-    assert "| VoxAct-B above every baseline on open_drawer, 10 demos |" in (tmp_path / "out" / "ordering.md").read_text()
+    md = (tmp_path / "out" / "ordering.md").read_text()
+    assert "| VoxAct-B above every baseline on open_drawer, 10 demos |" in md
+    assert "| agrees (within noise) |" in md and "| disagrees (beyond noise) |" in md
     if shutil.which("pdflatex") is not None:
         assert result["pages"] == len(result["tables"])
+
+
+def test_the_gap_interval_is_newcombe_s_hybrid_score_interval() -> None:
+    """Newcombe (1998), Statistics in Medicine 17:873, Table II, method 10: 56/70 - 48/80 has
+    the 95% interval 0.0524 to 0.3339; a cell without an episode count has none."""
+    from reports.claims import gap_interval
+    lo, hi = gap_interval(pd.Series({"mean": 100 * 56 / 70, "n_episodes": 70}),
+                          pd.Series({"mean": 100 * 48 / 80, "n_episodes": 80}))
+    assert (round(lo, 4), round(hi, 4)) == (0.0524, 0.3339)
+    lo, hi = gap_interval(pd.Series({"mean": 0.0, "n_episodes": 25}), pd.Series({"mean": 0.0, "n_episodes": 25}))
+    assert lo < 0 < hi
+    assert gap_interval(pd.Series({"mean": 50.0, "n_episodes": math.nan}), pd.Series({"mean": 0.0, "n_episodes": 25})) is None
 
 
 COMMITTED_RUNS = sorted(p.parent.parent.name for p in
