@@ -51,6 +51,8 @@ def _parser() -> Parser:
     t.add_argument("--seed", type=int, default=0, help="training seed")
     t.add_argument("--out", default=None, help="output folder (default runs/train/<method>_<task>_d<demos>_s<seed>)")
     t.add_argument("--policy", default=None, help="train just this policy")
+    t.add_argument("--resume", action="store_true",
+                   help="go on from where a stopped training in --out left off (its resume file), to the same weights")
     t.add_argument("--option", action="append", default=[], metavar="KEY=VALUE", help="a method config field")
     t.add_argument("--json", action="store_true")
     variation_args(t)

@@ -337,6 +337,7 @@ def cmd_oracle(args) -> int:
 # ------------------------------------------------------------------ train
 def cmd_train(args) -> int:
     from harness.spec import parse_override
+    from methods.checkpoint import CheckpointError
     from methods.config import ConfigError
     from tasks.demos import DemoSpec, record_demos
     from tasks.registry import TASK_NAMES
@@ -359,6 +360,8 @@ def cmd_train(args) -> int:
         runner = cls(opts, profile=args.profile)
     except ConfigError as e:
         raise InputError(f"--option {e}" if not str(e).startswith("profile") else f"--profile: {e}") from None
+    if args.resume and not cls.resumable_training:
+        raise InputError(f"--resume: {cls.name} cannot resume a training (its runner's resumable_training is False)")
     args.image_size = args.image_size or getattr(runner.config, "image_size", None) or 128
     cams = check_common(args)
     out = args.out or os.path.join("runs", "train", f"{cls.name}_{'+'.join(tasks)}_d{args.demos}_s{args.seed}")
@@ -368,7 +371,11 @@ def cmd_train(args) -> int:
         spec = DemoSpec(task=t, split="train", num=args.demos, fas=args.fas, nsv=args.nsv, appearance=args.appearance,
                         spawn=args.spawn, cameras=cams, image_size=args.image_size, sim=args.sim)
         datasets.append(record_demos(spec, os.path.join(out, "datasets"), progress=not args.json))
-    got = runner.train(datasets, os.path.join(out, "checkpoints"), policy=args.policy, progress=not args.json)
+    extra = {"resume": True} if args.resume else {}
+    try:
+        got = runner.train(datasets, os.path.join(out, "checkpoints"), policy=args.policy, progress=not args.json, **extra)
+    except CheckpointError as e:                   # a resume file of another configuration
+        raise InputError(f"--resume: {e}") from None
     rows = [{"policy": c.policy, "step": c.step, "path": c.path} for lst in got.values() for c in lst]
     if args.json:
         print(json.dumps({"method": cls.name, "tasks": tasks, "demos": args.demos, "seed": args.seed,

@@ -90,8 +90,10 @@ def measured_rates(dirs: list[str]) -> Rates:
                 spec = r["spec"]
                 rates.add(("demos", int(spec.get("image_size", 128)), spec.get("sim", "pybullet")), wall,
                           r.get("demos_recorded", 0))
-            elif stage == "train":
-                rates.add(("train", r.get("method"), r.get("profile")), wall, (r.get("config") or {}).get("steps", 0))
+            elif stage == "train":     # a resumed training's wall_s covers the steps after its last resume
+                steps = (r.get("config") or {}).get("steps", 0)
+                resumed_at = (r.get("training") or {}).get("resumed_at") or [0]
+                rates.add(("train", r.get("method"), r.get("profile")), wall, steps - int(resumed_at[-1]))
             elif stage in ("test", "shard", "eval") and not r.get("shards"):   # a merged test: its shards count
                 rates.add(("episode", r.get("method"), r.get("profile")), wall, len(r.get("episodes") or []))
     return rates

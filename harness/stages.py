@@ -41,7 +41,9 @@ def run_train(method: str, profile: str, config: dict, datasets: list[str], out_
     t0 = time.perf_counter()
     runner = make_runner(method, profile, config)
     os.makedirs(out_dir, exist_ok=True)
-    got = runner.train(list(datasets), out_dir, policy=policy, progress=False)
+    # a stopped training of this stage (the same folder: the same stage id) goes on where it stopped
+    extra = {"resume": True} if type(runner).resumable_training else {}
+    got = runner.train(list(datasets), out_dir, policy=policy, progress=False, **extra)
     ckpts = [c for c in got.get(policy, [])]
     if not ckpts:
         raise RuntimeError(f"{method}.train(policy={policy!r}) saved no checkpoints")

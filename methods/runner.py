@@ -103,6 +103,10 @@ class Runner(ABC):
     #: episode) stand in for this one's in cost estimates until its own are measured; set only
     #: where the network and batch are the same (an ablation preset), else None
     rates_of: ClassVar[str | None] = None
+    #: whether ``train`` takes ``resume=True``: go on from the resume file a stopped training left
+    #: in its folder (``methods/resume.py``), to the weights an uninterrupted one would reach. The
+    #: harness asks for it where this is True, and retrains from step 0 where it is not
+    resumable_training: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kw):
         """A runner that can neither act nor run an episode itself is an error where it is defined
@@ -132,6 +136,9 @@ class Runner(ABC):
     # ---------------------------------------------------------------- training
     def train(self, datasets: list[str], out_dir: str, policy: str | None = None,
               progress: bool = True) -> dict[str, list[Checkpoint]]:
+        """Trains on the demo files ``datasets`` and saves checkpoints in ``out_dir``: each policy,
+        or only ``policy``; returns {policy: its checkpoints, in step order}. A runner with
+        ``resumable_training`` also takes ``resume: bool``."""
         return {}
 
     def load(self, checkpoints: dict[str, str] | None) -> None:

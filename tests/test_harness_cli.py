@@ -50,6 +50,8 @@ def test_train_then_eval_with_checkpoints(tmp_path):
                                                         "--checkpoint", ck[("acting", 1)]))
     assert "has nothing to train" in error_line(harness("train", "--task", "open_drawer", "--method", "expert",
                                                         "--demos", "1"))
+    assert "--resume: toy2 cannot resume a training" in error_line(
+        harness("train", "--task", "open_drawer", "--method", TOY, "--demos", "1", "--out", out, "--resume"))
 
 
 def test_ctrl_c_stops_cleanly_and_a_rerun_resumes(tmp_path):

@@ -23,6 +23,7 @@ POLICY = "policy"
 
 class JointChunkRunner(Runner):
     policies: ClassVar[tuple[str, ...]] = (POLICY,)
+    resumable_training = True
     norm_kind: ClassVar[str] = "gaussian"
     log_fields: ClassVar[list[str]] = ["loss"]
 
@@ -114,7 +115,10 @@ class JointChunkRunner(Runner):
         return terms
 
     def train(self, datasets: list[str], out_dir: str, policy: str | None = None,
-              progress: bool = True) -> dict[str, list[Checkpoint]]:
+              progress: bool = True, resume: bool = False) -> dict[str, list[Checkpoint]]:
+        """Trains the policy; ``resume``: go on from the resume file in ``out_dir`` where a stopped
+        training left one (``methods/resume.py``)."""
+        from methods import resume as resuming
         if policy not in (None, POLICY):
             raise ConfigError(f"policy: {self.name} trains one policy named {POLICY!r}, not {policy!r}")
         c = self.config
@@ -126,7 +130,22 @@ class JointChunkRunner(Runner):
         model = self.model
         tr = self.make_training(model)
         opt = tr["optimizer"]
+        parts = [k for k in ("optimizer", "scheduler", "ema") if tr.get(k) is not None]
+        start, prior, resumed_at = 0, [], []
+        got = resuming.load(out_dir, POLICY, self._header_config()) if resume else None
+        if got is not None:                     # a stopped training: go on after its step
+            model.load_state_dict(got["states"]["model"])
+            for k in parts:
+                tr[k].load_state_dict(got["states"][k])
+            resuming.set_random_state(got["random"], {"batches": gen})
+            start, prior, resumed_at = got["step"], got["checkpoints"], got["resumed_at"] + [got["step"]]
         model.train()
+
+        def on_checkpoint(step: int, ckpts: list[Checkpoint]) -> None:
+            if resume and step < c.steps:
+                resuming.save(out_dir, POLICY, step, config=self._header_config(), generators={"batches": gen},
+                              states={"model": model.state_dict(), **{k: tr[k].state_dict() for k in parts}},
+                              checkpoints=ckpts, resumed_at=resumed_at)
 
         def step_fn(step: int) -> dict[str, float]:
             terms = self._optimise(model, tr, self._batch(demos, gen))
@@ -136,11 +155,14 @@ class JointChunkRunner(Runner):
 
         def save_fn(step: int) -> Checkpoint:
             return save_checkpoint(checkpoint_path(out_dir, POLICY, step), self._state(self.inference_state(tr)),
-                                   method=self.name, policy=POLICY, step=step, config=self._header_config())
+                                   method=self.name, policy=POLICY, step=step, config=self._header_config(),
+                                   training={"resumed_at": resumed_at} if resumed_at else None)
 
         ckpts = train_loop(steps=c.steps, checkpoint_every=c.checkpoint_every, log_every=c.log_every, out_dir=out_dir,
                            desc=f"train {self.name}", step_fn=step_fn, save_fn=save_fn,
-                           fields=[*self.log_fields, "lr"], progress=progress)
+                           fields=[*self.log_fields, "lr"], progress=progress, start_step=start, checkpoints=prior,
+                           on_checkpoint=on_checkpoint)
+        resuming.finish(out_dir, POLICY)
         self._finish_training(tr)
         return {POLICY: ckpts}
 

@@ -298,11 +298,13 @@ def seed_everything(seed: int) -> torch.Generator:
 class TrainLog:
     """CSV training log (step + loss terms), flushed as it goes."""
 
-    def __init__(self, path: str, fields: list[str]):
-        self.f = open(path, "w", newline="")
+    def __init__(self, path: str, fields: list[str], append: bool = False):
+        self.f = open(path, "a" if append else "w", newline="")
         self.w = csv.writer(self.f)
         self.fields = fields
-        self.w.writerow(["step", *fields])
+        if not append:
+            self.w.writerow(["step", *fields])
+            self.f.flush()
 
     def row(self, step: int, values: dict[str, float]) -> None:
         self.w.writerow([step, *[f"{values.get(k, float('nan')):.6g}" for k in self.fields]])
@@ -314,17 +316,26 @@ class TrainLog:
 
 def train_loop(*, steps: int, checkpoint_every: int, log_every: int, out_dir: str, desc: str,
                step_fn: Callable[[int], dict[str, float]], save_fn: Callable[[int], Checkpoint],
-               fields: list[str], progress: bool = True, policy: str = "policy") -> list[Checkpoint]:
-    """Runs ``step_fn(step)`` for steps 1..``steps`` (it returns the step's loss terms), writes
-    ``out_dir/train_log.csv`` and the same values as TensorBoard scalars (``out_dir/tensorboard/
-    <policy>/``), and saves via ``save_fn`` every ``checkpoint_every`` steps and at the end."""
+               fields: list[str], progress: bool = True, policy: str = "policy", start_step: int = 0,
+               checkpoints: list[Checkpoint] | None = None,
+               on_checkpoint: Callable[[int, list[Checkpoint]], None] | None = None) -> list[Checkpoint]:
+    """Runs ``step_fn(step)`` for steps ``start_step`` + 1..``steps`` (it returns the step's loss
+    terms), writes ``out_dir/train_log.csv`` and the same values as TensorBoard scalars
+    (``out_dir/tensorboard/<policy>/``), and saves via ``save_fn`` every ``checkpoint_every`` steps
+    and at the end, then calls ``on_checkpoint(step, checkpoints so far)`` (the resume file). A
+    resumed loop (``start_step`` > 0, ``checkpoints`` those saved before it) keeps the log's rows
+    up to ``start_step`` and appends to them."""
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
+
+    from methods.resume import trim_csv_log
     os.makedirs(out_dir, exist_ok=True)
-    log = TrainLog(os.path.join(out_dir, "train_log.csv"), fields)
-    tb = SummaryWriter(os.path.join(out_dir, "tensorboard", policy))
-    ckpts: list[Checkpoint] = []
-    bar = tqdm(range(1, steps + 1), desc=desc, unit="step", disable=not progress, file=sys.stderr)
+    path = os.path.join(out_dir, "train_log.csv")
+    log = TrainLog(path, fields, append=start_step > 0 and trim_csv_log(path, start_step))
+    tb = SummaryWriter(os.path.join(out_dir, "tensorboard", policy), purge_step=start_step + 1 if start_step else None)
+    ckpts: list[Checkpoint] = list(checkpoints or [])
+    bar = tqdm(range(start_step + 1, steps + 1), desc=desc, unit="step", disable=not progress, file=sys.stderr,
+               initial=start_step, total=steps)
     try:
         for step in bar:
             vals = step_fn(step)
@@ -337,6 +348,8 @@ def train_loop(*, steps: int, checkpoint_every: int, log_every: int, out_dir: st
             if (checkpoint_every > 0 and step % checkpoint_every == 0) or step == steps:
                 if not ckpts or ckpts[-1].step != step:
                     ckpts.append(save_fn(step))
+                    if on_checkpoint is not None:
+                        on_checkpoint(step, ckpts)
     finally:
         log.close()
         tb.close()

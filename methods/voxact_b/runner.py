@@ -70,6 +70,7 @@ class VoxActBRunner(Runner):
     config_cls = VoxActBConfig
     policies: ClassVar[tuple[str, ...]] = ("acting", "stabilizing")
     PRESET: ClassVar[dict] = {}
+    resumable_training = True
 
     def __init__(self, config=None, profile: str = "smoke"):
         if not isinstance(config, VoxActBConfig):
@@ -97,8 +98,12 @@ class VoxActBRunner(Runner):
                 "step_embedding": trial.suggest_categorical("step_embedding", [False, True])}
 
     # ------------------------------------------------------------------ training
-    def train(self, datasets, out_dir, policy=None, progress=True) -> dict[str, list[Checkpoint]]:
+    def train(self, datasets, out_dir, policy=None, progress=True, resume: bool = False) -> dict[str, list[Checkpoint]]:
+        """Trains each policy (or only ``policy``); ``resume``: go on from the policy's resume file
+        in ``out_dir`` where a stopped training left one (``methods/resume.py``)."""
         from tqdm import tqdm
+
+        from methods import resume as resuming
         cfg = self.config
         if cfg.num_threads > 0:
             torch.set_num_threads(cfg.num_threads)
@@ -116,14 +121,24 @@ class VoxActBRunner(Runner):
             opt = _optimizer(cfg, [p for p in model.parameters() if p.requires_grad])
             log_path = os.path.join(out_dir, f"{pol}_train_log.csv")
             ckpts: list[Checkpoint] = []
+            start, resumed_at = 0, []
+            got = resuming.load(out_dir, pol, cfg.to_dict()) if resume else None
+            if got is not None:                 # a stopped training of this policy: go on after its step
+                model.load_state_dict(got["states"]["model"], strict=False)
+                opt.load_state_dict(got["states"]["optimizer"])
+                resuming.set_random_state(got["random"], {"batches": rng})
+                start, ckpts, resumed_at = got["step"], got["checkpoints"], got["resumed_at"] + [got["step"]]
             from torch.utils.tensorboard import SummaryWriter
-            with open(log_path, "w", newline="") as logf, \
-                    SummaryWriter(os.path.join(out_dir, "tensorboard", pol)) as tb:   # the same values
+            appending = start > 0 and resuming.trim_csv_log(log_path, start)
+            with open(log_path, "a" if appending else "w", newline="") as logf, \
+                    SummaryWriter(os.path.join(out_dir, "tensorboard", pol), purge_step=start + 1 if start else None) as tb:
                 log = csv.writer(logf)
-                log.writerow(["step", "total", "trans", "rot", "open", "collide", "arm_id", "trans_err_voxels", "wall_s"])
+                if not appending:
+                    log.writerow(["step", "total", "trans", "rot", "open", "collide", "arm_id", "trans_err_voxels", "wall_s"])
+                    logf.flush()
                 t0 = time.perf_counter()
-                bar = tqdm(range(1, cfg.steps + 1), desc=f"train {self.name}/{pol}", disable=not progress,
-                           file=sys.stderr, unit="it")
+                bar = tqdm(range(start + 1, cfg.steps + 1), desc=f"train {self.name}/{pol}", disable=not progress,
+                           file=sys.stderr, unit="it", initial=start, total=cfg.steps)
                 model.train()
                 for step in bar:
                     idx = rng.integers(0, len(data), cfg.batch_size)
@@ -148,10 +163,16 @@ class VoxActBRunner(Runner):
                         bar.set_postfix(loss=f"{ls['total'].item():.3f}", trans_err=f"{err:.2f}")
                     if step % cfg.checkpoint_every == 0 or step == cfg.steps:
                         path = os.path.join(out_dir, f"{pol}_step{step:07d}.safetensors")
+                        facts = {"alphas": [round(a, 4) for a in data.alphas], "samples": len(data)}
+                        if resumed_at:
+                            facts["resumed_at"] = resumed_at
                         ckpts.append(save_checkpoint(path, model.trainable_state(), method=self.name, policy=pol,
-                                                     step=step, config=cfg.to_dict(),
-                                                     training={"alphas": [round(a, 4) for a in data.alphas],
-                                                               "samples": len(data)}))
+                                                     step=step, config=cfg.to_dict(), training=facts))
+                        if resume and step < cfg.steps:
+                            resuming.save(out_dir, pol, step, config=cfg.to_dict(), generators={"batches": rng},
+                                          states={"model": model.trainable_state(), "optimizer": opt.state_dict()},
+                                          checkpoints=ckpts, resumed_at=resumed_at)
+            resuming.finish(out_dir, pol)
             result[pol] = ckpts
         return result
 

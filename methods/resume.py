@@ -1,0 +1,150 @@
+"""Resumable training: where a stopped training picks up, and what it needs to pick up exactly.
+
+At every checkpoint a trainer that supports it (``Runner.resumable_training``) also writes
+``<policy>_resume.pt`` beside the checkpoints: the step, the model's and the optimiser's state
+(and the LR scheduler's and the EMA's where there are any), every random generator the training
+draws from, and the checkpoints saved so far. Called again on the same folder with
+``resume=True``, the trainer loads it and goes on from the next step; the steps after it are the
+ones an uninterrupted training would have taken, so the final weights are the same bit for bit
+(``tests/test_resume.py`` kills a training and compares). A finished training deletes the file.
+
+The file is read with ``torch.load(weights_only=True)``: tensors, numbers, strings and containers
+only, so loading it runs no pickled code. A file written for another configuration is refused.
+"""
+from __future__ import annotations
+
+import csv
+import os
+import random
+from typing import Any
+
+import numpy as np
+import torch
+
+from methods.checkpoint import Checkpoint, CheckpointError
+
+FORMAT = "voxactb-bench-resume/1"
+
+
+def resume_path(out_dir: str, policy: str) -> str:
+    return os.path.join(out_dir, f"{policy}_resume.pt")
+
+
+def _np_global_state() -> dict:
+    name, keys, pos, has_gauss, cached = np.random.get_state()
+    return {"name": name, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
+            "has_gauss": int(has_gauss), "cached": float(cached)}
+
+
+def _set_np_global_state(s: dict) -> None:
+    np.random.set_state((s["name"], s["keys"].numpy().astype(np.uint32), s["pos"], s["has_gauss"], s["cached"]))
+
+
+def random_state(generators: dict[str, Any]) -> dict:
+    """The global generators' states (torch, NumPy, Python) and those of ``generators`` (name ->
+    a ``torch.Generator`` or a ``numpy.random.Generator``)."""
+    version, internal, gauss = random.getstate()
+    out: dict[str, Any] = {"torch": torch.get_rng_state(), "numpy": _np_global_state(),
+                           "python": {"version": version, "internal": list(internal), "gauss": gauss}, "own": {}}
+    for name, g in generators.items():
+        if isinstance(g, torch.Generator):
+            out["own"][name] = {"torch": g.get_state()}
+        else:
+            out["own"][name] = {"numpy": _big_ints_as_text(g.bit_generator.state)}
+    return out
+
+
+def set_random_state(state: dict, generators: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    _set_np_global_state(state["numpy"])
+    py = state["python"]
+    random.setstate((py["version"], tuple(py["internal"]), py["gauss"]))
+    for name, g in generators.items():
+        got = state["own"][name]
+        if isinstance(g, torch.Generator):
+            g.set_state(got["torch"])
+        else:
+            g.bit_generator.state = _text_as_big_ints(got["numpy"])
+
+
+def _big_ints_as_text(d):
+    """A NumPy bit generator's state holds 128-bit integers; kept as text so the file stays plain."""
+    if isinstance(d, dict):
+        return {k: _big_ints_as_text(v) for k, v in d.items()}
+    if isinstance(d, int) and not isinstance(d, bool):
+        return f"int:{d}"
+    return d
+
+
+def _text_as_big_ints(d):
+    if isinstance(d, dict):
+        return {k: _text_as_big_ints(v) for k, v in d.items()}
+    if isinstance(d, str) and d.startswith("int:"):
+        return int(d[4:])
+    return d
+
+
+def save(out_dir: str, policy: str, step: int, *, config: dict, states: dict[str, Any],
+         generators: dict[str, Any], checkpoints: list[Checkpoint], resumed_at: list[int]) -> None:
+    """Atomic write of the resume file (temporary file, then rename): a kill mid-write leaves the
+    previous one. ``states``: name -> a ``state_dict()`` (model, optimizer, scheduler, ema)."""
+    from tasks.atomic import atomic_path
+    doc = {"format": FORMAT, "policy": policy, "step": int(step), "config": _plain(config),
+           "states": states, "random": random_state(generators),
+           "checkpoints": [{"policy": c.policy, "step": int(c.step), "path": os.path.basename(c.path)}
+                           for c in checkpoints],
+           "resumed_at": [int(s) for s in resumed_at]}
+    path = resume_path(out_dir, policy)
+    with atomic_path(path, suffix=".pt") as tmp, open(tmp, "wb") as f:
+        torch.save(doc, f)
+
+
+def load(out_dir: str, policy: str, config: dict) -> dict | None:
+    """The resume file of ``policy`` in ``out_dir``, or None where there is none. A file of
+    another configuration, or whose checkpoints are gone, raises CheckpointError."""
+    path = resume_path(out_dir, policy)
+    if not os.path.isfile(path):
+        return None
+    try:
+        doc = torch.load(path, weights_only=True)
+    except Exception as e:  # noqa: BLE001 - any failure to read means "not a usable resume file"
+        raise CheckpointError(f"resume file {path!r} cannot be read ({type(e).__name__}); delete it to retrain") from None
+    if doc.get("format") != FORMAT or doc.get("policy") != policy:
+        raise CheckpointError(f"resume file {path!r} is not a {policy!r} resume file of this format")
+    if doc.get("config") != _plain(config):
+        raise CheckpointError(f"resume file {path!r} was written for another configuration; delete it to retrain")
+    doc["checkpoints"] = [Checkpoint(c["policy"], c["step"], os.path.join(out_dir, c["path"]))
+                          for c in doc["checkpoints"]]
+    gone = [c.path for c in doc["checkpoints"] if not os.path.isfile(c.path)]
+    if gone:
+        raise CheckpointError(f"resume file {path!r} names checkpoint {gone[0]!r}, which is gone; delete it to retrain")
+    return doc
+
+
+def finish(out_dir: str, policy: str) -> None:
+    """A finished training's resume file is removed (its last checkpoint is the result)."""
+    try:
+        os.remove(resume_path(out_dir, policy))
+    except FileNotFoundError:
+        pass
+
+
+def trim_csv_log(path: str, step: int) -> bool:
+    """Keep the header and the rows up to ``step`` of a training log (the rows a killed training
+    wrote after its last resume point are written again). True where the file has a header."""
+    if not os.path.isfile(path):
+        return False
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:                     # killed before its header reached the disk
+        return False
+    keep = rows[:1] + [r for r in rows[1:] if r and int(float(r[0])) <= step]
+    with open(path, "w", newline="") as f:
+        csv.writer(f).writerows(keep)
+    return True
+
+
+def _plain(config: dict) -> dict:
+    """The configuration as JSON would hold it (tuples as lists), for comparison."""
+    import json
+    return json.loads(json.dumps(config, sort_keys=True, default=str))
