@@ -98,3 +98,48 @@ def test_render_side_by_side_refuses_unknown_simulators_and_renders_one(tmp_path
     assert r.returncode == 0, r.stderr[-2000:]
     d = json.loads(r.stdout)
     assert os.path.getsize(tmp_path / "p.png") > 1000 and set(d["centroids_px"]["pybullet"]) == {"jar", "lid"}
+
+
+def test_a_sweep_stopped_mid_training_resumes_that_training(tmp_path):
+    """Ctrl-C while a train stage runs, then the same command: the stage goes on from the resume
+    file the stopped worker left (its record says where), to the weights an uninterrupted
+    training of the same config reaches."""
+    import torch
+    from safetensors.torch import load_file
+
+    from methods.runner import get_runner
+    out = str(tmp_path / "run")
+    options = {"steps": 400, "checkpoint_every": 20, "image_size": 32, "batch_size": 4, "chunk_size": 10,
+               "num_threads": 1}
+    doc = {"name": "stop_train", "output": out, "profile": "smoke",
+           "grid": {"tasks": ["open_drawer"], "demos": [1], "seeds": [0], "variations": [{"cameras": ["front"]}],
+                    "methods": [{"name": "act", "options": options}]},
+           "evaluation": {"val_episodes": 0, "test_episodes": 1, "image_size": 32},
+           "selection": {"strategy": "latest"}}
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    env = dict(os.environ, PYTHONPATH=ROOT, RAY_AUTH_MODE="disabled")
+    proc = subprocess.Popen([sys.executable, "-m", "harness", "sweep", str(p), "--num-cpus", "1", "--no-progress"],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline, resume_file = time.time() + 180, None
+    while resume_file is None and proc.poll() is None and time.time() < deadline:
+        for d, _, files in os.walk(os.path.join(out, "checkpoints")):
+            if "policy_resume.pt" in files:
+                resume_file = os.path.join(d, "policy_resume.pt")
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    so, se = proc.communicate(timeout=120)
+    assert resume_file is not None and proc.returncode == 130, se[-2000:]
+    stopped_at = int(torch.load(resume_file, weights_only=True)["step"])
+    assert 20 <= stopped_at < 400, stopped_at
+    r = harness("sweep", str(p), "--num-cpus", "1", "--no-progress", "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    (rec,) = [json.load(open(os.path.join(out, "records", f))) for f in os.listdir(os.path.join(out, "records"))
+              if f.startswith("train-")]
+    assert rec["training"]["resumed_at"] == [stopped_at] and not os.path.exists(resume_file)
+    (ds,) = rec["datasets"]
+    config = {k: v for k, v in rec["config"].items() if k != "profile"}
+    whole = get_runner("act")(config, profile="smoke").train([os.path.join(out, ds)], str(tmp_path / "whole"),
+                                                            progress=False)["policy"][-1]
+    a, b = load_file(whole.path), load_file(os.path.join(out, rec["checkpoints"][-1]["path"]))
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
