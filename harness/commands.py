@@ -407,7 +407,8 @@ def dry_run_text(plan, done: set, failed: set, run_dir: str) -> str:
     lines.append(f"stages: {st or 'none'} (select runs several validation evaluations)")
     lines += shards_text(plan)
     from harness import cost
-    lines.append(cost.estimate(plan, done, cost.measured_rates(cost.record_dirs(run_dir))).text())
+    lines.append(cost.estimate(plan, done, cost.measured_rates(cost.record_dirs(run_dir)),
+                               cost.resumed_steps(plan, done, run_dir)).text())
     reasons: dict[str, int] = {}
     for c in plan.skipped:
         reasons[c.reason] = reasons.get(c.reason, 0) + 1
@@ -442,7 +443,8 @@ def cmd_sweep(args) -> int:
         done, failed = store.done_ids(), set(store.failed())
         if args.json:
             from harness import cost
-            est = cost.estimate(plan, done, cost.measured_rates(cost.record_dirs(run_dir)))
+            est = cost.estimate(plan, done, cost.measured_rates(cost.record_dirs(run_dir)),
+                                cost.resumed_steps(plan, done, run_dir))
             print(json.dumps({"run_dir": run_dir, **plan_json(plan, done, failed), "cost": est.as_dict()}, default=str))
         else:
             print(dry_run_text(plan, done, failed, run_dir))

@@ -162,9 +162,26 @@ class StageCost(NamedTuple):
     stand_in: str | None = None   # the method whose rate it borrowed (the runner's rates_of)
 
 
-def stage_seconds(plan, done: set[str], rates: Rates) -> dict[str, StageCost]:
+def resumed_steps(plan, done: set[str], run_dir: str | None) -> dict[str, int]:
+    """The train stages not done that a stopped training left a resume file for in ``run_dir``:
+    stage id -> the step it resumes after (``methods/resume.py``)."""
+    if not run_dir:
+        return {}
+    from methods.resume import stopped_step
+    out = {}
+    for c in plan.runnable:
+        for t in c.train_stages:
+            if t["id"] not in done and t["id"] not in out:
+                step = stopped_step(os.path.join(run_dir, "checkpoints", t["id"]), t["policy"])
+                if step:
+                    out[t["id"]] = step
+    return out
+
+
+def stage_seconds(plan, done: set[str], rates: Rates, resumed: dict[str, int] | None = None) -> dict[str, StageCost]:
     """Each planned stage not in ``done``: what it will cost (``StageCost``). The seconds are
-    ``None`` where no record measured that rate, the method's or its stand-in's. A selection's seconds are
+    ``None`` where no record measured that rate, the method's or its stand-in's. A train stage in
+    ``resumed`` (``resumed_steps``) costs the steps it has left. A selection's seconds are
     its validation evaluations'; a sharded test's are its shards' (the shards are stages of their
     own, kind "shard"; the merge itself costs nothing)."""
     ev = plan.spec.evaluation
@@ -183,8 +200,8 @@ def stage_seconds(plan, done: set[str], rates: Rates) -> dict[str, StageCost]:
         train, train_from = rate(rates, "train", c.method, c.profile)
         for t in c.train_stages:
             if t["id"] not in done and t["id"] not in out:
-                out[t["id"]] = StageCost("train", times(train, c.config.get("steps", 0)),
-                                         f"train {c.method} {c.profile}", train_from)
+                left = c.config.get("steps", 0) - (resumed or {}).get(t["id"], 0)
+                out[t["id"]] = StageCost("train", times(train, max(0, left)), f"train {c.method} {c.profile}", train_from)
         episode, episode_from = rate(rates, "episode", c.method, c.profile)
         what = f"evaluation {c.method} {c.profile}"
         if c.select_stage and c.select_stage["id"] not in done and c.select_stage["id"] not in out:
@@ -208,14 +225,14 @@ def stage_seconds(plan, done: set[str], rates: Rates) -> dict[str, StageCost]:
     return out
 
 
-def estimate(plan, done: set[str], rates: Rates) -> Estimate:
+def estimate(plan, done: set[str], rates: Rates, resumed: dict[str, int] | None = None) -> Estimate:
     spec = plan.spec
     res = {"demos": spec.resources.demos, "train": spec.resources.train, "select": spec.resources.select,
            "test": spec.resources.test}
     cpu: dict[str, float] = defaultdict(float)
     gpu: dict[str, float] = defaultdict(float)
     missing: set[str] = set()
-    stages = stage_seconds(plan, done, rates)
+    stages = stage_seconds(plan, done, rates, resumed)
     borrowed: set[str] = set()
     for st in stages.values():
         kind = "test" if st.kind == "shard" else st.kind

@@ -182,9 +182,10 @@ class Sweep:
         labels = {c.id: c.label for c in plan.runnable}
         self.stage_method = {sid: labels[m["cells"][0]] for sid, m in self.stage_meta.items()}
         # each stage's prior for the ETA: the work earlier runs' records predict for it (harness/cost.py)
-        from harness.cost import measured_rates, record_dirs, stage_seconds
+        from harness.cost import measured_rates, record_dirs, resumed_steps, stage_seconds
         self.prior_s = {sid: st.seconds for sid, st in
-                        stage_seconds(plan, self.done, measured_rates(record_dirs(store.root))).items()}
+                        stage_seconds(plan, self.done, measured_rates(record_dirs(store.root)),
+                                      resumed_steps(plan, self.done, store.root)).items()}
         self._last_render = 0.0
         self._last_line = ""
         self.rebuilds = 0

@@ -121,6 +121,15 @@ def load(out_dir: str, policy: str, config: dict) -> dict | None:
     return doc
 
 
+def stopped_step(out_dir: str, policy: str) -> int | None:
+    """The step a stopped training of ``policy`` in ``out_dir`` will resume after (None: no file,
+    or one that cannot be read)."""
+    try:
+        return int(torch.load(resume_path(out_dir, policy), weights_only=True)["step"])
+    except Exception:  # noqa: BLE001 - absent or unreadable: nothing to resume
+        return None
+
+
 def finish(out_dir: str, policy: str) -> None:
     """A finished training's resume file is removed (its last checkpoint is the result)."""
     try:

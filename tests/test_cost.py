@@ -73,6 +73,27 @@ def test_estimate_scales_measured_rates_and_names_what_was_never_measured(tmp_pa
     assert all(per[t["id"]].seconds is None for t in noop.test_stages)
 
 
+def test_a_stopped_training_is_costed_at_the_steps_it_has_left(tmp_path):
+    """A train stage that left a resume file in the run folder (methods/resume.py) resumes after
+    that step, so the dry run and the ETA cost only its remaining steps."""
+    from methods import resume as resuming
+    plan = build_plan(load_spec(_spec(tmp_path)))
+    seed0, seed1 = [c for c in plan.runnable if c.method == "act"]
+    steps, (first,), (second,) = seed0.config["steps"], seed0.train_stages, seed1.train_stages
+    _records(tmp_path / "records", [
+        {"stage": "train", "method": "act", "profile": "cpu", "config": {"steps": 1000}, "wall_s": 100.0}])
+    rates = cost.measured_rates([str(tmp_path / "records")])
+    run = tmp_path / "run"
+    resuming.save(str(run / "checkpoints" / first["id"]), "policy", steps // 4, config={}, states={}, generators={},
+                  checkpoints=[], resumed_at=[])
+    resumed = cost.resumed_steps(plan, set(), str(run))
+    assert resumed == {first["id"]: steps // 4}
+    per = cost.stage_seconds(plan, set(), rates, resumed)
+    assert per[first["id"]].seconds == (steps - steps // 4) * 0.1
+    assert per[second["id"]].seconds == steps * 0.1                    # the other seed's: nothing to resume
+    assert cost.resumed_steps(plan, {first["id"]}, str(run)) == {}       # a done stage is not resumed
+
+
 def test_a_rate_is_the_median_record_and_a_record_shared_by_runs_counts_once(tmp_path):
     """A rate is the median of its records' seconds per unit: one record measured on a loaded
     machine (here 90 s a demo against 5-7) does not set it. The same record (same stage id, the
