@@ -165,8 +165,8 @@ class StageCost(NamedTuple):
 def resumed_steps(plan, done: set[str], run_dir: str | None) -> dict[str, int]:
     """The train stages not done that a stopped training left a resume file for in ``run_dir``:
     stage id -> the step it resumes after (``methods/resume.py``)."""
-    if not run_dir:
-        return {}
+    if not run_dir or not os.path.isdir(os.path.join(run_dir, "checkpoints")):
+        return {}                      # nothing trained here yet (and no torch import for the dry run)
     from methods.resume import stopped_step
     out = {}
     for c in plan.runnable:
