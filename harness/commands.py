@@ -565,6 +565,7 @@ def cmd_status(args) -> int:
     done, failures = store.done_ids(), store.failed()
     failed = {s for s in failures if s not in done}
     running = {r["id"] for r in live["running"]} if live else set()
+    waiting = {r["id"] for r in live["running"] if r.get("on_worker") is False} if live else set()
     cells = {"done": 0, "running": 0, "failed": 0, "queued": 0, "skipped": 0}
     per = []
     kinds: dict[str, dict] = {}
@@ -588,10 +589,11 @@ def cmd_status(args) -> int:
             if s["id"] in seen:
                 continue
             seen.add(s["id"])
-            k = kinds.setdefault(s["kind"], {"total": 0, "done": 0, "running": 0, "failed": 0})
+            k = kinds.setdefault(s["kind"], {"total": 0, "done": 0, "running": 0, "waiting": 0, "failed": 0})
             k["total"] += 1
             k["done"] += s["id"] in done
-            k["running"] += s["id"] in running
+            k["running"] += s["id"] in running and s["id"] not in waiting
+            k["waiting"] += s["id"] in waiting
             k["failed"] += s["id"] in failed
     order = ("demos", "train", "select", "shard", "test")
     kinds = dict(sorted(kinds.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else len(order)))
@@ -629,12 +631,15 @@ def cmd_status(args) -> int:
     print(f"sweep {out['name']} ({out['state']}{', pid ' + str(holder) if holder else ''}): " +
           ", ".join(f"{v} {k}" for k, v in cells.items()) + " cells")
     for k, v in kinds.items():
-        print(f"  {k:<7} {v['done']}/{v['total']} done, {v['running']} running, {v['failed']} failed")
+        print(f"  {k:<7} {v['done']}/{v['total']} done, {v['running']} running, "
+              + (f"{v['waiting']} waiting for a CPU, " if v["waiting"] else "") + f"{v['failed']} failed")
     print(f"  validation evaluations recorded: {out['evaluations_recorded']}"
           + (f" (+ {out['evaluation_shards_recorded']} shards)" if out["evaluation_shards_recorded"] else "")
           + (f"; {live['eta']}" if live and live.get("eta") and not live.get("final") else ""))
     for r in out["running"]:
-        print(f"  running {r['id']} ({r['kind']}, {r['cell']}, attempt {r.get('attempt', 1)})")
+        step = f", step {r['step']}/{r['steps']}" if "step" in r else ""
+        print(f"  {'waiting' if r.get('on_worker') is False else 'running'} {r['id']} ({r['kind']}, {r['cell']}, "
+              f"attempt {r.get('attempt', 1)}{step})")
     for s, e in out["failed"].items():
         print(f"  failed {s}: {e}")
     if out["stale"]:

@@ -181,6 +181,9 @@ class Sweep:
         # a planned stage's method for the ETA: its first cell's (a shared demos stage has several)
         labels = {c.id: c.label for c in plan.runnable}
         self.stage_method = {sid: labels[m["cells"][0]] for sid, m in self.stage_meta.items()}
+        # a train stage's policy and step count, for the progress line's "step 870/2000"
+        self.train_of = {t["id"]: (t["policy"], int(c.config.get("steps") or 0))
+                         for c in plan.runnable for t in c.train_stages}
         # each stage's prior for the ETA: the work earlier runs' records predict for it (harness/cost.py)
         from harness.cost import measured_rates, record_dirs, resumed_steps, stage_seconds
         self.prior_s = {sid: st.seconds for sid, st in
@@ -527,7 +530,27 @@ class Sweep:
         return getattr(self.spec.resources, kind)
 
     # -------------------- progress: counts, ETA, the status line and status.json
-    def counts(self) -> dict:
+    def live(self) -> dict[str, dict]:
+        """The submitted, unfinished stages: whether each is on a worker now or waits for CPUs
+        (``running_on_workers``: Ray starts them in submission order), and for a training on a
+        worker the step its log has reached."""
+        with self.lock:
+            running = {sid: dict(r) for sid, r in self.running.items()}
+        queue = sorted(((sid, r["since"], r.get("cpus", 0.0)) for sid, r in running.items() if r.get("cpus", 0.0) > 0),
+                       key=lambda x: x[1])
+        on = set(running_on_workers([(sid, cpus) for sid, _, cpus in queue], self._cpus))
+        from methods.runner import logged_step
+        for sid, r in running.items():
+            r["on_worker"] = r.get("cpus", 0.0) <= 0 or sid in on
+            if r["kind"] == "train" and r["on_worker"] and sid in self.train_of:
+                policy, steps = self.train_of[sid]
+                step = logged_step(self.store.path("checkpoints", sid), policy)
+                if step is not None:
+                    r.update(step=step, steps=steps)
+        return running
+
+    def counts(self, live: dict[str, dict] | None = None) -> dict:
+        live = self.live() if live is None else live
         with self.lock:
             running = set(self.running)
             done = set(self.done)
@@ -542,11 +565,16 @@ class Sweep:
                 cells["running" if st == "running" and s not in ("done", "failed") else s if s != "skipped" else "queued"] += 1
         stages: dict[str, dict] = {}
         for sid, m in self.stage_meta.items():
-            k = stages.setdefault(m["kind"], {"total": 0, "done": 0, "running": 0, "failed": 0})
+            k = stages.setdefault(m["kind"], {"total": 0, "done": 0, "running": 0, "waiting": 0, "failed": 0,
+                                              "steps": []})
             k["total"] += 1
             k["done"] += sid in done
-            k["running"] += sid in running
+            on_worker = sid in running and live.get(sid, {}).get("on_worker", True)
+            k["running"] += on_worker
+            k["waiting"] += sid in running and not on_worker
             k["failed"] += sid in failed and sid not in done
+            if on_worker and "step" in live.get(sid, {}):
+                k["steps"].append(f"{live[sid]['step']}/{live[sid]['steps']}")
         evals_running = sum(1 for s in running if s.startswith("eval-"))
         return {"cells": cells, "stages": stages, "evals_running": evals_running,
                 "evals_done_session": sum(1 for s in self.ran if s.startswith("eval-"))}
@@ -594,10 +622,11 @@ class Sweep:
         return estimate(measured, unfinished, self._cpus)
 
     def render(self, final: bool = False) -> None:
-        c = self.counts()
+        live = self.live()
+        c = self.counts(live)
         eta = self.eta()
         cl = c["cells"]
-        stages = " ".join(f"{k} {v['done']}/{v['total']}" + (f" ({v['running']} running)" if v["running"] else "") +
+        stages = " ".join(f"{k} {v['done']}/{v['total']}" + stage_activity(v) +
                           (f" [{v['failed']} failed]" if v["failed"] else "")
                           for k, v in c["stages"].items())
         el = time.time() - self.t0
@@ -608,7 +637,7 @@ class Sweep:
         status = {"name": self.spec.name, "pid": os.getpid(), "session": self.session, "updated": time.time(),
                   "started": self.t0, "elapsed_s": el, "eta_s": eta.seconds, "eta_at_least_s": eta.at_least_s,
                   "eta": eta.text(), "eta_unmeasured": [f"{k} of {m}" for k, m in eta.unmeasured], "final": final, **c,
-                  "running": [{"id": s, **{k: v for k, v in r.items() if k != "ref"}} for s, r in list(self.running.items())],
+                  "running": [{"id": s, **{k: v for k, v in r.items() if k != "ref"}} for s, r in live.items()],
                   "failed": dict(self.failed)}
         import json
         atomic_write(self.store.path("status.json"), json.dumps(status, default=str))
@@ -624,6 +653,17 @@ class Sweep:
             print(line, file=sys.stderr, flush=True)
             self._last_render = now
         self._last_line = line
+
+
+def stage_activity(v: dict) -> str:
+    """" (1 running at step 870/2000, 1 waiting for a CPU)" for a stage kind's counts; "" idle."""
+    parts = []
+    if v["running"]:
+        steps = v.get("steps") or []
+        parts.append(f"{v['running']} running" + (f" at step {', '.join(steps)}" if steps else ""))
+    if v.get("waiting"):
+        parts.append(f"{v['waiting']} waiting for a CPU")
+    return f" ({', '.join(parts)})" if parts else ""
 
 
 def skipped_reasons(plan: Plan) -> dict[str, list[str]]:

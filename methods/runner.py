@@ -21,6 +21,7 @@ may override it (the scripted expert does). An external method is named in a swe
 from __future__ import annotations
 
 import importlib
+import os
 import time
 from abc import ABC
 from dataclasses import asdict, dataclass
@@ -89,6 +90,24 @@ def get_runner(name: str) -> type["Runner"]:
     if name not in REGISTRY:
         raise KeyError(f"unknown method {name!r}; known: {', '.join(sorted(REGISTRY))}")
     return REGISTRY[name]
+
+
+def logged_step(out_dir: str, policy: str) -> int | None:
+    """The last step a training in ``out_dir`` has logged for ``policy``, from the CSV log this
+    project's trainers write (``<policy>_train_log.csv``, or ``train_log.csv`` for one policy);
+    None where there is none yet. For progress lines; a runner logging otherwise shows none."""
+    for name in (f"{policy}_train_log.csv", "train_log.csv"):
+        try:
+            with open(os.path.join(out_dir, name), "rb") as f:
+                f.seek(max(0, os.path.getsize(f.name) - 4096))
+                lines = [ln for ln in f.read().decode(errors="replace").splitlines() if ln.strip()]
+        except OSError:
+            continue
+        try:
+            return int(float(lines[-1].split(",")[0])) if lines else None
+        except ValueError:                 # the header alone
+            return None
+    return None
 
 
 class Runner(ABC):

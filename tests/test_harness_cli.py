@@ -101,15 +101,15 @@ def test_render_side_by_side_refuses_unknown_simulators_and_renders_one(tmp_path
 
 
 def test_a_sweep_stopped_mid_training_resumes_that_training(tmp_path):
-    """Ctrl-C while a train stage runs, then the same command: the stage goes on from the resume
-    file the stopped worker left (its record says where), to the weights an uninterrupted
-    training of the same config reaches."""
+    """Ctrl-C while a train stage runs (the live status shows its step), then the same command:
+    the stage goes on from the resume file the stopped worker left (its record says where), to
+    the weights an uninterrupted training of the same config reaches."""
     import torch
     from safetensors.torch import load_file
 
     from methods.runner import get_runner
     out = str(tmp_path / "run")
-    options = {"steps": 400, "checkpoint_every": 20, "image_size": 32, "batch_size": 4, "chunk_size": 10,
+    options = {"steps": 600, "checkpoint_every": 20, "image_size": 32, "batch_size": 4, "chunk_size": 10,
                "num_threads": 1}
     doc = {"name": "stop_train", "output": out, "profile": "smoke",
            "grid": {"tasks": ["open_drawer"], "demos": [1], "seeds": [0], "variations": [{"cameras": ["front"]}],
@@ -127,11 +127,20 @@ def test_a_sweep_stopped_mid_training_resumes_that_training(tmp_path):
             if "policy_resume.pt" in files:
                 resume_file = os.path.join(d, "policy_resume.pt")
         time.sleep(0.01)
+    seen = None                 # the live status names the training's step (from its log)
+    while seen is None and resume_file is not None and proc.poll() is None and time.time() < deadline:
+        try:
+            st = json.load(open(os.path.join(out, "status.json")))
+        except (OSError, ValueError):
+            st = {}
+        seen = next((r for r in st.get("running", []) if r.get("kind") == "train" and "step" in r), None)
+        time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     so, se = proc.communicate(timeout=120)
     assert resume_file is not None and proc.returncode == 130, se[-2000:]
+    assert seen is not None and seen["on_worker"] and 1 <= seen["step"] < seen["steps"] == 600, seen
     stopped_at = int(torch.load(resume_file, weights_only=True)["step"])
-    assert 20 <= stopped_at < 400, stopped_at
+    assert 20 <= stopped_at < 600, stopped_at
     r = harness("sweep", str(p), "--num-cpus", "1", "--no-progress", "--json")
     assert r.returncode == 0, r.stderr[-2000:]
     (rec,) = [json.load(open(os.path.join(out, "records", f))) for f in os.listdir(os.path.join(out, "records"))

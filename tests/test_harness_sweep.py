@@ -121,7 +121,8 @@ def test_expected_success_rates_and_the_coordinate_search(reference):
     assert json.loads(written)["results"] == os.path.join("results", "results.parquet")
     live = json.load(open(os.path.join(reference["dir"], "status.json")))    # what `status` and the view show
     assert live["final"] and live["cells"]["done"] == 8 and live["stages"]["test"]["done"] == 8
-    assert live["stages"]["shard"] == {"total": 16, "done": 16, "running": 0, "failed": 0}   # the tests' shards
+    assert live["stages"]["shard"] == {"total": 16, "done": 16, "running": 0, "waiting": 0, "failed": 0,
+                                       "steps": []}                                         # the tests' shards
     st = subprocess.run([sys.executable, "-m", "harness", "status", reference["dir"], "--json"], cwd=ROOT, env=env(),
                         capture_output=True, text=True, timeout=60)
     st = json.loads(st.stdout)
