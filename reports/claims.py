@@ -247,13 +247,20 @@ def render_claims_tex(rows: list[Claim]) -> str:
             for r in measured]
     unmeasured = [f"{r.claim} ({r.evidence})" if r.evidence else r.claim for r in rows if r.verdict == "not measured"]
     summary = verdict_summary(rows)
+    # the table and the list go into a box, scaled down to the page where they would run off it
+    # (one page a table: the report's PNG pages are one per table)
     return "\n".join([
         r"\begin{table}[h]", r"\centering", r"\scriptsize",
+        r"\ifdefined\orderingbox\else\newsavebox{\orderingbox}\fi",
+        r"\begin{lrbox}{\orderingbox}\begin{minipage}{17.5cm}\centering",
         r"\begin{tabular}{>{\raggedright}p{3.4cm}>{\raggedright}p{3.4cm}>{\raggedright}p{3.4cm}>{\raggedright}p{1.5cm}>{\raggedright\arraybackslash}p{4.2cm}}",
         r"\toprule", r"Claim & The paper & This run & Verdict & Evidence \\", r"\midrule",
         *body, r"\bottomrule", r"\end{tabular}",
-        *([r"\par\smallskip\begin{minipage}{17.5cm}\raggedright Not measured: "
-           + escape_latex("; ".join(unmeasured)) + r".\end{minipage}\par\smallskip"] if unmeasured else []),
+        *([r"\par\smallskip\raggedright Not measured: " + escape_latex("; ".join(unmeasured)) + "."]
+          if unmeasured else []),
+        r"\end{minipage}\end{lrbox}",
+        r"\ifdim\dimexpr\ht\orderingbox+\dp\orderingbox\relax>0.8\textheight",
+        r"\resizebox*{!}{0.8\textheight}{\usebox{\orderingbox}}\else\usebox{\orderingbox}\fi",
         (rf"\caption{{Where this run's ordering of methods agrees with the paper's ({summary or 'no claims'}). "
          r"Evidence: the test outcomes of the cells a disagreement involves and their waypoint misses "
          r"(median cm from each expert waypoint, in order, to the nearest point the role's arm reached). "
