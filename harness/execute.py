@@ -530,15 +530,18 @@ class Sweep:
         return getattr(self.spec.resources, kind)
 
     # -------------------- progress: counts, ETA, the status line and status.json
+    def _on_workers(self, running: dict[str, dict]) -> set[str]:
+        """The submitted worker stages that run now: the oldest that fit in the CPUs."""
+        queue = sorted((r["since"], sid, r.get("cpus", 0.0)) for sid, r in running.items() if r.get("cpus", 0.0) > 0)
+        return set(running_on_workers([(sid, cpus) for _, sid, cpus in queue], self._cpus))
+
     def live(self) -> dict[str, dict]:
         """The submitted, unfinished stages: whether each is on a worker now or waits for CPUs
         (``running_on_workers``: Ray starts them in submission order), and for a training on a
         worker the step its log has reached."""
         with self.lock:
             running = {sid: dict(r) for sid, r in self.running.items()}
-        queue = sorted(((sid, r["since"], r.get("cpus", 0.0)) for sid, r in running.items() if r.get("cpus", 0.0) > 0),
-                       key=lambda x: x[1])
-        on = set(running_on_workers([(sid, cpus) for sid, _, cpus in queue], self._cpus))
+        on = self._on_workers(running)
         from methods.runner import logged_step
         for sid, r in running.items():
             r["on_worker"] = r.get("cpus", 0.0) <= 0 or sid in on
@@ -602,9 +605,7 @@ class Sweep:
             measured = list(self.measured)
             select_done = dict(self.select_done_s)
         # the stages Ray runs now: the oldest submitted that fit in the CPUs; note when each started
-        queue = sorted(((sid, r["since"], r.get("cpus", 0.0)) for sid, r in running.items() if r.get("cpus", 0.0) > 0),
-                       key=lambda x: x[1])
-        for sid in running_on_workers([(sid, cpus) for sid, _, cpus in queue], self._cpus):
+        for sid in self._on_workers(running):
             self.on_worker_since.setdefault(sid, now)
         self.on_worker_since = {sid: t for sid, t in self.on_worker_since.items() if sid in running}
         ended = {cid for cid, st in self.cell_state.items() if st in ("failed", "stopped")}

@@ -121,6 +121,21 @@ def load(out_dir: str, policy: str, config: dict) -> dict | None:
     return doc
 
 
+def restore(doc: dict, objects: dict[str, Any], generators: dict[str, Any],
+            partial_models: bool = False) -> tuple[int, list[Checkpoint], list[int]]:
+    """Loads a resume file's states into ``objects`` (name -> what has ``load_state_dict``;
+    ``partial_models``: a model's state holds only its trainable part) and its random states into
+    the generators; returns
+    (the step to go on after, the checkpoints saved so far, the resume steps with this one)."""
+    for name, obj in objects.items():
+        if isinstance(obj, torch.nn.Module):
+            obj.load_state_dict(doc["states"][name], strict=not partial_models)
+        else:
+            obj.load_state_dict(doc["states"][name])
+    set_random_state(doc["random"], generators)
+    return doc["step"], doc["checkpoints"], doc["resumed_at"] + [doc["step"]]
+
+
 def stopped_step(out_dir: str, policy: str) -> int | None:
     """The step a stopped training of ``policy`` in ``out_dir`` will resume after (None: no file,
     or one that cannot be read)."""

@@ -134,11 +134,8 @@ class JointChunkRunner(Runner):
         start, prior, resumed_at = 0, [], []
         got = resuming.load(out_dir, POLICY, self._header_config()) if resume else None
         if got is not None:                     # a stopped training: go on after its step
-            model.load_state_dict(got["states"]["model"])
-            for k in parts:
-                tr[k].load_state_dict(got["states"][k])
-            resuming.set_random_state(got["random"], {"batches": gen})
-            start, prior, resumed_at = got["step"], got["checkpoints"], got["resumed_at"] + [got["step"]]
+            start, prior, resumed_at = resuming.restore(got, {"model": model, **{k: tr[k] for k in parts}},
+                                                        {"batches": gen})
         model.train()
 
         def on_checkpoint(step: int, ckpts: list[Checkpoint]) -> None:

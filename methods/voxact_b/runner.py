@@ -124,10 +124,8 @@ class VoxActBRunner(Runner):
             start, resumed_at = 0, []
             got = resuming.load(out_dir, pol, cfg.to_dict()) if resume else None
             if got is not None:                 # a stopped training of this policy: go on after its step
-                model.load_state_dict(got["states"]["model"], strict=False)
-                opt.load_state_dict(got["states"]["optimizer"])
-                resuming.set_random_state(got["random"], {"batches": rng})
-                start, ckpts, resumed_at = got["step"], got["checkpoints"], got["resumed_at"] + [got["step"]]
+                start, ckpts, resumed_at = resuming.restore(got, {"model": model, "optimizer": opt}, {"batches": rng},
+                                                             partial_models=True)
             from torch.utils.tensorboard import SummaryWriter
             appending = start > 0 and resuming.trim_csv_log(log_path, start)
             with open(log_path, "a" if appending else "w", newline="") as logf, \
