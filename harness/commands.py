@@ -456,7 +456,7 @@ def cmd_sweep(args) -> int:
             raise InputError(f"--merge {src}: not a run folder (no records/)")
     writable_dir(run_dir, "output")
     if args.collect:
-        from harness.execute import collect_sweep
+        from harness.collect import collect_sweep
         summary = collect_sweep(plan, run_dir, tuple(args.merge))
         print(json.dumps(summary, default=str) if args.json else collect_text(summary))
         return 0

@@ -5,8 +5,9 @@
 running ``Sweep.run_cell``: record the demos, train the policies, select their checkpoints on
 validation episodes (harness/select.py), test the chosen ones, each stage its record when one
 exists. Then the results tables are rebuilt from the records (harness/store.py). Ctrl-C or SIGTERM
-stops cleanly, a rerun resumes, a dead worker is retried. ``collect_sweep`` runs nothing: it
-copies a plan's records from other run folders and publishes them (``results/<sweep>/``).
+stops cleanly, a rerun resumes, a dead worker is retried. What the sweep shows while it runs (the
+progress line, ``status.json``, the ETA) is harness/progress.py's; publishing a run's records
+without running anything is harness/collect.py's.
 
 Mechanics. The driver keeps one thread per cell in flight (at most ``max_cells``) and one per stage in flight;
 these block in ``ray.get`` (no polling). A stage is submitted once even when several cells need it
@@ -18,9 +19,8 @@ they never hold the threads their shards need.
 """
 from __future__ import annotations
 
-import os
+import json
 import signal
-import sys
 import threading
 import time
 import traceback
@@ -30,15 +30,11 @@ from concurrent.futures import wait as fwait
 
 from harness import select as selection
 from harness.cluster import start_ray, stage_task, stop_ray, worker_death_errors
-from harness.eta import Estimate, Measured, Unfinished, estimate, running_on_workers
-from harness.plan import Cell, Plan, cell_status, eval_id, shards
+from harness.plan import Cell, Plan, eval_id, shards, skipped_reasons
+from harness.progress import Progress, Snapshot
 from harness.schema import failure_counts
+from harness.store import Store, selection_cost
 from tasks.atomic import atomic_write
-from harness.store import Store
-from harness.text import fmt_duration
-
-# the resources (spec.resources.<kind>) each planned stage kind holds; a selection's are its evaluations'
-RESOURCE_OF = {"demos": "demos", "train": "train", "select": "select", "shard": "test", "test": "test"}
 
 
 class Stopped(Exception):
@@ -51,12 +47,9 @@ class StageFailed(Exception):
         self.sid, self.error = sid, error
 
 
-
 def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus: int | None = None,
               progress: bool = True, stop_after: int | None = None) -> dict:
     """Locks the run folder, writes the resolved spec and plan, runs, rebuilds the results tables."""
-    import json
-
     from harness.plan import plan_json
     from harness.spec import spec_to_yaml
     store = Store(run_dir)
@@ -80,124 +73,31 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
         stop_ray(store, started)
 
 
-def collect_sweep(plan: Plan, run_dir: str, merge_from: tuple[str, ...] = ()) -> dict:
-    """Runs nothing: copies into the run folder the records of this plan's cells that
-    ``merge_from`` (other run folders of the same sweep, e.g. chunks run on other machines) hold
-    and it lacks (their stages, shards and selections' validation evaluations; records of other
-    sweeps there stay behind), then writes the spec, the plan, the results tables and the summary
-    from the records it now holds. Records are named by their stage's content id, so one id is one
-    stage wherever it ran; where both folders hold it, the run folder's own is kept. With the
-    committed ``results/<sweep>/`` as the run folder, this is how a run's records are published."""
-    import json
-
-    from harness.plan import plan_json
-    from harness.spec import spec_to_yaml
-    store = Store(run_dir)
-    store.lock()
-    try:
-        os.makedirs(store.records_dir, exist_ok=True)
-        copied = kept = 0
-        stores = [store] + [Store(src) for src in merge_from]
-
-        def find(sid: str) -> dict:          # a record from whichever folder holds it
-            return next((r for r in (st.get(sid) for st in stores) if r is not None), None) or {}
-
-        wanted: set[str] = set()
-        for c in plan.runnable:
-            wanted.update(c.stage_ids())
-            for e in find(c.select_stage["id"]).get("evaluations", []) if c.select_stage else []:
-                for rid in e.get("records", []):
-                    wanted.add(rid)
-                    wanted.update(find(rid).get("shards", []))
-        keys = {c.key for c in plan.runnable}
-        for other in stores[1:]:
-            theirs = other.done_ids()
-            # an unfinished selection's evaluations (no select record names them yet): by their cell
-            orphans = {sid for sid in theirs - wanted if sid.startswith(("eval-", "shard-eval-"))
-                       and (other.get(sid) or {}).get("cell_key") in keys}
-            for sid in sorted((wanted & theirs) | orphans):
-                if store.has(sid):
-                    kept += 1
-                    continue
-                with open(other.record_path(sid)) as f:
-                    text = f.read()
-                json.loads(text)   # a record that does not parse is never copied
-                atomic_write(store.record_path(sid), text)
-                copied += 1
-        done, failed = store.done_ids(), set(store.failed())
-        pj = plan_json(plan, done, failed)
-        atomic_write(store.path("spec.yaml"), spec_to_yaml(plan.spec))
-        atomic_write(store.path("plan.json"), json.dumps(pj, indent=1, default=str))
-        store.rebuild(plan)
-        states = [c["status"] for c in pj["cells"] if c["available"]]
-        reasons = skipped_reasons(plan)
-        ids = set(plan.stages())
-        summary = {"name": plan.spec.name, "run_dir": store.root, "session": None, "collected": True,
-                   "merged": {"from": len(merge_from), "copied": copied, "already_present": kept},
-                   "stopped": states.count("done") < len(states),
-                   "cells": {"total": len(plan.cells), "done": states.count("done"), "failed": states.count("failed"),
-                             "stopped": len(states) - states.count("done") - states.count("failed"),
-                             "skipped": len(plan.skipped)},
-                   "stages_run": 0, "stages_reused": len(ids & done), "failed_cells": {},
-                   "failed_stages": {sid: f.get("error") for sid, f in store.failed().items()
-                                     if sid in ids and sid not in done},
-                   "skipped": reasons, "selection_cost": selection_cost(plan, store), "elapsed_s": 0.0,
-                   "results": store.path("results", "results.parquet")}
-        store.write_summary(summary)
-        return summary
-    finally:
-        store.unlock()
-
-
 class Sweep:
     def __init__(self, plan: Plan, store: Store, *, progress: bool = True, max_cells: int = 32,
                  stop_after: int | None = None):
         self.plan, self.store, self.spec = plan, store, plan.spec
-        self.progress = progress
         self.max_cells = max_cells
         self.session = uuid.uuid4().hex[:10]
-        self.lock = threading.Lock()
-        self.futures: dict[str, Future] = {}
-        self.running: dict[str, dict] = {}     # sid -> {"kind", "cell", "since", "attempt", "ref"}
+        self.lock = threading.Lock()          # guards the tables below
+        self.futures: dict[str, Future] = {}   # sid -> its one execution, shared by the cells naming it
+        self.running: dict[str, dict] = {}     # sid -> {"kind", "cell", "since", "attempt", "ref", "cpus"}
         self.done: set[str] = store.done_ids()
         self.failed: dict[str, str] = {}
         self.ran: dict[str, float] = {}        # sid -> seconds, stages executed this session
-        # the ETA's data (harness/eta.py): the work of the stages finished this session, what the
-        # running selections' evaluations have done, when each running stage was seen on a worker
-        self.measured: list[Measured] = []
-        self.work_s: dict[str, float] = {}
-        self.select_done_s: dict[str, float] = {}     # cell id -> its finished validation evaluations' work
-        self.on_worker_since: dict[str, float] = {}
-        self._cpus = 1.0                               # the cluster's CPUs (run() asks Ray)
         self.cell_state: dict[str, str] = {}
         self.cell_errors: dict[str, str] = {}
         self.stop = threading.Event()
         self.t0 = time.time()
         self.stage_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="stage")
         self.merge_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="merge")
-        self.stage_meta = plan.stages()
-        # sharded test stages: driver-side merges, whose work is their shards' (not counted in the ETA)
-        self.merges = {t["id"] for c in plan.runnable for t in c.test_stages if t["shards"]}
-        # a planned stage's method for the ETA: its first cell's (a shared demos stage has several)
-        labels = {c.id: c.label for c in plan.runnable}
-        self.stage_method = {sid: labels[m["cells"][0]] for sid, m in self.stage_meta.items()}
-        # a train stage's policy and step count, for the progress line's "step 870/2000"
-        self.train_of = {t["id"]: (t["policy"], int(c.config.get("steps") or 0))
-                         for c in plan.runnable for t in c.train_stages}
-        # each stage's prior for the ETA: the work earlier runs' records predict for it (harness/cost.py)
-        from harness.cost import measured_rates, record_dirs, resumed_steps, stage_seconds
-        self.prior_s = {sid: st.seconds for sid, st in
-                        stage_seconds(plan, self.done, measured_rates(record_dirs(store.root)),
-                                      resumed_steps(plan, self.done, store.root)).items()}
-        self._last_render = 0.0
-        self._last_line = ""
-        self.rebuilds = 0
+        self.progress = Progress(plan, store, session=self.session, t0=self.t0, show=progress)
         self.stop_after = stop_after   # tests: stop after this many stages executed
 
     # -------------------- the sweep: one thread per cell
     def run(self) -> dict:
         import ray
-        self._cpus = max(1.0, float(ray.cluster_resources().get("CPU", 1)))
+        self.progress.cpus = max(1.0, float(ray.cluster_resources().get("CPU", 1)))
         cells = self.plan.runnable
         pool = ThreadPoolExecutor(max_workers=max(1, min(self.max_cells, len(cells))), thread_name_prefix="cell")
         futs = [pool.submit(self._cell_guard, c) for c in cells]
@@ -441,16 +341,11 @@ class Sweep:
                 # ...); an evaluation's worker may return the tags of the runner it ran
                 body.update(config=cell.config, tags=out.get("tags", cell.tags) if isinstance(out, dict) else cell.tags)
             rec = self.store.put(sid, body)
-            work = self._work_s(kind, rec)
+            self.progress.stage_finished(sid, kind, cell.id, rec)
             with self.lock:
                 self.done.add(sid)
                 self.failed.pop(sid, None)
                 self.ran[sid] = time.time() - t
-                self.work_s[sid] = work
-                if kind == "eval":
-                    self.select_done_s[cell.id] = self.select_done_s.get(cell.id, 0.0) + work
-                if sid in self.stage_meta and sid not in self.merges:
-                    self.measured.append(Measured(kind, self.stage_method[sid], work))
                 if self.stop_after is not None and len(self.ran) >= self.stop_after:
                     self.stop.set()
             f.set_result(rec)
@@ -529,163 +424,14 @@ class Sweep:
     def _res(self, kind: str):
         return getattr(self.spec.resources, kind)
 
-    # -------------------- progress: counts, ETA, the status line and status.json
-    def _on_workers(self, running: dict[str, dict]) -> set[str]:
-        """The submitted worker stages that run now: the oldest that fit in the CPUs."""
-        queue = sorted((r["since"], sid, r.get("cpus", 0.0)) for sid, r in running.items() if r.get("cpus", 0.0) > 0)
-        return set(running_on_workers([(sid, cpus) for _, sid, cpus in queue], self._cpus))
-
-    def live(self) -> dict[str, dict]:
-        """The submitted, unfinished stages: whether each is on a worker now or waits for CPUs
-        (``running_on_workers``: Ray starts them in submission order), and for a training on a
-        worker the step its log has reached."""
+    # -------------------- progress (harness/progress.py)
+    def snapshot(self) -> Snapshot:
         with self.lock:
-            running = {sid: dict(r) for sid, r in self.running.items()}
-        on = self._on_workers(running)
-        from methods.runner import logged_step
-        for sid, r in running.items():
-            r["on_worker"] = r.get("cpus", 0.0) <= 0 or sid in on
-            if r["kind"] == "train" and r["on_worker"] and sid in self.train_of:
-                policy, steps = self.train_of[sid]
-                step = logged_step(self.store.path("checkpoints", sid), policy)
-                if step is not None:
-                    r.update(step=step, steps=steps)
-        return running
-
-    def counts(self, live: dict[str, dict] | None = None) -> dict:
-        live = self.live() if live is None else live
-        with self.lock:
-            running = set(self.running)
-            done = set(self.done)
-            failed = set(self.failed)
-        cells = {"done": 0, "running": 0, "failed": 0, "queued": 0, "skipped": len(self.plan.skipped)}
-        for c in self.plan.runnable:
-            st = self.cell_state.get(c.id)
-            if st in ("done", "failed"):
-                cells[st] += 1
-            else:
-                s = cell_status(c, done, failed, running)
-                cells["running" if st == "running" and s not in ("done", "failed") else s if s != "skipped" else "queued"] += 1
-        stages: dict[str, dict] = {}
-        for sid, m in self.stage_meta.items():
-            k = stages.setdefault(m["kind"], {"total": 0, "done": 0, "running": 0, "waiting": 0, "failed": 0,
-                                              "steps": []})
-            k["total"] += 1
-            k["done"] += sid in done
-            on_worker = sid in running and live.get(sid, {}).get("on_worker", True)
-            k["running"] += on_worker
-            k["waiting"] += sid in running and not on_worker
-            k["failed"] += sid in failed and sid not in done
-            if on_worker and "step" in live.get(sid, {}):
-                k["steps"].append(f"{live[sid]['step']}/{live[sid]['steps']}")
-        evals_running = sum(1 for s in running if s.startswith("eval-"))
-        return {"cells": cells, "stages": stages, "evals_running": evals_running,
-                "evals_done_session": sum(1 for s in self.ran if s.startswith("eval-"))}
-
-    def _work_s(self, kind: str, rec: dict) -> float:
-        """How long a finished stage ran on workers: its worker's ``wall_s``; a selection's, the sum
-        of its validation evaluations' (it only waits for them on the driver)."""
-        if kind != "select":
-            return float(rec.get("wall_s") or 0.0)
-        total = 0.0
-        for e in rec.get("evaluations", []):
-            for eid in e.get("records", []):
-                w = self.work_s.get(eid)
-                if w is None:             # an evaluation recorded by an earlier session
-                    w = float((self.store.get(eid) or {}).get("wall_s") or 0.0)
-                total += w
-        return total
-
-    def eta(self) -> Estimate:
-        """The time the unfinished planned stages still need (harness/eta.py's model)."""
-        now = time.time()
-        with self.lock:
-            running = dict(self.running)
-            finished = self.done | set(self.failed)
-            measured = list(self.measured)
-            select_done = dict(self.select_done_s)
-        # the stages Ray runs now: the oldest submitted that fit in the CPUs; note when each started
-        for sid in self._on_workers(running):
-            self.on_worker_since.setdefault(sid, now)
-        self.on_worker_since = {sid: t for sid, t in self.on_worker_since.items() if sid in running}
-        ended = {cid for cid, st in self.cell_state.items() if st in ("failed", "stopped")}
-        unfinished = []
-        for sid, meta in self.stage_meta.items():
-            if sid in finished or sid in self.merges or all(c in ended for c in meta["cells"]):
-                continue
-            kind = meta["kind"]
-            if kind == "select":
-                ran = select_done.get(meta["cells"][0], 0.0) if sid in running else 0.0
-            else:
-                ran = now - self.on_worker_since[sid] if sid in self.on_worker_since else 0.0
-            unfinished.append(Unfinished(kind, self.stage_method[sid], self._res(RESOURCE_OF[kind]).cpus, ran,
-                                         self.prior_s.get(sid)))
-        return estimate(measured, unfinished, self._cpus)
+            return Snapshot(running={sid: dict(r) for sid, r in self.running.items()}, done=set(self.done),
+                            failed=dict(self.failed), cell_state=dict(self.cell_state), ran=set(self.ran))
 
     def render(self, final: bool = False) -> None:
-        live = self.live()
-        c = self.counts(live)
-        eta = self.eta()
-        cl = c["cells"]
-        stages = " ".join(f"{k} {v['done']}/{v['total']}" + stage_activity(v) +
-                          (f" [{v['failed']} failed]" if v["failed"] else "")
-                          for k, v in c["stages"].items())
-        el = time.time() - self.t0
-        line = (f"[{self.spec.name}] cells {cl['done']} done, {cl['running']} running, {cl['failed']} failed, "
-                f"{cl['queued']} queued, {cl['skipped']} skipped | {stages}"
-                + (f" | evals in flight {c['evals_running']}" if c["evals_running"] else "")
-                + f" | {fmt_duration(el)} elapsed" + ("" if final else f", {eta.text()}"))
-        status = {"name": self.spec.name, "pid": os.getpid(), "session": self.session, "updated": time.time(),
-                  "started": self.t0, "elapsed_s": el, "eta_s": eta.seconds, "eta_at_least_s": eta.at_least_s,
-                  "eta": eta.text(), "eta_unmeasured": [f"{k} of {m}" for k, m in eta.unmeasured], "final": final, **c,
-                  "running": [{"id": s, **{k: v for k, v in r.items() if k != "ref"}} for s, r in live.items()],
-                  "failed": dict(self.failed)}
-        import json
-        atomic_write(self.store.path("status.json"), json.dumps(status, default=str))
-        if not self.progress:
-            return
-        tty = sys.stderr.isatty()
-        now = time.time()
-        if tty:
-            sys.stderr.write("\r\033[K" + line[: os.get_terminal_size(2).columns - 1] + ("\n" if final else ""))
-            sys.stderr.flush()
-        elif final or (line.split(" | ")[:-1] != self._last_line.split(" | ")[:-1] and now - self._last_render > 2) \
-                or now - self._last_render > 30:
-            print(line, file=sys.stderr, flush=True)
-            self._last_render = now
-        self._last_line = line
-
-
-def stage_activity(v: dict) -> str:
-    """" (1 running at step 870/2000, 1 waiting for a CPU)" for a stage kind's counts; "" idle."""
-    parts = []
-    if v["running"]:
-        steps = v.get("steps") or []
-        parts.append(f"{v['running']} running" + (f" at step {', '.join(steps)}" if steps else ""))
-    if v.get("waiting"):
-        parts.append(f"{v['waiting']} waiting for a CPU")
-    return f" ({', '.join(parts)})" if parts else ""
-
-
-def skipped_reasons(plan: Plan) -> dict[str, list[str]]:
-    """The skipped cells' ids by the reason they were skipped."""
-    reasons: dict[str, list[str]] = {}
-    for c in plan.skipped:
-        reasons.setdefault(c.reason, []).append(c.id)
-    return reasons
-
-
-def selection_cost(plan: Plan, store: Store) -> dict[str, dict]:
-    """Per selection strategy: the cells whose selection finished and the validation evaluations
-    those selections asked for."""
-    cost: dict[str, dict] = {}
-    for c in plan.runnable:
-        r = store.get(c.select_stage["id"]) if c.select_stage else None
-        if r:
-            k = cost.setdefault(c.strategy, {"cells": 0, "evaluations": 0})
-            k["cells"] += 1
-            k["evaluations"] += r["evaluations_requested"]
-    return cost
+        self.progress.render(self.snapshot(), final)
 
 
 def _one_line(text: str) -> str:

@@ -291,3 +291,11 @@ def cell_status(c: Cell, done: set[str], failed: set[str], running: set[str] = f
     if any(s in running for s in ids):
         return "running"
     return "queued"
+
+
+def skipped_reasons(plan: Plan) -> dict[str, list[str]]:
+    """The skipped cells' ids by the reason they were skipped."""
+    reasons: dict[str, list[str]] = {}
+    for c in plan.skipped:
+        reasons.setdefault(c.reason, []).append(c.id)
+    return reasons

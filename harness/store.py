@@ -282,5 +282,18 @@ def record_equal_view(rec: dict) -> dict:
     return out
 
 
+def selection_cost(plan, store: Store) -> dict[str, dict]:
+    """Per selection strategy: the cells whose selection finished and the validation evaluations
+    those selections asked for."""
+    cost: dict[str, dict] = {}
+    for c in plan.runnable:
+        r = store.get(c.select_stage["id"]) if c.select_stage else None
+        if r:
+            k = cost.setdefault(c.strategy, {"cells": 0, "evaluations": 0})
+            k["cells"] += 1
+            k["evaluations"] += r["evaluations_requested"]
+    return cost
+
+
 def eprint(*a) -> None:
     print(*a, file=sys.stderr, flush=True)
