@@ -1,7 +1,8 @@
 """Resumable training: where a stopped training picks up, and what it needs to pick up exactly.
 
-At every checkpoint a trainer that supports it (``Runner.resumable_training``) also writes
-``<policy>_resume.pt`` beside the checkpoints: the step, the model's and the optimiser's state
+At every checkpoint, and between checkpoints every ``RESUME_EVERY_S`` seconds (``Schedule``), a
+trainer that supports it (``Runner.resumable_training``) writes ``<policy>_resume.pt`` beside the
+checkpoints: the step, the model's and the optimiser's state
 (and the LR scheduler's and the EMA's where there are any), every random generator the training
 draws from, and the checkpoints saved so far. Called again on the same folder with
 ``resume=True``, the trainer loads it and goes on from the next step; the steps after it are the
@@ -16,6 +17,7 @@ from __future__ import annotations
 import csv
 import os
 import random
+import time
 from typing import Any
 
 import numpy as np
@@ -24,6 +26,30 @@ import torch
 from methods.checkpoint import Checkpoint, CheckpointError
 
 FORMAT = "voxactb-bench-resume/1"
+# between checkpoints, a resume file once this many seconds have passed since the last one, so a
+# stop loses at most ~5 min of training, not a checkpoint interval (VoxAct-B's cpu profile: 2,000
+# steps, ~10 min). The environment's VOXACTB_RESUME_EVERY_S overrides it (0: after every step).
+RESUME_EVERY_S = 300.0
+
+
+class Schedule:
+    """When a training of ``steps`` steps writes its resume file: after every checkpoint but the
+    last, and after any other step once ``every_s`` seconds have passed since the last one."""
+
+    def __init__(self, steps: int, every_s: float | None = None):
+        env = os.environ.get("VOXACTB_RESUME_EVERY_S")
+        self.steps = steps
+        self.every_s = every_s if every_s is not None else float(env) if env else RESUME_EVERY_S
+        self.last = time.monotonic()
+
+    def due(self, step: int, checkpointed: bool) -> bool:
+        if step >= self.steps:          # a finished training needs none
+            return False
+        now = time.monotonic()
+        if checkpointed or now - self.last >= self.every_s:
+            self.last = now
+            return True
+        return False
 
 
 def resume_path(out_dir: str, policy: str) -> str:

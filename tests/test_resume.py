@@ -1,6 +1,7 @@
 """A training killed mid-way goes on from its resume file to the same weights as one that never
 stopped: VoxAct-B (LAMB, its batch generator), ACT (Adam) and Diffusion Policy (scheduler and
-EMA), each killed with SIGKILL in a child process after its first checkpoint, then resumed here.
+EMA), each killed with SIGKILL in a child process after its first checkpoint (or, with resume files
+every step, before it), then resumed here.
 Two demos of open_drawer, recorded once; one torch thread (shared CPUs)."""
 from __future__ import annotations
 
@@ -52,10 +53,13 @@ def _log_rows(out: str, policy: str) -> list[list[str]]:
     return [[v for i, v in enumerate(r) if i != wall] for r in rows]
 
 
-def _kill_after_first_checkpoint(method: str, config: dict, data: str, out: str, policy: str) -> int:
+def _kill_after_first_checkpoint(method: str, config: dict, data: str, out: str, policy: str,
+                                 resume_every_s: float | None = None) -> int:
     """Starts the training in a child process and SIGKILLs it as soon as its resume file appears;
-    returns the step the file holds."""
+    returns the step the file holds. ``resume_every_s``: the child's VOXACTB_RESUME_EVERY_S."""
     env = {**os.environ, "PYTHONPATH": ROOT, "OMP_NUM_THREADS": "1"}
+    if resume_every_s is not None:
+        env["VOXACTB_RESUME_EVERY_S"] = str(resume_every_s)
     child = subprocess.Popen([sys.executable, "-c", CHILD, json.dumps([method, config, data, out, policy])],
                              cwd=ROOT, env=env, stderr=subprocess.PIPE)
     path = resuming.resume_path(out, policy)
@@ -89,6 +93,31 @@ def test_a_killed_training_resumes_to_the_weights_of_one_that_never_stopped(meth
     assert read_header(resumed[-1].path)["training"].get("resumed_at") == [step]
     assert "resumed_at" not in read_header(whole[-1].path)["training"]
     assert not os.path.exists(resuming.resume_path(out, policy))
+
+
+@pytest.mark.parametrize("method", ["voxact_b", "diffusion_policy"])
+def test_a_training_killed_between_checkpoints_resumes_from_its_timed_resume_file(method, demo_file, tmp_path):
+    """Between checkpoints a resume file is written once RESUME_EVERY_S has passed (0 here: after
+    every step), so the child killed at step 1, before any checkpoint, goes on from step 1."""
+    config, policy = CONFIGS[method]
+    cls = get_runner(method)
+    whole = cls(config, profile="smoke").train([demo_file], str(tmp_path / "whole"), policy=policy, progress=False)[policy]
+    out = str(tmp_path / "killed")
+    step = _kill_after_first_checkpoint(method, config, demo_file, out, policy, resume_every_s=0)
+    assert 0 < step < EVERY, step
+    resumed = cls(config, profile="smoke").train([demo_file], out, policy=policy, progress=False, resume=True)[policy]
+    assert [c.step for c in resumed] == [c.step for c in whole]
+    a, b = load_file(whole[-1].path), load_file(resumed[-1].path)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), "resumed weights differ"
+    assert _log_rows(str(tmp_path / "whole"), policy) == _log_rows(out, policy)
+    assert read_header(resumed[-1].path)["training"].get("resumed_at") == [step]
+
+
+def test_the_resume_schedule_writes_at_checkpoints_and_after_every_s_between_them():
+    s = resuming.Schedule(steps=10, every_s=3600)
+    assert [s.due(k, checkpointed=k % 5 == 0) for k in range(1, 11)] == [False] * 4 + [True] + [False] * 5
+    assert all(resuming.Schedule(steps=10, every_s=0).due(k, False) for k in range(1, 10))
+    assert not resuming.Schedule(steps=10, every_s=0).due(10, True)     # a finished training keeps none
 
 
 def test_a_resume_file_of_another_configuration_is_refused(demo_file, tmp_path):

@@ -138,8 +138,10 @@ class JointChunkRunner(Runner):
                                                         {"batches": gen})
         model.train()
 
-        def on_checkpoint(step: int, ckpts: list[Checkpoint]) -> None:
-            if resume and step < c.steps:
+        schedule = resuming.Schedule(c.steps)
+
+        def after_step(step: int, ckpts: list[Checkpoint], checkpointed: bool) -> None:
+            if resume and schedule.due(step, checkpointed):
                 resuming.save(out_dir, POLICY, step, config=self._header_config(), generators={"batches": gen},
                               states={"model": model.state_dict(), **{k: tr[k].state_dict() for k in parts}},
                               checkpoints=ckpts, resumed_at=resumed_at)
@@ -158,7 +160,7 @@ class JointChunkRunner(Runner):
         ckpts = train_loop(steps=c.steps, checkpoint_every=c.checkpoint_every, log_every=c.log_every, out_dir=out_dir,
                            desc=f"train {self.name}", step_fn=step_fn, save_fn=save_fn,
                            fields=[*self.log_fields, "lr"], progress=progress, start_step=start, checkpoints=prior,
-                           on_checkpoint=on_checkpoint)
+                           after_step=after_step)
         resuming.finish(out_dir, POLICY)
         self._finish_training(tr)
         return {POLICY: ckpts}

@@ -318,11 +318,12 @@ def train_loop(*, steps: int, checkpoint_every: int, log_every: int, out_dir: st
                step_fn: Callable[[int], dict[str, float]], save_fn: Callable[[int], Checkpoint],
                fields: list[str], progress: bool = True, policy: str = "policy", start_step: int = 0,
                checkpoints: list[Checkpoint] | None = None,
-               on_checkpoint: Callable[[int, list[Checkpoint]], None] | None = None) -> list[Checkpoint]:
+               after_step: Callable[[int, list[Checkpoint], bool], None] | None = None) -> list[Checkpoint]:
     """Runs ``step_fn(step)`` for steps ``start_step`` + 1..``steps`` (it returns the step's loss
     terms), writes ``out_dir/train_log.csv`` and the same values as TensorBoard scalars
     (``out_dir/tensorboard/<policy>/``), and saves via ``save_fn`` every ``checkpoint_every`` steps
-    and at the end, then calls ``on_checkpoint(step, checkpoints so far)`` (the resume file). A
+    and at the end; after each step it calls ``after_step(step, checkpoints so far, whether this
+    step saved one)`` (where the resume file is written, ``methods/resume.py``). A
     resumed loop (``start_step`` > 0, ``checkpoints`` those saved before it) keeps the log's rows
     up to ``start_step`` and appends to them."""
     from torch.utils.tensorboard import SummaryWriter
@@ -345,11 +346,13 @@ def train_loop(*, steps: int, checkpoint_every: int, log_every: int, out_dir: st
                     if k in vals:
                         tb.add_scalar(k if k == "lr" else f"loss/{k}", float(vals[k]), step)
                 bar.set_postfix(loss=f"{vals['loss']:.4f}")
+            saved = False
             if (checkpoint_every > 0 and step % checkpoint_every == 0) or step == steps:
                 if not ckpts or ckpts[-1].step != step:
                     ckpts.append(save_fn(step))
-                    if on_checkpoint is not None:
-                        on_checkpoint(step, ckpts)
+                    saved = True
+            if after_step is not None:
+                after_step(step, ckpts, saved)
     finally:
         log.close()
         tb.close()

@@ -138,6 +138,7 @@ class VoxActBRunner(Runner):
                 bar = tqdm(range(start + 1, cfg.steps + 1), desc=f"train {self.name}/{pol}", disable=not progress,
                            file=sys.stderr, unit="it", initial=start, total=cfg.steps)
                 model.train()
+                schedule = resuming.Schedule(cfg.steps)
                 for step in bar:
                     idx = rng.integers(0, len(data), cfg.batch_size)
                     b = data.batch(idx, rng, cfg.device)
@@ -159,17 +160,18 @@ class VoxActBRunner(Runner):
                         tb.add_scalar("trans_err_voxels", err, step)
                         tb.add_scalar("lr", opt.param_groups[0]["lr"], step)
                         bar.set_postfix(loss=f"{ls['total'].item():.3f}", trans_err=f"{err:.2f}")
-                    if step % cfg.checkpoint_every == 0 or step == cfg.steps:
+                    checkpointed = step % cfg.checkpoint_every == 0 or step == cfg.steps
+                    if checkpointed:
                         path = os.path.join(out_dir, f"{pol}_step{step:07d}.safetensors")
                         facts = {"alphas": [round(a, 4) for a in data.alphas], "samples": len(data)}
                         if resumed_at:
                             facts["resumed_at"] = resumed_at
                         ckpts.append(save_checkpoint(path, model.trainable_state(), method=self.name, policy=pol,
                                                      step=step, config=cfg.to_dict(), training=facts))
-                        if resume and step < cfg.steps:
-                            resuming.save(out_dir, pol, step, config=cfg.to_dict(), generators={"batches": rng},
-                                          states={"model": model.trainable_state(), "optimizer": opt.state_dict()},
-                                          checkpoints=ckpts, resumed_at=resumed_at)
+                    if resume and schedule.due(step, checkpointed):
+                        resuming.save(out_dir, pol, step, config=cfg.to_dict(), generators={"batches": rng},
+                                      states={"model": model.trainable_state(), "optimizer": opt.state_dict()},
+                                      checkpoints=ckpts, resumed_at=resumed_at)
             resuming.finish(out_dir, pol)
             result[pol] = ckpts
         return result
