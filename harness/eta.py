@@ -15,6 +15,10 @@ stages must run in (demos, train, select, test) can only add to it. While some u
 kind and method has no finished stage yet, the ETA is unknown: the measured part alone is still a
 lower bound, shown as ``ETA unknown (at least 1m05s)``.
 
+A running training knows better: its log shows the step it has reached, and the rate it has
+gone at since the sweep first saw it on a worker prices its steps to go (``left_s``), whatever
+the other trainings of its method took.
+
 Before a kind and method has a finished stage in this session, a stage may bring a *prior*: the
 seconds that earlier runs' records predict for it (harness/cost.py's rates: per training step,
 per episode, per demo, from ``results/*/records`` and the run folder). A prior stands in for the
@@ -52,6 +56,8 @@ class Unfinished:
     cpus: float
     ran_s: float = 0.0
     prior_s: float | None = None   # the work earlier runs predict for it (None: no record measured it)
+    left_s: float | None = None    # the work its own progress says is left (a training: its steps to go at
+                                   # the rate its log shows); when known, it replaces the group's mean - ran_s
 
 
 @dataclass(frozen=True)
@@ -82,6 +88,9 @@ def estimate(measured: Iterable[Measured], unfinished: Iterable[Unfinished], tot
     for stage in unfinished:
         group = (stage.kind, stage.method)
         done = works.get(group)
+        if stage.left_s is not None:
+            cpu_s += max(stage.left_s, 0.0) * stage.cpus
+            continue
         if done:
             work = sum(done) / len(done)
         elif stage.prior_s is not None:
@@ -93,6 +102,15 @@ def estimate(measured: Iterable[Measured], unfinished: Iterable[Unfinished], tot
         cpu_s += max(work - stage.ran_s, 0.0) * stage.cpus
     at_least = cpu_s / max(total_cpus, 1e-9)
     return Estimate(None if unmeasured else at_least, at_least, tuple(unmeasured), tuple(from_prior))
+
+
+def steps_left_s(first: tuple[float, int], now: tuple[float, int], steps: int) -> float | None:
+    """A training's seconds to go: its ``steps`` less the step it is at, at the rate between two
+    (time, step) readings of its log; None until the log has moved on from ``first``."""
+    (t0, s0), (t1, s1) = first, now
+    if s1 <= s0 or t1 <= t0:
+        return None
+    return max(steps - s1, 0) * (t1 - t0) / (s1 - s0)
 
 
 def running_on_workers(queue: Sequence[tuple[str, float]], total_cpus: float) -> list[str]:

@@ -15,8 +15,9 @@ What the line says::
   (``running_on_workers``);
 - a running training's step is read from its log (``methods.runner.logged_step``);
 - the ETA is harness/eta.py's model over the stages finished this session, the running stages'
-  time on workers so far and, for a kind and method that has not finished a stage yet, the
-  seconds that earlier runs' records predict (harness/cost.py).
+  time on workers so far (a running training: its steps to go at the rate its log shows) and, for
+  a kind and method that has not finished a stage yet, the seconds that earlier runs' records
+  predict (harness/cost.py).
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from harness.eta import Estimate, Measured, Unfinished, estimate, running_on_workers
+from harness.eta import Estimate, Measured, Unfinished, estimate, running_on_workers, steps_left_s
 from harness.plan import Plan, cell_status
 from harness.store import Store
 from harness.text import fmt_duration
@@ -74,6 +75,7 @@ class Progress:
         self.work_s: dict[str, float] = {}
         self.select_done_s: dict[str, float] = {}         # cell id -> its finished validation evaluations' work
         self.on_worker_since: dict[str, float] = {}
+        self.first_step: dict[str, tuple[float, int]] = {}   # a running training's first (time, step) seen
         self._last_render = 0.0
         self._last_line = ""
 
@@ -150,8 +152,21 @@ class Progress:
                 "evals_running": sum(1 for s in running if s.startswith("eval-")),
                 "evals_done_session": sum(1 for s in snap.ran if s.startswith("eval-"))}
 
-    def eta(self, snap: Snapshot) -> Estimate:
-        """The time the unfinished planned stages still need (harness/eta.py's model)."""
+    def training_left_s(self, sid: str, r: dict, now: float) -> float | None:
+        """A running training's seconds to go at the rate its log has shown since it was first
+        seen; a log that went back (a resumed training trims the steps after its resume file)
+        starts the count again."""
+        if "step" not in r:
+            return None
+        first = self.first_step.get(sid)
+        if first is None or r["step"] < first[1]:
+            first = self.first_step[sid] = (now, r["step"])
+        return steps_left_s(first, (now, r["step"]), r["steps"])
+
+    def eta(self, snap: Snapshot, live: dict[str, dict] | None = None) -> Estimate:
+        """The time the unfinished planned stages still need (harness/eta.py's model); ``live``
+        (``Progress.live``) brings the running trainings' steps."""
+        live = live or {}
         now = time.time()
         finished = snap.done | set(snap.failed)
         with self.lock:
@@ -161,6 +176,8 @@ class Progress:
                 self.on_worker_since.setdefault(sid, now)
             self.on_worker_since = {sid: t for sid, t in self.on_worker_since.items() if sid in snap.running}
             since = dict(self.on_worker_since)
+            left = {sid: self.training_left_s(sid, r, now) for sid, r in live.items() if r["kind"] == "train"}
+            self.first_step = {sid: v for sid, v in self.first_step.items() if sid in snap.running}
         ended = {cid for cid, st in snap.cell_state.items() if st in ("failed", "stopped")}
         unfinished = []
         for sid, meta in self.stage_meta.items():
@@ -172,14 +189,15 @@ class Progress:
             else:
                 ran = now - since[sid] if sid in since else 0.0
             cpus = getattr(self.spec.resources, RESOURCE_OF[kind]).cpus
-            unfinished.append(Unfinished(kind, self.stage_method[sid], cpus, ran, self.prior_s.get(sid)))
+            unfinished.append(Unfinished(kind, self.stage_method[sid], cpus, ran, self.prior_s.get(sid),
+                                         left.get(sid)))
         return estimate(measured, unfinished, self.cpus)
 
     # -------------------- the line and status.json
     def render(self, snap: Snapshot, final: bool = False) -> None:
         live = self.live(snap)
         c = self.counts(snap, live)
-        eta = self.eta(snap)
+        eta = self.eta(snap, live)
         el = time.time() - self.t0
         line = status_line(self.spec.name, c, el, None if final else eta)
         status = {"name": self.spec.name, "pid": os.getpid(), "session": self.session, "updated": time.time(),

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from harness.eta import Estimate, Measured, Unfinished, estimate, running_on_workers
+from harness.eta import Estimate, Measured, Unfinished, estimate, running_on_workers, steps_left_s
 
 ROOT = Path(__file__).resolve().parents[1]
 BASELINES = ROOT / "results" / "baselines_open_drawer"
@@ -340,3 +340,14 @@ def test_a_prior_from_earlier_runs_stands_in_until_the_group_is_measured():
     assert e.seconds == pytest.approx((500.0 + 20.0) / 2) and e.from_prior == () and "earlier" not in e.text()
     e = estimate([], [train, Unfinished("test", "voxact_b", 1.0)], 2.0)
     assert e.seconds is None and e.at_least_s == pytest.approx(450.0) and e.unmeasured == (("test", "voxact_b"),)
+
+
+def test_a_running_training_is_costed_at_the_rate_its_log_shows():
+    """A training's own log prices its steps to go, whatever its method's other trainings took
+    or earlier runs predict: 2,000 steps at 0.5 s/step, seen at step 1,000 and then 1,200."""
+    assert steps_left_s((0.0, 1000), (0.0, 1000), 2000) is None      # the log has not moved yet
+    left = steps_left_s((100.0, 1000), (200.0, 1200), 2000)
+    assert left == pytest.approx(800 * 0.5)
+    train = Unfinished("train", "voxact_b", 1.0, ran_s=100.0, prior_s=60.0, left_s=left)
+    e = estimate([Measured("train", "voxact_b", 150.0)], [train], 1.0)
+    assert e.seconds == pytest.approx(400.0) and e.from_prior == ()
