@@ -68,6 +68,9 @@ def _parser() -> Parser:
     s.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
     s.add_argument("--out", default=None, help="run folder (default: the spec's output, else runs/<name>)")
     s.add_argument("--no-progress", action="store_true")
+    s.add_argument("--time-limit", default=None, metavar="DURATION",
+                   help="stop as Ctrl-C does once the sweep has run this long (e.g. 2h30m): before a job's or a "
+                        "session's wall limit, so the same command resumes it (trainings from their resume files)")
     s.add_argument("--collect", action="store_true",
                    help="run nothing: write the spec, plan, results tables and summary from the records in the run folder")
     s.add_argument("--merge", action="append", default=[], metavar="RUN_DIR",

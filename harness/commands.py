@@ -8,7 +8,7 @@ import sys
 from harness.errors import InputError, method_class
 from harness.inputs import check_common, comma_list, writable_dir
 from harness.schema import episode_outcome, failure_counts, waypoint_miss_summary
-from harness.text import fmt_duration
+from harness.text import fmt_duration, parse_duration
 
 
 # ------------------------------------------------------------------ eval --checkpoint
@@ -451,6 +451,16 @@ def cmd_sweep(args) -> int:
         return 0
     if args.merge and not args.collect:
         raise InputError("--merge: only with --collect")
+    time_limit_s = None
+    if args.time_limit is not None:
+        if args.collect:
+            raise InputError("--time-limit: not with --collect, which runs nothing")
+        try:
+            time_limit_s = parse_duration(args.time_limit)
+        except ValueError as e:
+            raise InputError(f"--time-limit: {e}") from None
+        if time_limit_s <= 0:
+            raise InputError(f"--time-limit: must be positive, got {args.time_limit!r}")
     for src in args.merge:
         if not os.path.isdir(os.path.join(src, "records")):
             raise InputError(f"--merge {src}: not a run folder (no records/)")
@@ -467,7 +477,7 @@ def cmd_sweep(args) -> int:
     os.dup2(2, 1)
     try:
         summary = run_sweep(plan, run_dir, address=args.address, num_cpus=args.num_cpus,
-                            progress=not args.no_progress)
+                            progress=not args.no_progress, time_limit_s=time_limit_s)
     finally:
         sys.stdout.flush()
         os.dup2(saved, 1)
@@ -497,7 +507,8 @@ def summary_text(s: dict) -> str:
     lines = [f"sweep {s['name']}: {c['done']} cells done, {c['failed']} failed, {c['stopped']} not finished, "
              f"{c['skipped']} skipped; {s['stages_run']} stages run, {s['stages_reused']} reused; {fmt_duration(s['elapsed_s'])}"]
     if s["stopped"]:
-        lines.append("stopped: rerun the same command to resume")
+        lines.append(("stopped at the time limit" if s.get("time_limit_reached") else "stopped")
+                     + ": rerun the same command to resume")
     for cid, err in s["failed_cells"].items():
         lines.append(f"FAILED {cid}: {err}")
     for reason, cells in s["skipped"].items():

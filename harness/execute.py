@@ -48,8 +48,9 @@ class StageFailed(Exception):
 
 
 def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus: int | None = None,
-              progress: bool = True, stop_after: int | None = None) -> dict:
-    """Locks the run folder, writes the resolved spec and plan, runs, rebuilds the results tables."""
+              progress: bool = True, stop_after: int | None = None, time_limit_s: float | None = None) -> dict:
+    """Locks the run folder, writes the resolved spec and plan, runs, rebuilds the results tables.
+    ``time_limit_s``: stop as Ctrl-C does once the sweep has run that long."""
     from harness.plan import plan_json
     from harness.spec import spec_to_yaml
     store = Store(run_dir)
@@ -61,7 +62,7 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
         atomic_write(store.path("plan.json"), json.dumps(plan_json(plan, store.done_ids(), set(store.failed())),
                                                           indent=1, default=str))
         started = start_ray(store, address, num_cpus)
-        sweep = Sweep(plan, store, progress=progress, stop_after=stop_after)
+        sweep = Sweep(plan, store, progress=progress, stop_after=stop_after, time_limit_s=time_limit_s)
         try:
             summary = sweep.run()
         finally:
@@ -75,7 +76,7 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
 
 class Sweep:
     def __init__(self, plan: Plan, store: Store, *, progress: bool = True, max_cells: int = 32,
-                 stop_after: int | None = None):
+                 stop_after: int | None = None, time_limit_s: float | None = None):
         self.plan, self.store, self.spec = plan, store, plan.spec
         self.max_cells = max_cells
         self.session = uuid.uuid4().hex[:10]
@@ -93,6 +94,8 @@ class Sweep:
         self.merge_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="merge")
         self.progress = Progress(plan, store, session=self.session, t0=self.t0, show=progress)
         self.stop_after = stop_after   # tests: stop after this many stages executed
+        self.time_limit_s = time_limit_s
+        self.time_limit_reached = False
 
     # -------------------- the sweep: one thread per cell
     def run(self) -> dict:
@@ -112,6 +115,9 @@ class Sweep:
                     break
                 fwait(pending, timeout=1.0)
                 if self.stop.is_set() and self.stop_after is not None:
+                    self.request_stop()
+                if self.time_limit_s is not None and time.time() - self.t0 >= self.time_limit_s and not self.stop.is_set():
+                    self.time_limit_reached = True
                     self.request_stop()
                 self.render()
         finally:
@@ -155,7 +161,8 @@ class Sweep:
                 "stages_run": len(self.ran), "stages_reused": len(self.done) - len(self.ran),
                 "failed_cells": failed_cells,
                 "failed_stages": {sid: f.get("error") for sid, f in failures.items() if sid not in self.done},
-                "skipped": reasons, "selection_cost": cost, "elapsed_s": time.time() - self.t0}
+                "skipped": reasons, "selection_cost": cost, "elapsed_s": time.time() - self.t0,
+                "time_limit_reached": self.time_limit_reached}
 
     # -------------------- one cell: demos, training, selection, test
     def run_cell(self, cell: Cell) -> None:

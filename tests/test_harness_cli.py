@@ -89,6 +89,31 @@ def test_ctrl_c_stops_cleanly_and_a_rerun_resumes(tmp_path):
     assert summary["cells"]["done"] == 4 and summary["stages_run"] == 4 - done_before
 
 
+def test_a_time_limit_stops_a_sweep_as_ctrl_c_does(tmp_path):
+    """``--time-limit``: once the sweep has run that long it stops as on Ctrl-C (exit 130, "rerun
+    the same command"), and the same command without it finishes the rest. A malformed limit is
+    one line naming the flag, exit 2."""
+    out = str(tmp_path / "run")
+    doc = {"name": "limit", "output": out,
+           "grid": {"tasks": ["open_drawer"], "demos": [1], "seeds": [0, 1, 2, 3], "variations": [{"cameras": ["front"]}],
+                    "methods": [{"name": "tests.harness_helpers:SlowNoopRunner", "label": "slow",
+                                 "options": {"episode_sleep": 2.0}}]},
+           "evaluation": {"val_episodes": 0, "test_episodes": 2, "image_size": 16}}
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    assert "--time-limit" in error_line(harness("sweep", str(p), "--time-limit", "2x"))
+    assert not os.path.exists(out)
+    r = harness("sweep", str(p), "--num-cpus", "2", "--no-progress", "--time-limit", "2s")
+    assert r.returncode == 130, r.stderr[-2000:]
+    assert "stopped at the time limit: rerun the same command to resume" in r.stdout
+    summary = json.load(open(os.path.join(out, "summary.json")))
+    assert summary["time_limit_reached"] and summary["cells"]["done"] < 4
+    r = harness("sweep", str(p), "--num-cpus", "2", "--no-progress", "--json")
+    assert r.returncode == 0, r.stderr[-2000:]
+    summary = json.loads(r.stdout)
+    assert summary["cells"]["done"] == 4 and not summary["time_limit_reached"]
+
+
 def test_render_side_by_side_refuses_unknown_simulators_and_renders_one(tmp_path):
     assert "--sims: unknown simulator 'mujoco'" in error_line(
         harness("render", "--task", "open_drawer", "--sims", "pybullet,mujoco", "--out", str(tmp_path / "a.png")))
