@@ -2,7 +2,9 @@
 
 The paper's conclusions are orderings, not numbers: VoxAct-B above every baseline on each task,
 each ablation below VoxAct-B (w/o VLMs far below), 100 demos above 10, VoxAct-B above ACT when
-both train on all tasks at once. Each claim is read off the paper's table and off the run's
+both train on all tasks at once; and in the appendix, three cameras above the front one alone,
+the predefined alpha above the VLM-estimated one, VoxAct-B above ACT on new appearances, and
+ACT's and Diffusion Policy's FAS+NSV above FAS. Each claim is read off the paper's table and off the run's
 aggregate the same way; the verdict compares the two:
 
 ``agrees``        the run orders the methods as the paper does;
@@ -44,6 +46,16 @@ ABLATIONS = ("voxact_b_wo_vlm", "voxact_b_wo_sam", "voxact_b_wo_acting_stabilizi
 OURS = "voxact_b"
 
 Key = tuple[str, str, str, int, str]        # table, method, task, demos, variant
+
+# the appendix's orderings of one method's variants: (table, the better variant, the worse, in words)
+APPENDIX_PAIRS = (
+    ("single-camera", "", "single_camera", "front and wrist cameras above the front camera alone"),
+    ("auto-alpha", "", "auto_alpha", "the predefined alpha above the VLM-estimated one"),
+    ("ablation_act_diffusion", "fas_nsv", "fas", "FAS+NSV above FAS"),
+)
+VARIANT_NAMES = {("single-camera", ""): "3 cameras", ("single-camera", "single_camera"): "front only",
+                 ("auto-alpha", ""): "predefined alpha", ("auto-alpha", "auto_alpha"): "estimated alpha",
+                 ("ablation_act_diffusion", "fas"): "FAS", ("ablation_act_diffusion", "fas_nsv"): "FAS+NSV"}
 
 
 @dataclass(frozen=True)
@@ -235,6 +247,16 @@ def claims(agg: pd.DataFrame, paper_agg: pd.DataFrame, evidence: Mapping[Key, Ev
                          [("sim-results", m, t, 10, "")], ours, paper, evidence, with_demos))
     for k in sorted(k for k in paper if k[0] == "multi-task-results" and k[1] == OURS):   # multi-task
         add(_compare(f"Multi-task VoxAct-B above multi-task ACT on {k[2]}", k, [(k[0], "act", k[2], k[3], k[4])],
+                     ours, paper, evidence, method))
+
+    def variant(k: Key) -> str:
+        return VARIANT_NAMES.get((k[0], k[4]), k[4] or "default")
+    for table, better, worse, words in APPENDIX_PAIRS:    # the appendix: one variant above another
+        for k in sorted(k for k in paper if k[0] == table and k[4] == better):
+            add(_compare(f"{labels.get(k[1], k[1])}: {words} on {k[2]}", k, [(k[0], k[1], k[2], k[3], worse)],
+                         ours, paper, evidence, variant))
+    for k in sorted(k for k in paper if k[0] == "new-appearances" and k[1] == OURS):    # new appearances
+        add(_compare(f"VoxAct-B above ACT on {k[2]} with new appearances", k, [(k[0], "act", k[2], k[3], k[4])],
                      ours, paper, evidence, method))
     return out
 

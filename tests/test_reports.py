@@ -764,9 +764,9 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
     baseline, each ablation below it, 100 demos above 10) that involves a cell of the run, with
     the verdict and, for a disagreement, the outcomes of the cells involved."""
     from reports.claims import claims
-    def row(method, task, demos, success, failures, table="sim-results", detector="", waypoint_miss=""):
+    def row(method, task, demos, success, failures, table="sim-results", detector="", waypoint_miss="", variant=""):
         return dict(schema_version=REPORT_SCHEMA_VERSION, table=table, method=method, task=task, demos=demos,
-                    variant="", seed=0, success=success, detector=detector, n_seeds_asked=1, split="test",
+                    variant=variant, seed=0, success=success, detector=detector, n_seeds_asked=1, split="test",
                     sim="pybullet", failures=json.dumps(failures), waypoint_miss=waypoint_miss,
                     episodes=sum(failures.values()))
     df = pd.DataFrame([
@@ -780,6 +780,15 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
         row("act", "open_jar", 10, 8.0, {"success": 2, "lid_on": 23}),
         row("voxact_b", "open_drawer", 10, 68.0, {"success": 17, "not_stabilized": 8}, table="abl-results"),
         row("voxact_b_wo_vlm", "open_drawer", 10, 20.0, {"success": 5, "ik_failed": 20}, table="abl-results"),
+        # the appendix's variant orderings
+        row("voxact_b", "open_drawer", 10, 64.0, {"success": 16, "drawer_not_open": 9}, table="single-camera"),
+        row("voxact_b", "open_drawer", 10, 40.0, {"success": 10, "drawer_not_open": 15}, table="single-camera",
+            variant="single_camera"),
+        row("voxact_b", "open_drawer", 10, 48.0, {"success": 12, "drawer_not_open": 13}, table="auto-alpha",
+            variant="auto_alpha"),
+        row("act", "open_jar", 100, 40.0, {"success": 10, "lid_on": 15}, table="ablation_act_diffusion", variant="fas"),
+        row("act", "open_jar", 100, 20.0, {"success": 5, "lid_on": 20}, table="ablation_act_diffusion",
+            variant="fas_nsv"),
     ])
     run = _write_run(tmp_path / "run", df)
     agg = aggregate(load_results(run))
@@ -801,6 +810,14 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
     put = got["VoxAct-B above every baseline on put_item_in_drawer, 10 demos"]
     assert put.verdict == "agrees" and put.noise == "within"
     assert got["VoxAct-B (ours): 100 demos above 10 on open_drawer (the paper: not so)"].verdict == "not measured"
+    cams = got["VoxAct-B (ours): front and wrist cameras above the front camera alone on open_drawer"]
+    assert cams.verdict == "agrees" and cams.ours.startswith("3 cameras 64.0") and "front only 40.0" in cams.ours
+    alpha = got["VoxAct-B (ours): the predefined alpha above the VLM-estimated one on open_drawer"]
+    assert alpha.verdict == "not measured" and alpha.evidence == "no result for predefined alpha"
+    fas = got["ACT w/Transformers: FAS+NSV above FAS on open_jar"]
+    assert fas.verdict == "disagrees" and fas.paper == "FAS+NSV 56.0 (5 seeds) vs FAS 31.2 (5 seeds)"
+    assert fas.evidence == "FAS+NSV: 5/25 success (20 lid_on); FAS: 10/25 success (15 lid_on)"
+    assert not any("FAS" in c and "open_drawer" in c for c in got)   # none of its cells measured
     assert not any("hand_over_item" in c for c in got)            # nothing of it measured: not listed
     assert not any(c.startswith("VoxPoser: 100 demos") for c in got)   # the paper's tie orders nothing
     result = build_report(load_results(run), tmp_path / "out", compare_paper=True, run_dir=run, labels=LABELS,
