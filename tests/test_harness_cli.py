@@ -54,15 +54,21 @@ def test_train_then_eval_with_checkpoints(tmp_path):
         harness("train", "--task", "open_drawer", "--method", TOY, "--demos", "1", "--out", out, "--resume"))
 
 
-def test_ctrl_c_stops_cleanly_and_a_rerun_resumes(tmp_path):
+def slow_sweep(tmp_path, name: str, episode_sleep: float) -> tuple[str, str]:
+    """A sweep file of 4 cells of slow no-op test episodes (2 each); returns (its path, its run folder)."""
     out = str(tmp_path / "run")
-    doc = {"name": "stop", "output": out,
+    doc = {"name": name, "output": out,
            "grid": {"tasks": ["open_drawer"], "demos": [1], "seeds": [0, 1, 2, 3], "variations": [{"cameras": ["front"]}],
                     "methods": [{"name": "tests.harness_helpers:SlowNoopRunner", "label": "slow",
-                                 "options": {"episode_sleep": 1.0}}]},
+                                 "options": {"episode_sleep": episode_sleep}}]},
            "evaluation": {"val_episodes": 0, "test_episodes": 2, "image_size": 16}}
     p = tmp_path / "s.yaml"
     p.write_text(yaml.safe_dump(doc))
+    return str(p), out
+
+
+def test_ctrl_c_stops_cleanly_and_a_rerun_resumes(tmp_path):
+    p, out = slow_sweep(tmp_path, "stop", 1.0)
     env = dict(os.environ, PYTHONPATH=ROOT, RAY_AUTH_MODE="disabled")
     proc = subprocess.Popen([sys.executable, "-m", "harness", "sweep", str(p), "--num-cpus", "2", "--no-progress"],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -93,14 +99,7 @@ def test_a_time_limit_stops_a_sweep_as_ctrl_c_does(tmp_path):
     """``--time-limit``: once the sweep has run that long it stops as on Ctrl-C (exit 130, "rerun
     the same command"), and the same command without it finishes the rest. A malformed limit is
     one line naming the flag, exit 2."""
-    out = str(tmp_path / "run")
-    doc = {"name": "limit", "output": out,
-           "grid": {"tasks": ["open_drawer"], "demos": [1], "seeds": [0, 1, 2, 3], "variations": [{"cameras": ["front"]}],
-                    "methods": [{"name": "tests.harness_helpers:SlowNoopRunner", "label": "slow",
-                                 "options": {"episode_sleep": 2.0}}]},
-           "evaluation": {"val_episodes": 0, "test_episodes": 2, "image_size": 16}}
-    p = tmp_path / "s.yaml"
-    p.write_text(yaml.safe_dump(doc))
+    p, out = slow_sweep(tmp_path, "limit", 2.0)
     assert "--time-limit" in error_line(harness("sweep", str(p), "--time-limit", "2x"))
     assert not os.path.exists(out)
     r = harness("sweep", str(p), "--num-cpus", "2", "--no-progress", "--time-limit", "2s")
