@@ -92,7 +92,7 @@ class Sweep:
         self.t0 = time.time()
         self.stage_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="stage")
         self.merge_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="merge")
-        self.progress = Progress(plan, store, session=self.session, t0=self.t0, show=progress)
+        self.progress = Progress(plan, store, session=self.session, t0=self.t0, show=progress, done=self.done)
         self.stop_after = stop_after   # tests: stop after this many stages executed
         self.time_limit_s = time_limit_s
         self.time_limit_reached = False

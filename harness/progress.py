@@ -49,7 +49,8 @@ class Snapshot:
 
 
 class Progress:
-    def __init__(self, plan: Plan, store: Store, *, session: str, t0: float, show: bool = True):
+    def __init__(self, plan: Plan, store: Store, *, session: str, t0: float, show: bool = True,
+                 done: set[str] | None = None):
         self.plan, self.store, self.spec = plan, store, plan.spec
         self.session, self.t0, self.show = session, t0, show
         self.cpus = 1.0                                   # the cluster's CPUs (the sweep asks Ray)
@@ -65,7 +66,7 @@ class Progress:
                          for c in plan.runnable for t in c.train_stages}
         # each stage's prior: the work earlier runs' records predict for it (harness/cost.py)
         from harness.cost import measured_rates, record_dirs, resumed_steps, stage_seconds
-        done = store.done_ids()
+        done = store.done_ids() if done is None else done   # the Sweep passes the set it has listed
         self.prior_s = {sid: st.seconds for sid, st in
                         stage_seconds(plan, done, measured_rates(record_dirs(store.root)),
                                       resumed_steps(plan, done, store.root)).items()}
