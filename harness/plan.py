@@ -147,9 +147,11 @@ def build_plan(spec: Spec) -> Plan:
             for combo in option_combos(m):
                 for demos in (m.demos or g.demos):
                     for var, sim in ((v, s) for v in g.variations for s in ([v.sim] if v.sim else sim_axis(spec))):
-                        for seed in g.seeds:
-                            if _excluded(spec, label, m.name, tasks, demos, seed, var.name):
-                                continue
+                        seeds = [sd for sd in g.seeds if not _excluded(spec, label, m.name, tasks, demos, sd, var.name)]
+                        asked = len(g.seeds)
+                        if cls is not None and not cls.seed_matters():
+                            seeds, asked = seeds[:1], 1    # the seed changes nothing: one run, at the first seed
+                        for seed in seeds:
                             opts = {**m.options, **combo}
                             variation = variation_dict(var, sim)
                             if cls is not None:
@@ -171,7 +173,7 @@ def build_plan(spec: Spec) -> Plan:
                                 variant=variant, table=m.table or var.table or spec.table, variation=variation,
                                 options=opts, config=config, profile=spec.profile, strategy=strategy,
                                 policies=policies, available=status == "available", reason=reason,
-                                n_seeds_asked=len(g.seeds), image_size=image_size, tags=tags,
+                                n_seeds_asked=asked, image_size=image_size, tags=tags,
                                 versions=_versions(m.name if cls is not None else None, tasks, bool(policies)))
                             _stages(cell, ev)
                             if cell.id in seen:

@@ -126,6 +126,11 @@ class Runner(ABC):
     #: in its folder (``methods/resume.py``), to the weights an uninterrupted one would reach. The
     #: harness asks for it where this is True, and retrains from step 0 where it is not
     resumable_training: ClassVar[bool] = False
+    #: whether the training seed changes what the method does. None: exactly when it trains. A
+    #: method that trains nothing and acts deterministically (VoxPoser) gives the same test result
+    #: at every seed, so a sweep evaluates it once (at the grid's first seed), as the paper does;
+    #: a stochastic training-free method sets this True to be evaluated at every seed
+    seeded: ClassVar[bool | None] = None
 
     def __init_subclass__(cls, **kw):
         """A runner that can neither act nor run an episode itself is an error where it is defined
@@ -146,6 +151,11 @@ class Runner(ABC):
     def trains(cls) -> bool:
         """Whether the method has policies to train (reports and plans ask the runner)."""
         return bool(cls.policies)
+
+    @classmethod
+    def seed_matters(cls) -> bool:
+        """Whether a sweep runs the method at each training seed of its grid (see ``seeded``)."""
+        return cls.trains() if cls.seeded is None else bool(cls.seeded)
 
     def tags(self) -> dict:
         """What results must carry about this run beyond the method's name (e.g. the detector,

@@ -78,12 +78,13 @@ from harness.schema import SCHEMA_VERSION as REPORT_SCHEMA_VERSION
 
 KEY_COLUMNS: tuple[str, ...] = ("table", "method", "task", "demos", "variant")
 LONG_COLUMNS: tuple[str, ...] = (*KEY_COLUMNS, "seed", "success", "n_seeds", "detector", "n_seeds_asked",
-                                 "git_commits", "git_dirty", "sim", "selection_evaluations", "episodes")
+                                 "git_commits", "git_dirty", "sim", "selection_evaluations", "episodes", "trains")
 AGG_COLUMNS: tuple[str, ...] = (
     *KEY_COLUMNS, "mean", "std", "ci_lo", "ci_hi", "n_seeds", "n_seeds_asked", "detector", "stand_in",
     "git_commits", "git_dirty", "mixed_provenance", "sim",
     "selection_evaluations",   # mean over seeds of the validation evaluations the checkpoint selection cost
     "n_episodes",              # test episodes summed over the seeds (NaN where a row does not say)
+    "trains",                  # False for a method that trains nothing (one evaluation, no seeds); else True
 )
 
 # The reference methods: the scripted expert (the demonstrator, an upper bound) and noop (both arms
@@ -269,8 +270,9 @@ def load_results(run_dir: Path | str) -> pd.DataFrame:
     # the test episodes behind a seed's success rate (NaN for results without the column)
     out["episodes"] = pd.to_numeric(df["episodes"], errors="coerce") if "episodes" in df.columns else np.nan
     out["n_seeds"] = np.nan
-    training_free = (set(df.loc[~df["trains"].astype(bool), "method"].astype(str))
-                     if "trains" in df.columns else set())
+    # whether the runner trains (results without the column: every method is taken to)
+    out["trains"] = df["trains"].fillna(True).astype(bool) if "trains" in df.columns else True
+    training_free = set(out.loc[~out["trains"], "method"].astype(str))
     out = fill_training_free(out, training_free)
     return out[list(LONG_COLUMNS)].reset_index(drop=True)
 
@@ -495,5 +497,8 @@ def aggregate(df: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.Data
         rec["sim"] = sims[0] if sims else ""
         cost = pd.to_numeric(group.get("selection_evaluations", pd.Series(dtype=float)), errors="coerce").dropna()
         rec["selection_evaluations"] = float(cost.mean()) if len(cost) else math.nan
+        # training-free only where every row says so (the paper's rows do not: NaN)
+        trains = group.get("trains", pd.Series(dtype=object)).dropna()
+        rec["trains"] = not (len(trains) and not any(bool(v) for v in trains))
         records.append(rec)
     return pd.DataFrame.from_records(records, columns=list(AGG_COLUMNS))

@@ -318,13 +318,18 @@ def _marks(rec: pd.Series, mark_sim: bool = True) -> list[str]:
     marks = []
     if bool(rec["stand_in"]):
         marks.append(STAND_IN_MARK)
-    if int(rec["n_seeds"]) < int(rec["n_seeds_asked"]):
-        marks.append(FEW_SEEDS_MARK)
+    if _trains(rec) and int(rec["n_seeds"]) < int(rec["n_seeds_asked"]):
+        marks.append(FEW_SEEDS_MARK)   # a method that trains nothing runs once: no seeds to miss
     if bool(rec.get("mixed_provenance", False)):
         marks.append(PROVENANCE_MARK)
     if mark_sim and str(rec.get("sim", "") or "") not in ("", "pybullet"):
         marks.append(SIM_MARK)
     return marks
+
+
+def _trains(rec: pd.Series) -> bool:
+    value = rec.get("trains", True)
+    return True if value is None or (isinstance(value, float) and math.isnan(value)) else bool(value)
 
 
 def _cell_text(rec: pd.Series | None, paper: pd.Series | None, *, bold: bool,
@@ -448,6 +453,7 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
     used_marks: set[str] = set()
     filled = 0
     seeds_asked: list[int] = []
+    untrained: set[str] = set()      # the rows of methods that train nothing (evaluated once)
 
     # the reference rows (the bounds) that have data, below the paper's rows after a rule
     references = [r for r in spec.reference_rows if any(spec.cell_key(r, col) in cells for col in columns)]
@@ -470,8 +476,10 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
                 costs.append(float(rec["selection_evaluations"]))
             if rec is not None:
                 filled += 1
-                if not reference:      # the caption's training seeds: the reference rows train nothing
+                if not reference and _trains(rec):   # the caption's training seeds
                     seeds_asked.append(int(rec["n_seeds_asked"]))
+                elif not reference:
+                    untrained.add(row.text(labels))
         if spec.selection_cost:     # the row's cells' mean (over their seeds and columns)
             texts.append(f"{sum(costs) / len(costs):.0f}" if costs else "-")
         if reference:
@@ -502,6 +510,11 @@ def render_table(spec: TableSpec, agg: pd.DataFrame, *, paper_agg: pd.DataFrame 
     if SIM_MARK in used_marks:
         sims = sorted({str(r["sim"]) for r in cells.values() if str(r.get("sim", "") or "") not in ("", "pybullet")})
         notes.append(f"$^{{{SIM_MARK}}}$ ran on {escape_latex(', '.join(sims))}; the other cells on PyBullet.")
+    if untrained:
+        names = sorted(untrained)
+        notes.append(f"{', '.join(names)} train{'s' if len(names) == 1 else ''} nothing: one evaluation on the "
+                     "test episodes, not a mean over training seeds" +
+                     (", shown in every demo column." if len({c.demos for c in columns}) > 1 else "."))
     if any(r.note == "reference" for r in references):
         notes.append(REFERENCE_NOTE)
     if any(r.note != "reference" for r in references):

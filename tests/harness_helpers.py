@@ -79,6 +79,7 @@ class SlowNoopRunner(Runner):
     """Resets and waits: a predictable, interruptible evaluation."""
     name = "slow_noop"
     config_cls = SlowNoopConfig
+    seeded = True      # one cell per seed: the sweep tests need several cells to stop between
 
     def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> EpisodeResult:
         env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)

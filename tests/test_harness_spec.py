@@ -114,12 +114,17 @@ def test_plan_cells_exclusions_shared_demos_and_skips(tmp_path):
            "exclude": [{"method": "noop", "task": "open_jar"}]}
     plan = build_plan(load_spec(write(tmp_path, doc)))
     ids = [c.id for c in plan.cells]
-    assert "expert/open_jar/d100/s1" in ids and "noop/open_drawer/d10/s0" in ids
+    assert "expert/open_jar/d100/s0" in ids and "noop/open_drawer/d10/s0" in ids
+    # a method that trains nothing is one evaluation, not one per training seed (the seed changes nothing)
+    assert not any(i.endswith("/s1") for i in ids)
+    assert {c.n_seeds_asked for c in plan.cells} == {1}
     assert not any(i.startswith("noop/open_jar") for i in ids) and not any(i.startswith("noop/open_drawer/d100") for i in ids)
     by = {c.id: c for c in plan.cells}
     # a method that does not train runs the same evaluation at 10 and 100 demos: shared, run once
     assert by["expert/open_jar/d10/s0"].test_stages == by["expert/open_jar/d100/s0"].test_stages
-    assert by["expert/open_jar/d10/s0"].test_stages != by["expert/open_jar/d10/s1"].test_stages
+    # where its first seed is excluded, it runs at the next one
+    later = build_plan(load_spec(write(tmp_path, {**doc, "exclude": [{"method": "expert", "seed": 0}]}, "later.yaml")))
+    assert {c.seed for c in later.cells if c.method == "expert"} == {1}
     if missing:
         sk = plan.skipped
         assert sk and all(c.method == missing[0] and "not built yet" in c.reason for c in sk)
@@ -205,17 +210,17 @@ def test_shards_slice_the_episodes_and_leave_evaluation_ids_alone(tmp_path):
         assert [s["id"] for s in t["shards"]] == [f"shard-{t['id']}-{i}-{i + 2}" for i in (0, 2, 4)]
         assert c.stage_ids() == [s["id"] for s in t["shards"]] + [t["id"]]
     kinds = {k: v["kind"] for k, v in three.stages().items()}
-    assert list(kinds.values()).count("shard") == 3 * len(three.cells) and list(kinds.values()).count("test") == 4
+    assert list(kinds.values()).count("shard") == 3 * len(three.cells) and list(kinds.values()).count("test") == 2
     # --dry-run counts them, and says how evaluations are sharded
     r = harness("sweep", write(tmp_path, {**doc, "output": str(tmp_path / "run")}), "evaluation.shard_episodes=2",
                 "--dry-run")
     assert r.returncode == 0, r.stderr
-    assert "shard 0/12 done, test 0/4 done" in r.stdout, r.stdout
+    assert "shard 0/6 done, test 0/2 done" in r.stdout, r.stdout
     assert "each test evaluation (6 episodes) runs as 3 shards, merged into one record" in r.stdout, r.stdout
     r = harness("sweep", write(tmp_path, {**doc, "output": str(tmp_path / "run")}), "--dry-run", "--json")
     d = json.loads(r.stdout)
-    assert d["counts"]["stages"] == {"shard": {"total": 8, "done": 0, "failed": 0},
-                                     "test": {"total": 4, "done": 0, "failed": 0}}
+    assert d["counts"]["stages"] == {"shard": {"total": 4, "done": 0, "failed": 0},
+                                     "test": {"total": 2, "done": 0, "failed": 0}}
 
 
 def test_every_sweep_file_plans_at_every_profile():
@@ -230,13 +235,19 @@ def test_every_sweep_file_plans_at_every_profile():
             assert plan.cells, (f, prof)
     t1 = build_plan(load_spec(os.path.join(ROOT, "sweeps", "table1.yaml"), "paper"))
     paper = [c for c in t1.cells if c.label in ("diffusion_policy", "act", "voxposer", "bimanual_peracts", "voxact_b")]
-    assert len(paper) == 4 * 5 * 5 * 2 - 4 * 5          # PerActs has no 100-demo column
+    # PerActs has no 100-demo column; VoxPoser trains nothing and acts deterministically: one seed
+    assert len(paper) == 3 * 4 * 5 * 2 + 4 * 5 + 4 * 2
     assert not any(c.label == "bimanual_peracts" and c.demos == 100 for c in paper)
+    voxposer = [c for c in paper if c.label == "voxposer"]
+    assert {c.seed for c in voxposer} == {0} and {c.n_seeds_asked for c in voxposer} == {1}
+    assert {c.n_seeds_asked for c in paper if c.label != "voxposer"} == {5}
+    # its 10- and 100-demo cells are one evaluation: the same test stage
+    assert len({t["id"] for c in voxposer for t in c.test_stages}) == 4
 
 
 def test_dry_run_json_is_one_object(tmp_path):
     r = harness("sweep", write(tmp_path, {**BASE, "output": str(tmp_path / "run")}), "--dry-run", "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    assert d["counts"]["cells"] == 4 and all(c["status"] == "queued" for c in d["cells"])
+    assert d["counts"]["cells"] == 2 and all(c["status"] == "queued" for c in d["cells"])   # expert, noop: one seed
     assert {s["kind"] for c in d["cells"] for s in c["stages"]} == {"test"}

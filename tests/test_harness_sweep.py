@@ -81,14 +81,18 @@ def test_expected_success_rates_and_the_coordinate_search(reference):
     df = pd.read_parquet(os.path.join(reference["dir"], "results", "results.parquet"))
     rate = df.groupby("method")["success"].mean().to_dict()
     assert rate == {"expert": 100.0, "noop": 0.0, "toy2": 100.0, "slow": 0.0}
-    assert len(df) == 8 and set(df["seed"]) == {0, 1} and (df["split"] == "test").all() and (df["episodes"] == 3).all()
+    assert len(df) == 6 and set(df["seed"]) == {0, 1} and (df["split"] == "test").all() and (df["episodes"] == 3).all()
+    # expert and noop train nothing and the seed changes nothing they do: one evaluation each, at
+    # the first seed; slow (seeded = True) and the trained toy2 run at both
+    assert df.groupby("method")["seed"].apply(sorted).to_dict() == {"expert": [0], "noop": [0], "toy2": [0, 1],
+                                                                    "slow": [0, 1]}
     # the reports read this file as it is
     from reports.data import load_results
     long = load_results(reference["dir"])
-    # the 8 rows, plus each training-free method's (its runner says it trains nothing: expert,
+    # the 6 rows, plus each training-free method's (its runner says it trains nothing: expert,
     # noop, slow) copied into Table 1's 10- and 100-demo columns; the trained toy2 is not copied
     copies = long[long["demos"] != 1]
-    assert len(long) == 8 + 3 * 2 * 2 and set(copies["method"]) == {"expert", "noop", "slow"}
+    assert len(long) == 6 + (1 + 1 + 2) * 2 and set(copies["method"]) == {"expert", "noop", "slow"}
     assert sorted(set(copies["demos"])) == [10, 100]
     # toy2's known optimum (tests/harness_helpers.QUALITY): acting step 2, stabilizing step 2,
     # found with 3 + 3 - 1 validation evaluations per cell, each recorded
@@ -114,19 +118,19 @@ def test_expected_success_rates_and_the_coordinate_search(reference):
     assert sum(r["stage"] == "demos" for r in recs.values()) == 1
     for r in recs.values():
         assert r["git_commit"] and r["versions"]["ray"] and r["config_hash"] and "wall_s" in r
-    assert reference["summary"]["cells"]["done"] == 8 and reference["summary"]["stages_run"] == len(recs)
+    assert reference["summary"]["cells"]["done"] == 6 and reference["summary"]["stages_run"] == len(recs)
     # the written summary names paths inside the run folder relative to it, none of this machine's
     written = open(os.path.join(reference["dir"], "summary.json")).read()
     assert os.path.abspath(reference["dir"]) not in written
     assert json.loads(written)["results"] == os.path.join("results", "results.parquet")
     live = json.load(open(os.path.join(reference["dir"], "status.json")))    # what `status` and the view show
-    assert live["final"] and live["cells"]["done"] == 8 and live["stages"]["test"]["done"] == 8
-    assert live["stages"]["shard"] == {"total": 16, "done": 16, "running": 0, "waiting": 0, "failed": 0,
+    assert live["final"] and live["cells"]["done"] == 6 and live["stages"]["test"]["done"] == 6
+    assert live["stages"]["shard"] == {"total": 12, "done": 12, "running": 0, "waiting": 0, "failed": 0,
                                        "steps": []}                                         # the tests' shards
     st = subprocess.run([sys.executable, "-m", "harness", "status", reference["dir"], "--json"], cwd=ROOT, env=env(),
                         capture_output=True, text=True, timeout=60)
     st = json.loads(st.stdout)
-    assert st["stages"]["shard"]["done"] == 16 and st["stages"]["test"]["done"] == 8
+    assert st["stages"]["shard"]["done"] == 12 and st["stages"]["test"]["done"] == 6
     assert st["evaluations_recorded"] == 10 and st["evaluation_shards_recorded"] == 50
     # a rerun resumes: nothing runs again
     r = run(os.path.join(os.path.dirname(reference["dir"]), "s.yaml"), "--json")

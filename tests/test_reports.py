@@ -272,6 +272,31 @@ def test_results_store_renders_dashes_and_markers(tmp_path: Path) -> None:
     assert "mean over 3 training seeds" in tex and "reproduced by this benchmark" in tex
 
 
+def test_a_method_that_trains_nothing_is_one_evaluation_not_a_mean_over_seeds(tmp_path: Path) -> None:
+    """VoxPoser has no training seeds: its one evaluation is neither marked "fewer training seeds
+    finished" (also where an older run asked for 3) nor counted in the caption's seeds, and a
+    note says so; it fills both demo columns, as in the paper."""
+    df = _synthetic_results()
+    base = df.iloc[0].to_dict()
+    df["trains"] = True
+    extra = [{**base, "method": "voxposer", "task": "open_drawer", "demos": 10, "seed": 0, "success": 32.0,
+              "detector": "", "n_seeds_asked": 3, "trains": False, "split": "test", "table": "sim-results",
+              "variant": ""}]
+    df = pd.concat([df[df["method"] != "voxact_b_typo"], pd.DataFrame(extra)], ignore_index=True)
+    run = _write_run(tmp_path / "run", df)
+    build_report(load_results(run), tmp_path / "out", compile_latex=False, labels=LABELS)
+    tex = (tmp_path / "out" / "sim-results.tex").read_text()
+    parsed = _parse(_tabular(tex))
+    labels = [r[0] for r in parsed["body"]]
+    grid = {lab: row[1:] for lab, row in zip(labels, parsed["raw"], strict=True)}
+    plain = {lab: row[1:] for lab, row in zip(labels, parsed["body"], strict=True)}
+    assert plain["VoxPoser"][2:4] == ["32.0", "32.0"]             # open_drawer, 10 and 100 demos
+    assert "$^{" not in grid["VoxPoser"][2]                        # no "fewer training seeds" mark
+    assert r"\ddagger" in grid["ACT w/Transformers"][0]            # a trained method's 2 of 3 still is
+    assert "mean over 3 training seeds" in tex
+    assert "VoxPoser trains nothing: one evaluation on the test episodes, not a mean over training seeds" in tex
+
+
 def test_results_report_compiles_with_all_options(tmp_path: Path) -> None:
     if shutil.which("pdflatex") is None:
         if IN_CI:
