@@ -440,7 +440,10 @@ def cmd_sweep(args) -> int:
     store = Store(run_dir)
     if args.dry_run:
         from harness.plan import plan_json
-        done, failed = store.done_ids(), set(store.failed())
+        from harness.store import stages_to_redo
+        # a recorded stage whose files are gone and still needed runs again (harness/store.py)
+        done = store.done_ids() - {sid for c in plan.runnable for sid in stages_to_redo(c, store)}
+        failed = set(store.failed())
         if args.json:
             from harness import cost
             est = cost.estimate(plan, done, cost.measured_rates(cost.record_dirs(run_dir)),

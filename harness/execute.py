@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -33,7 +34,7 @@ from harness.cluster import start_ray, stage_task, stop_ray, worker_death_errors
 from harness.plan import Cell, Plan, eval_id, shards, skipped_reasons
 from harness.progress import Progress, Snapshot
 from harness.schema import failure_counts
-from harness.store import Store, selection_cost
+from harness.store import Store, selection_cost, stages_to_redo
 from tasks.atomic import atomic_write
 
 
@@ -82,8 +83,14 @@ class Sweep:
         self.session = uuid.uuid4().hex[:10]
         self.lock = threading.Lock()          # guards the tables below
         self.futures: dict[str, Future] = {}   # sid -> its one execution, shared by the cells naming it
+        self.from_record: set[str] = set()     # the sids whose future is their record, not an execution
+        # a stage that several cells name (a shared demo set) is recorded as the plan's first such
+        # cell's, whichever cell's thread asks first: the records do not depend on thread timing
+        by_id = {c.id: c for c in plan.runnable}
+        self.owner: dict[str, Cell] = {sid: by_id[m["cells"][0]] for sid, m in plan.stages().items()}
         self.running: dict[str, dict] = {}     # sid -> {"kind", "cell", "since", "attempt", "ref", "cpus"}
-        self.done: set[str] = store.done_ids()
+        # the recorded stages, less those that run again for want of their files (stages_to_redo)
+        self.done: set[str] = store.done_ids() - {sid for c in plan.runnable for sid in stages_to_redo(c, store)}
         self.failed: dict[str, str] = {}
         self.ran: dict[str, float] = {}        # sid -> seconds, stages executed this session
         self.cell_state: dict[str, str] = {}
@@ -173,9 +180,10 @@ class Sweep:
         try:
             chosen = None                              # a method that trains nothing tests as it is
             if cell.policies:
-                datasets = self._wait([self._demos(cell, d) for d in cell.demo_stages])
+                redo = self._redo(cell)
+                datasets = self._wait([self._demos(cell, d, d["id"] in redo) for d in cell.demo_stages])
                 paths = [self.store.path(r["dataset"]) for r in datasets]
-                trained = self._wait([self._train(cell, t, paths) for t in cell.train_stages])
+                trained = self._wait([self._train(cell, t, paths, t["id"] in redo) for t in cell.train_stages])
                 checkpoints = {t["policy"]: r["checkpoints"] for t, r in zip(cell.train_stages, trained)}
                 chosen = self._wait([self.stage(cell.select_stage["id"], "select", cell, None, None, lambda out: out,
                                                 "select", compute=lambda: self._select(cell, checkpoints))])[0]["chosen"]
@@ -191,15 +199,25 @@ class Sweep:
             self.cell_state[cell.id] = "failed"
             self.cell_errors[cell.id] = f"{type(e).__name__}: {e}"
 
-    def _demos(self, cell: Cell, d: dict) -> Future:
+    def _redo(self, cell: Cell) -> set[str]:
+        """The cell's recorded stages whose files are gone and that a stage still to run needs
+        (``harness.store.stages_to_redo``), each named on stderr."""
+        redo = stages_to_redo(cell, self.store)
+        for sid in sorted(redo):
+            kind = "the demos" if sid.startswith("demos-") else "the policy"
+            print(f"{cell.id}: {sid} is recorded but its files are not in the run folder: recording {kind} again",
+                  file=sys.stderr, flush=True)
+        return redo
+
+    def _demos(self, cell: Cell, d: dict, redo: bool = False) -> Future:
         """Demo stage ``d``: the expert's recorded demonstrations, one HDF5 file."""
         def to_record(out: dict) -> dict:
             return {"dataset": self.store.rel(out["path"]), "spec": d["spec"], "demos_recorded": out["episodes"],
                     "expert_retries": out["retries"], "seeds": {"demo_seed": d["spec"]["seed"]}}
         return self.stage(d["id"], "demos", cell, "demos", {"spec": d["spec"], "out_dir": self.store.path(d["dir"])},
-                          to_record, "demos")
+                          to_record, "demos", redo=redo)
 
-    def _train(self, cell: Cell, t: dict, paths: list[str]) -> Future:
+    def _train(self, cell: Cell, t: dict, paths: list[str], redo: bool = False) -> Future:
         """Train stage ``t``: one policy trained on the datasets at ``paths``, its checkpoints."""
         def to_record(out: dict) -> dict:
             return {"policy": t["policy"], "datasets": [self.store.rel(p) for p in paths],
@@ -209,7 +227,7 @@ class Sweep:
                     "pid": out.get("pid"), "host": out.get("host")}
         kwargs = dict(method=cell.method, profile=cell.profile, config=cell.config, datasets=paths,
                       policy=t["policy"], out_dir=self.store.path("checkpoints", t["id"]))
-        return self.stage(t["id"], "train", cell, "train", kwargs, to_record, "train")
+        return self.stage(t["id"], "train", cell, "train", kwargs, to_record, "train", redo=redo)
 
     def _select(self, cell: Cell, ckpts: dict[str, list[dict]]) -> dict:
         ev = self.spec.evaluation
@@ -309,19 +327,27 @@ class Sweep:
 
     # -------------------- stages: one execution per stage id, on a worker or the driver
     def stage(self, sid: str, kind: str, cell: Cell, task_kind: str | None, kwargs: dict | None,
-              to_record, res_kind: str, compute=None, merge: bool = False) -> Future:
-        """The future of stage ``sid``: its record if it exists, else one execution shared by all.
-        ``compute`` runs on the driver instead of a worker (in the merge pool when ``merge``)."""
+              to_record, res_kind: str, compute=None, merge: bool = False, redo: bool = False) -> Future:
+        """The future of stage ``sid``: its record if it exists (unless ``redo``: run it again and
+        record it anew), else one execution shared by all. ``compute`` runs on the driver instead
+        of a worker (in the merge pool when ``merge``)."""
         with self.lock:
             f = self.futures.get(sid)
-            if f is not None:
+            # a cell that did not need the stage's files may have read its record first
+            if f is not None and not (redo and sid in self.from_record):
                 return f
             f = Future()
             self.futures[sid] = f
-        rec = self.store.get(sid)
+            self.from_record.discard(sid)
+            if redo:
+                self.done.discard(sid)
+            rec = None if redo else self.store.get(sid)
+            if rec is not None:
+                self.from_record.add(sid)
         if rec is not None:
             f.set_result(rec)
             return f
+        cell = self.owner.get(sid, cell)
         pool = self.merge_pool if merge else self.stage_pool
         pool.submit(self._own, f, sid, kind, cell, task_kind, kwargs, to_record, res_kind, compute)
         return f

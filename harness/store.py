@@ -282,6 +282,30 @@ def record_equal_view(rec: dict) -> dict:
     return out
 
 
+def stages_to_redo(cell, store: Store) -> set[str]:
+    """The cell's demos and train stages that are recorded but whose files the run folder lacks,
+    where a stage still to run needs those files: a folder seeded with records only (a clone's
+    ``results/<sweep>/records``) has neither demos nor checkpoints. Demos and training are
+    seeded, so they run again to the same records. A finished cell (selection and tests
+    recorded) needs neither; a training still to run needs its demos."""
+    if not cell.policies:
+        return set()
+
+    def files_missing(sid: str) -> bool:
+        rec = store.get(sid)
+        if rec is None:
+            return False                          # not recorded: it runs anyway
+        paths = [rec["dataset"]] if "dataset" in rec else [c["path"] for c in rec.get("checkpoints", [])]
+        return not all(os.path.exists(store.path(p)) for p in paths)
+
+    if store.has(cell.select_stage["id"]) and all(store.has(t["id"]) for t in cell.test_stages):
+        return set()
+    redo = {t["id"] for t in cell.train_stages if files_missing(t["id"])}
+    if redo or not all(store.has(t["id"]) for t in cell.train_stages):     # some training will run
+        redo |= {d["id"] for d in cell.demo_stages if files_missing(d["id"])}
+    return redo
+
+
 def selection_cost(plan, store: Store) -> dict[str, dict]:
     """Per selection strategy: the cells whose selection finished and the validation evaluations
     those selections asked for."""

@@ -241,6 +241,48 @@ def test_driver_sigkill_then_rerun_equals_uninterrupted(reference, tmp_path):
     pd.testing.assert_frame_equal(a, b)
 
 
+def test_a_folder_of_records_only_records_the_demos_and_trains_again_where_a_stage_needs_them(reference, tmp_path):
+    """A run folder seeded with records and no files (a clone's ``results/<sweep>/records``): a
+    cell whose selection and test are still to run records its demos and trains its policies
+    again (the records say they are done, the files are gone), to the same records; a finished
+    cell trains nothing."""
+    import shutil
+    out = str(tmp_path / "run")
+    shutil.copytree(reference["dir"], out, ignore=shutil.ignore_patterns("ray_tmp*", "datasets", "checkpoints"))
+    ref = records(reference["dir"])
+    cell = "toy2/open_drawer/d1/s1"
+    gone = {sid for sid, r in ref.items() if r.get("cell") == cell and r["stage"] not in ("demos", "train")}
+    gone |= {sid for sid, r in ref.items() if r["stage"] == "shard" and r.get("of") in gone}
+    assert any(ref[sid]["stage"] == "select" for sid in gone)
+    for sid in gone:
+        os.remove(os.path.join(out, "records", sid + ".json"))
+    doc = spec(out)
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    r = run(str(p), "--json")
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    trains = {sid for sid, rec in ref.items() if rec["stage"] == "train" and rec["cell"] == cell}
+    demos = {sid for sid, rec in ref.items() if rec["stage"] == "demos"}
+    assert len(trains) == 2 and len(demos) == 1
+    assert json.loads(r.stdout)["stages_run"] == len(gone) + len(trains) + len(demos)
+    assert r.stderr.count("is recorded but its files are not in the run folder") == 3, r.stderr[-3000:]
+    after = records(out)
+    assert after.keys() == ref.keys()
+    # the same records; the shared demos are the plan's first cell's (s0) though s1 recorded them again
+    for sid in gone | trains | demos:
+        assert record_equal_view(after[sid]) == record_equal_view(ref[sid]), sid
+    # the same demos: every array of the HDF5 file as the first recording wrote it
+    import h5py
+    import numpy as np
+    path = ref[next(iter(demos))]["dataset"]
+    with h5py.File(os.path.join(reference["dir"], path)) as a, h5py.File(os.path.join(out, path)) as b:
+        names: list[str] = []
+        a.visit(lambda n: names.append(n) if isinstance(a[n], h5py.Dataset) else None)
+        assert names and all(np.array_equal(a[n][()], b[n][()]) for n in names)
+    # the finished cell's policies were not trained again: only the redone cell's checkpoints exist
+    assert sorted(os.listdir(os.path.join(out, "checkpoints"))) == sorted(trains)
+
+
 def test_sharded_and_unsharded_runs_record_the_same_episodes(reference, tmp_path):
     out = str(tmp_path / "run")
     doc = spec(out)
