@@ -83,14 +83,21 @@ class Sweep:
         self.session = uuid.uuid4().hex[:10]
         self.lock = threading.Lock()          # guards the tables below
         self.futures: dict[str, Future] = {}   # sid -> its one execution, shared by the cells naming it
-        self.from_record: set[str] = set()     # the sids whose future is their record, not an execution
         # a stage that several cells name (a shared demo set) is recorded as the plan's first such
         # cell's, whichever cell's thread asks first: the records do not depend on thread timing
         by_id = {c.id: c for c in plan.runnable}
         self.owner: dict[str, Cell] = {sid: by_id[m["cells"][0]] for sid, m in plan.stages().items()}
         self.running: dict[str, dict] = {}     # sid -> {"kind", "cell", "since", "attempt", "ref", "cpus"}
-        # the recorded stages, less those that run again for want of their files (stages_to_redo)
-        self.done: set[str] = store.done_ids() - {sid for c in plan.runnable for sid in stages_to_redo(c, store)}
+        # recorded stages that run again for want of their files (stages_to_redo): decided once, for
+        # every cell alike, so the first cell to ask runs the stage and the others share that run
+        self.redo: set[str] = set()
+        for c in plan.runnable:
+            for sid in sorted(stages_to_redo(c, store) - self.redo):
+                kind = "the demos" if sid.startswith("demos-") else "the policy"
+                print(f"{c.id}: {sid} is recorded but its files are not in the run folder: recording {kind} again",
+                      file=sys.stderr, flush=True)
+                self.redo.add(sid)
+        self.done: set[str] = store.done_ids() - self.redo
         self.failed: dict[str, str] = {}
         self.ran: dict[str, float] = {}        # sid -> seconds, stages executed this session
         self.cell_state: dict[str, str] = {}
@@ -180,10 +187,9 @@ class Sweep:
         try:
             chosen = None                              # a method that trains nothing tests as it is
             if cell.policies:
-                redo = self._redo(cell)
-                datasets = self._wait([self._demos(cell, d, d["id"] in redo) for d in cell.demo_stages])
+                datasets = self._wait([self._demos(cell, d) for d in cell.demo_stages])
                 paths = [self.store.path(r["dataset"]) for r in datasets]
-                trained = self._wait([self._train(cell, t, paths, t["id"] in redo) for t in cell.train_stages])
+                trained = self._wait([self._train(cell, t, paths) for t in cell.train_stages])
                 checkpoints = {t["policy"]: r["checkpoints"] for t, r in zip(cell.train_stages, trained)}
                 chosen = self._wait([self.stage(cell.select_stage["id"], "select", cell, None, None, lambda out: out,
                                                 "select", compute=lambda: self._select(cell, checkpoints))])[0]["chosen"]
@@ -199,25 +205,15 @@ class Sweep:
             self.cell_state[cell.id] = "failed"
             self.cell_errors[cell.id] = f"{type(e).__name__}: {e}"
 
-    def _redo(self, cell: Cell) -> set[str]:
-        """The cell's recorded stages whose files are gone and that a stage still to run needs
-        (``harness.store.stages_to_redo``), each named on stderr."""
-        redo = stages_to_redo(cell, self.store)
-        for sid in sorted(redo):
-            kind = "the demos" if sid.startswith("demos-") else "the policy"
-            print(f"{cell.id}: {sid} is recorded but its files are not in the run folder: recording {kind} again",
-                  file=sys.stderr, flush=True)
-        return redo
-
-    def _demos(self, cell: Cell, d: dict, redo: bool = False) -> Future:
+    def _demos(self, cell: Cell, d: dict) -> Future:
         """Demo stage ``d``: the expert's recorded demonstrations, one HDF5 file."""
         def to_record(out: dict) -> dict:
             return {"dataset": self.store.rel(out["path"]), "spec": d["spec"], "demos_recorded": out["episodes"],
                     "expert_retries": out["retries"], "seeds": {"demo_seed": d["spec"]["seed"]}}
         return self.stage(d["id"], "demos", cell, "demos", {"spec": d["spec"], "out_dir": self.store.path(d["dir"])},
-                          to_record, "demos", redo=redo)
+                          to_record, "demos")
 
-    def _train(self, cell: Cell, t: dict, paths: list[str], redo: bool = False) -> Future:
+    def _train(self, cell: Cell, t: dict, paths: list[str]) -> Future:
         """Train stage ``t``: one policy trained on the datasets at ``paths``, its checkpoints."""
         def to_record(out: dict) -> dict:
             return {"policy": t["policy"], "datasets": [self.store.rel(p) for p in paths],
@@ -227,7 +223,7 @@ class Sweep:
                     "pid": out.get("pid"), "host": out.get("host")}
         kwargs = dict(method=cell.method, profile=cell.profile, config=cell.config, datasets=paths,
                       policy=t["policy"], out_dir=self.store.path("checkpoints", t["id"]))
-        return self.stage(t["id"], "train", cell, "train", kwargs, to_record, "train", redo=redo)
+        return self.stage(t["id"], "train", cell, "train", kwargs, to_record, "train")
 
     def _select(self, cell: Cell, ckpts: dict[str, list[dict]]) -> dict:
         ev = self.spec.evaluation
@@ -327,23 +323,17 @@ class Sweep:
 
     # -------------------- stages: one execution per stage id, on a worker or the driver
     def stage(self, sid: str, kind: str, cell: Cell, task_kind: str | None, kwargs: dict | None,
-              to_record, res_kind: str, compute=None, merge: bool = False, redo: bool = False) -> Future:
-        """The future of stage ``sid``: its record if it exists (unless ``redo``: run it again and
-        record it anew), else one execution shared by all. ``compute`` runs on the driver instead
-        of a worker (in the merge pool when ``merge``)."""
+              to_record, res_kind: str, compute=None, merge: bool = False) -> Future:
+        """The future of stage ``sid``: its record if it exists (and is not in ``self.redo``), else
+        one execution shared by all. ``compute`` runs on the driver instead of a worker (in the
+        merge pool when ``merge``)."""
         with self.lock:
             f = self.futures.get(sid)
-            # a cell that did not need the stage's files may have read its record first
-            if f is not None and not (redo and sid in self.from_record):
+            if f is not None:
                 return f
             f = Future()
             self.futures[sid] = f
-            self.from_record.discard(sid)
-            if redo:
-                self.done.discard(sid)
-            rec = None if redo else self.store.get(sid)
-            if rec is not None:
-                self.from_record.add(sid)
+        rec = None if sid in self.redo else self.store.get(sid)
         if rec is not None:
             f.set_result(rec)
             return f

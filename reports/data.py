@@ -499,6 +499,6 @@ def aggregate(df: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.Data
         rec["selection_evaluations"] = float(cost.mean()) if len(cost) else math.nan
         # training-free only where every row says so (the paper's rows do not: NaN)
         trains = group.get("trains", pd.Series(dtype=object)).dropna()
-        rec["trains"] = not (len(trains) and not any(bool(v) for v in trains))
+        rec["trains"] = bool(trains.empty or trains.astype(bool).any())
         records.append(rec)
     return pd.DataFrame.from_records(records, columns=list(AGG_COLUMNS))

@@ -328,8 +328,7 @@ def _marks(rec: pd.Series, mark_sim: bool = True) -> list[str]:
 
 
 def _trains(rec: pd.Series) -> bool:
-    value = rec.get("trains", True)
-    return True if value is None or (isinstance(value, float) and math.isnan(value)) else bool(value)
+    return bool(rec.get("trains", True))      # aggregate() sets it on every row; True where unknown
 
 
 def _cell_text(rec: pd.Series | None, paper: pd.Series | None, *, bold: bool,
