@@ -31,7 +31,7 @@ VoxAct-B test), then divided by the CPUs again: "ETA 35m00s" six minutes into a 
 """
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass, field
 
 from harness.text import fmt_duration
@@ -113,16 +113,21 @@ def steps_left_s(first: tuple[float, int], now: tuple[float, int], steps: int) -
     return max(steps - s1, 0) * (t1 - t0) / (s1 - s0)
 
 
-def running_on_workers(queue: Sequence[tuple[str, float]], total_cpus: float) -> list[str]:
+def running_on_workers(queue: Sequence[tuple[str, float]], total_cpus: float,
+                       started: Collection[str] = ()) -> list[str]:
     """Which submitted stages run now, for a scheduler that starts them in submission order.
 
     ``queue``: (stage id, CPUs) of the submitted, unfinished worker stages, oldest first. The
-    driver does not see when Ray starts a task; with tasks of one shape Ray starts them in the
-    order they were submitted, so the oldest that fit in ``total_cpus`` are the running ones.
+    driver does not see when Ray starts a task; with tasks of one shape Ray mostly starts them in
+    the order they were submitted, so the oldest that fit in ``total_cpus`` are taken as the
+    running ones. ``started``: stages known to be on a worker (a training whose log was written
+    after it was submitted); they come first, whatever their place in the queue, since Ray does
+    not always keep that order between stages submitted in the same instant.
     """
+    order = [q for q in queue if q[0] in started] + [q for q in queue if q[0] not in started]
     free = total_cpus
     out = []
-    for sid, cpus in queue:
+    for sid, cpus in order:
         if cpus <= free + 1e-9:
             out.append(sid)
             free -= cpus

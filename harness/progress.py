@@ -10,8 +10,9 @@ What the line says::
     [table1] cells 3 done, 2 running, 0 failed, 19 queued, 4 skipped | demos 4/4 train 7/24
     (2 running at step 870/2000, 15 waiting for a CPU) select 3/12 ... | 12m elapsed, ETA 1h05m
 
-- a stage is *running* while it is on a worker and *waiting for a CPU* while Ray queues it; Ray
-  starts the submitted stages in submission order, so the oldest that fit in the CPUs run
+- a stage is *running* while it is on a worker and *waiting for a CPU* while Ray queues it: a
+  training whose log was written since it was submitted runs; of the rest, Ray mostly starts the
+  submitted stages in submission order, so the oldest that fit in the free CPUs run
   (``running_on_workers``);
 - a running training's step is read from its log (``methods.runner.logged_step``);
 - the ETA is harness/eta.py's model over the stages finished this session, the running stages'
@@ -107,9 +108,22 @@ class Progress:
 
     # -------------------- what runs now
     def _on_workers(self, running: dict[str, dict]) -> set[str]:
-        """The submitted worker stages that run now: the oldest that fit in the CPUs."""
+        """The submitted worker stages that run now: the trainings whose log was written since
+        they were submitted, then the oldest that fit in the CPUs."""
         queue = sorted((r["since"], sid, r.get("cpus", 0.0)) for sid, r in running.items() if r.get("cpus", 0.0) > 0)
-        return set(running_on_workers([(sid, cpus) for _, sid, cpus in queue], self.cpus))
+        started = {sid for _, sid, _ in queue if self._log_written_since(sid, running[sid]["since"])}
+        return set(running_on_workers([(sid, cpus) for _, sid, cpus in queue], self.cpus, started))
+
+    def _log_written_since(self, sid: str, since: float) -> bool:
+        """Whether a training stage's log was written after ``since`` (so it is on a worker)."""
+        from methods.runner import train_log
+        if sid not in self.train_of:
+            return False
+        path = train_log(self.store.path("checkpoints", sid), self.train_of[sid][0])
+        try:
+            return path is not None and os.path.getmtime(path) >= since
+        except OSError:
+            return False
 
     def live(self, snap: Snapshot) -> dict[str, dict]:
         """The submitted, unfinished stages: whether each is on a worker now or waits for CPUs, and

@@ -92,22 +92,32 @@ def get_runner(name: str) -> type["Runner"]:
     return REGISTRY[name]
 
 
-def logged_step(out_dir: str, policy: str) -> int | None:
-    """The last step a training in ``out_dir`` has logged for ``policy``, from the CSV log this
-    project's trainers write (``<policy>_train_log.csv``, or ``train_log.csv`` for one policy);
-    None where there is none yet. For progress lines; a runner logging otherwise shows none."""
+def train_log(out_dir: str, policy: str) -> str | None:
+    """The CSV log this project's trainers write for ``policy`` in ``out_dir``
+    (``<policy>_train_log.csv``, or ``train_log.csv`` for one policy); None where there is none yet."""
     for name in (f"{policy}_train_log.csv", "train_log.csv"):
-        try:
-            with open(os.path.join(out_dir, name), "rb") as f:
-                f.seek(max(0, os.path.getsize(f.name) - 4096))
-                lines = [ln for ln in f.read().decode(errors="replace").splitlines() if ln.strip()]
-        except OSError:
-            continue
-        try:
-            return int(float(lines[-1].split(",")[0])) if lines else None
-        except ValueError:                 # the header alone
-            return None
+        path = os.path.join(out_dir, name)
+        if os.path.isfile(path):
+            return path
     return None
+
+
+def logged_step(out_dir: str, policy: str) -> int | None:
+    """The last step a training in ``out_dir`` has logged for ``policy`` (``train_log``); None
+    where there is none yet. For progress lines; a runner logging otherwise shows none."""
+    path = train_log(out_dir, policy)
+    if path is None:
+        return None
+    try:
+        with open(path, "rb") as f:
+            f.seek(max(0, os.path.getsize(path) - 4096))
+            lines = [ln for ln in f.read().decode(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return None
+    try:
+        return int(float(lines[-1].split(",")[0])) if lines else None
+    except ValueError:                 # the header alone
+        return None
 
 
 class Runner(ABC):

@@ -5,6 +5,7 @@ feeds the estimator (harness/execute.py: Sweep.eta)."""
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -136,6 +137,14 @@ def test_running_on_workers_takes_the_oldest_that_fit() -> None:
     assert running_on_workers(queue, 2.0) == ["a", "c"]
     assert running_on_workers(queue, 4.0) == ["a", "b", "c"]
     assert running_on_workers([], 2.0) == []
+
+
+def test_running_on_workers_puts_a_stage_known_to_run_first() -> None:
+    # two trainings submitted in one instant on one CPU: Ray started the second, whose log moves
+    queue = [("acting", 1.0), ("stabilizing", 1.0)]
+    assert running_on_workers(queue, 1.0, started={"stabilizing"}) == ["stabilizing"]
+    assert running_on_workers(queue, 2.0, started={"stabilizing"}) == ["stabilizing", "acting"]
+    assert running_on_workers(queue, 1.0, started=set()) == ["acting"]
 
 
 # ----------------------------------------------------------------------------- recorded timelines
@@ -351,3 +360,35 @@ def test_a_running_training_is_costed_at_the_rate_its_log_shows():
     train = Unfinished("train", "voxact_b", 1.0, ran_s=100.0, prior_s=60.0, left_s=left)
     e = estimate([Measured("train", "voxact_b", 150.0)], [train], 1.0)
     assert e.seconds == pytest.approx(400.0) and e.from_prior == ()
+
+
+def test_progress_takes_the_training_whose_log_moves_as_the_running_one(tmp_path) -> None:
+    # a cell of two policies, both trainings submitted in one instant, one CPU: the progress line
+    # must show the one whose log is being written, not the first submitted
+    import yaml
+
+    from harness.plan import build_plan
+    from harness.progress import Progress, Snapshot
+    from harness.spec import load_spec
+    from harness.store import Store
+    doc = {"name": "p", "grid": {"tasks": ["open_drawer"], "demos": [2], "seeds": [0],
+                                 "methods": [{"name": "voxact_b"}]},
+           "evaluation": {"val_episodes": 1, "test_episodes": 1}}
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
+    plan = build_plan(load_spec(str(tmp_path / "s.yaml"), profile="smoke"))
+    store = Store(str(tmp_path / "run"))
+    (cell,) = plan.runnable
+    first, second = (t["id"] for t in cell.train_stages)
+    policy = next(t["policy"] for t in cell.train_stages if t["id"] == second)
+    since = time.time() - 5
+    running = {sid: {"kind": "train", "cell": cell.id, "since": since, "attempt": 1, "cpus": 1.0}
+               for sid in (first, second)}
+    prog = Progress(plan, store, session="s", t0=since, show=False, done=set())
+    snap = Snapshot(running=running, done=set(), failed={}, cell_state={cell.id: "running"})
+    assert [s for s, r in prog.live(snap).items() if r["on_worker"]] == [first]   # no log yet: by order
+    log_dir = tmp_path / "run" / "checkpoints" / second
+    log_dir.mkdir(parents=True)
+    (log_dir / f"{policy}_train_log.csv").write_text("step,loss\n40,0.5\n")
+    live = prog.live(snap)
+    assert [s for s, r in live.items() if r["on_worker"]] == [second]
+    assert live[second]["step"] == 40
