@@ -9,13 +9,15 @@ stops cleanly, a rerun resumes, a dead worker is retried. What the sweep shows w
 progress line, ``status.json``, the ETA) is harness/progress.py's; publishing a run's records
 without running anything is harness/collect.py's.
 
-Mechanics. The driver keeps one thread per cell in flight (at most ``max_cells``) and one per stage in flight;
-these block in ``ray.get`` (no polling). A stage is submitted once even when several cells need it
-(a table of in-flight futures by stage id, behind a lock), and not at all when its record exists.
-Workers compute and return; only the driver writes records, so nothing a killed driver's workers
-do afterwards can add to or change the store. A sharded evaluation (harness/plan.py) is a
-driver-side merge stage that waits on its shard stages; merges run in their own thread pool, so
-they never hold the threads their shards need.
+Mechanics. The driver keeps one thread per cell in flight (at most ``max_cells``) and one per stage
+in flight; these block in ``ray.get`` (no polling). ``run_cell`` builds each stage as a ``Stage``
+(what runs, where, and how its output becomes its record) and ``submit`` hands back its future:
+the record when one exists, else one execution shared by every cell that names the stage id (a
+table of in-flight futures by stage id, behind a lock). ``_run`` executes it, on a worker
+(``_on_worker``: Ray, a dead worker retried) or on the driver, then writes its record
+(``_record``) or its failure (``_failure``). Workers compute and return; only the driver writes
+records, so nothing a killed driver's workers do afterwards can add to or change the store. A
+sharded evaluation (harness/plan.py) is a driver-side merge stage that waits on its shard stages.
 """
 from __future__ import annotations
 
@@ -26,8 +28,11 @@ import threading
 import time
 import traceback
 import uuid
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures import wait as fwait
+import dataclasses
+from dataclasses import dataclass
 
 from harness import select as selection
 from harness.cluster import start_ray, stage_task, stop_ray, worker_death_errors
@@ -46,6 +51,25 @@ class StageFailed(Exception):
     def __init__(self, sid: str, error: str):
         super().__init__(f"{sid}: {error}")
         self.sid, self.error = sid, error
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One planned stage to run: where it runs, and how its output becomes its record.
+
+    A worker stage names its task (harness/stages.py: demos, train, eval) and the task's
+    arguments; a driver-side stage (a selection, a sharded evaluation's merge) names a function
+    instead, and a merge runs in its own thread pool so it never holds the threads its shards need.
+    """
+    sid: str
+    kind: str                              # the record's stage: demos, train, eval, shard, test, select
+    cell: Cell
+    resource: str                          # the spec.resources entry it holds (demos, train, select, test)
+    to_record: Callable[[dict], dict]      # its output -> the record's body
+    task: str | None = None                # a worker stage: the task ...
+    kwargs: dict | None = None             # ... and its arguments
+    compute: Callable[[], dict] | None = None   # a driver-side stage: what it computes
+    merge: bool = False
 
 
 def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus: int | None = None,
@@ -187,14 +211,13 @@ class Sweep:
         try:
             chosen = None                              # a method that trains nothing tests as it is
             if cell.policies:
-                datasets = self._wait([self._demos(cell, d) for d in cell.demo_stages])
+                datasets = self.wait([self.demos(cell, d) for d in cell.demo_stages])
                 paths = [self.store.path(r["dataset"]) for r in datasets]
-                trained = self._wait([self._train(cell, t, paths) for t in cell.train_stages])
+                trained = self.wait([self.train(cell, t, paths) for t in cell.train_stages])
                 checkpoints = {t["policy"]: r["checkpoints"] for t, r in zip(cell.train_stages, trained)}
-                chosen = self._wait([self.stage(cell.select_stage["id"], "select", cell, None, None, lambda out: out,
-                                                "select", compute=lambda: self._select(cell, checkpoints))])[0]["chosen"]
-            self._wait([self._evaluation(t["id"], "test", cell, t["task"], "test", chosen, "test")
-                        for t in cell.test_stages])
+                chosen = self.wait([self.selection(cell, checkpoints)])[0]["chosen"]
+            self.wait([self.evaluation(t["id"], "test", cell, t["task"], "test", chosen, "test")
+                       for t in cell.test_stages])
             self.cell_state[cell.id] = "done"
         except Stopped:
             self.cell_state[cell.id] = "stopped"
@@ -205,15 +228,15 @@ class Sweep:
             self.cell_state[cell.id] = "failed"
             self.cell_errors[cell.id] = f"{type(e).__name__}: {e}"
 
-    def _demos(self, cell: Cell, d: dict) -> Future:
+    def demos(self, cell: Cell, d: dict) -> Future:
         """Demo stage ``d``: the expert's recorded demonstrations, one HDF5 file."""
         def to_record(out: dict) -> dict:
             return {"dataset": self.store.rel(out["path"]), "spec": d["spec"], "demos_recorded": out["episodes"],
                     "expert_retries": out["retries"], "seeds": {"demo_seed": d["spec"]["seed"]}}
-        return self.stage(d["id"], "demos", cell, "demos", {"spec": d["spec"], "out_dir": self.store.path(d["dir"])},
-                          to_record, "demos")
+        return self.submit(Stage(d["id"], "demos", cell, "demos", to_record, task="demos",
+                                 kwargs={"spec": d["spec"], "out_dir": self.store.path(d["dir"])}))
 
-    def _train(self, cell: Cell, t: dict, paths: list[str]) -> Future:
+    def train(self, cell: Cell, t: dict, paths: list[str]) -> Future:
         """Train stage ``t``: one policy trained on the datasets at ``paths``, its checkpoints."""
         def to_record(out: dict) -> dict:
             return {"policy": t["policy"], "datasets": [self.store.rel(p) for p in paths],
@@ -223,7 +246,13 @@ class Sweep:
                     "pid": out.get("pid"), "host": out.get("host")}
         kwargs = dict(method=cell.method, profile=cell.profile, config=cell.config, datasets=paths,
                       policy=t["policy"], out_dir=self.store.path("checkpoints", t["id"]))
-        return self.stage(t["id"], "train", cell, "train", kwargs, to_record, "train")
+        return self.submit(Stage(t["id"], "train", cell, "train", to_record, task="train", kwargs=kwargs))
+
+    def selection(self, cell: Cell, checkpoints: dict[str, list[dict]]) -> Future:
+        """The cell's selection stage: its strategy (harness/select.py) searched on the driver, each
+        candidate scored by validation evaluations on workers."""
+        return self.submit(Stage(cell.select_stage["id"], "select", cell, "select", lambda out: out,
+                                 compute=lambda: self._select(cell, checkpoints)))
 
     def _select(self, cell: Cell, ckpts: dict[str, list[dict]]) -> dict:
         ev = self.spec.evaluation
@@ -238,11 +267,11 @@ class Sweep:
                 for task in cell.tasks:
                     ident = {p: {"train": c["train"], "step": c["step"]} for p, c in cand.items()}
                     sid = eval_id(cell, ident, task, "val", ev.val_episodes, ev.val_seed)
-                    futs.append(self._evaluation(sid, "eval", cell, task, "val", cand, "select"))
+                    futs.append(self.evaluation(sid, "eval", cell, task, "val", cand, "select"))
                     row.append(sid)
                 ids.append(row)
                 evals_records[key(cand)] = row
-            recs = self._wait(futs)
+            recs = self.wait(futs)
             rates = [r["success_rate"] for r in recs]
             n = len(cell.tasks)
             return [sum(rates[i * n:(i + 1) * n]) / n for i in range(len(batch))]
@@ -256,21 +285,23 @@ class Sweep:
                 "val_episodes": ev.val_episodes, "seeds": {"val_seed": ev.val_seed},
                 "wall_s": time.perf_counter() - t}
 
-    def _evaluation(self, sid: str, kind: str, cell: Cell, task: str, split: str, candidate: dict | None,
-                    res_kind: str) -> Future:
+    def evaluation(self, sid: str, kind: str, cell: Cell, task: str, split: str, candidate: dict | None,
+                   resource: str) -> Future:
         """Evaluation ``sid``'s record: one stage, or its shards' stages merged on the driver."""
         episodes, seed = self._split(split)
         parts = shards(sid, episodes, self.spec.evaluation.shard_episodes)
+        to_record = self._eval_record(split, candidate, task, seed)
         if not parts:
-            return self.stage(sid, kind, cell, "eval", self._kw_eval(cell, task, split, candidate),
-                              self._eval_record(split, candidate, task, seed), res_kind)
+            return self.submit(Stage(sid, kind, cell, resource, to_record, task="eval",
+                                     kwargs=self._kw_eval(cell, task, split, candidate)))
 
         def merge() -> dict:
-            recs = self._wait([self.stage(p["id"], "shard", cell, "eval",
-                                          self._kw_eval(cell, task, split, candidate, p["episodes"]),
-                                          self._eval_record(split, candidate, task, seed,
-                                                            {"of": sid, "episode_range": p["episodes"]}), res_kind)
-                               for p in parts])
+            recs = self.wait([self.submit(Stage(p["id"], "shard", cell, resource,
+                                                self._eval_record(split, candidate, task, seed,
+                                                                  {"of": sid, "episode_range": p["episodes"]}),
+                                                task="eval",
+                                                kwargs=self._kw_eval(cell, task, split, candidate, p["episodes"])))
+                              for p in parts])
             out = {"episodes": [e for r in recs for e in r["episodes"]], "shards": [r["id"] for r in recs],
                    "wall_s": sum(r["wall_s"] for r in recs)}
             if recs and "tags" in recs[0]:
@@ -282,8 +313,7 @@ class Sweep:
                     remove_video(v, self.store.root)
                 out.update(videos=kept, video_write_s=sum(r.get("video_write_s", 0.0) for r in recs))
             return out
-        return self.stage(sid, kind, cell, None, None, self._eval_record(split, candidate, task, seed), res_kind,
-                          compute=merge, merge=True)
+        return self.submit(Stage(sid, kind, cell, resource, to_record, compute=merge, merge=True))
 
     def _kw_eval(self, cell: Cell, task: str, split: str, candidate: dict | None,
                  episode_range: list[int] | None = None) -> dict:
@@ -322,49 +352,42 @@ class Sweep:
         return (ev.val_episodes, ev.val_seed) if split == "val" else (ev.test_episodes, ev.test_seed)
 
     # -------------------- stages: one execution per stage id, on a worker or the driver
-    def stage(self, sid: str, kind: str, cell: Cell, task_kind: str | None, kwargs: dict | None,
-              to_record, res_kind: str, compute=None, merge: bool = False) -> Future:
-        """The future of stage ``sid``: its record if it exists (and is not in ``self.redo``), else
-        one execution shared by all. ``compute`` runs on the driver instead of a worker (in the
-        merge pool when ``merge``)."""
+    def submit(self, stage: Stage) -> Future:
+        """The future of ``stage``'s record: the record itself where one exists (and the stage is
+        not to be redone), else one execution that every cell naming the stage id shares."""
         with self.lock:
-            f = self.futures.get(sid)
+            f = self.futures.get(stage.sid)
             if f is not None:
                 return f
             f = Future()
-            self.futures[sid] = f
-        rec = None if sid in self.redo else self.store.get(sid)
+            self.futures[stage.sid] = f
+        rec = None if stage.sid in self.redo else self.store.get(stage.sid)
         if rec is not None:
             f.set_result(rec)
             return f
-        cell = self.owner.get(sid, cell)
-        pool = self.merge_pool if merge else self.stage_pool
-        pool.submit(self._own, f, sid, kind, cell, task_kind, kwargs, to_record, res_kind, compute)
+        owner = self.owner.get(stage.sid, stage.cell)
+        if owner is not stage.cell:
+            stage = dataclasses.replace(stage, cell=owner)
+        (self.merge_pool if stage.merge else self.stage_pool).submit(self._run, stage, f)
         return f
 
-    def _own(self, f: Future, sid, kind, cell, task_kind, kwargs, to_record, res_kind, compute) -> None:
+    def _run(self, stage: Stage, f: Future) -> None:
+        """Runs ``stage`` and settles ``f``: with its record, or with the reason it did not finish
+        (StageFailed, also written to the store's failures; Stopped)."""
+        sid = stage.sid
         try:
             if self.stop.is_set():
                 raise Stopped()
             t = time.time()
             with self.lock:
-                self.running[sid] = {"kind": kind, "cell": cell.id, "since": t, "attempt": 1, "ref": None,
-                                     "cpus": self._res(res_kind).cpus if compute is None else 0.0}
-            if compute is not None:      # a driver-side stage (select)
-                out, attempts = compute(), 1
+                self.running[sid] = {"kind": stage.kind, "cell": stage.cell.id, "since": t, "attempt": 1,
+                                     "ref": None, "cpus": 0.0 if stage.compute else self._res(stage.resource).cpus}
+            if stage.compute is not None:
+                out, attempts = stage.compute(), 1
             else:
-                out, attempts = self._execute(sid, kind, cell, task_kind, kwargs, res_kind)
-            body = to_record(out)
-            body.update(stage=kind, cell=cell.id, cell_key=cell.key, session=self.session, attempts=attempts,
-                        stage_s=time.time() - t, wall_s=out.get("wall_s", time.time() - t), config_hash=cell.config_hash,
-                        started_at=t, profile=cell.profile, method=cell.method,
-                        code_versions=cell.stage_versions(kind, body.get("spec", {}).get("task")))
-            if kind != "demos":
-                # what the runner was: its full resolved config and its tags (detector, stand-ins,
-                # ...); an evaluation's worker may return the tags of the runner it ran
-                body.update(config=cell.config, tags=out.get("tags", cell.tags) if isinstance(out, dict) else cell.tags)
-            rec = self.store.put(sid, body)
-            self.progress.stage_finished(sid, kind, cell.id, rec)
+                out, attempts = self._on_worker(stage)
+            rec = self._record(stage, out, attempts, t)
+            self.progress.stage_finished(sid, stage.kind, stage.cell.id, rec)
             with self.lock:
                 self.done.add(sid)
                 self.failed.pop(sid, None)
@@ -373,29 +396,54 @@ class Sweep:
                     self.stop.set()
             f.set_result(rec)
         except BaseException as e:   # noqa: BLE001 - handed to the waiting cells
-            if isinstance(e, StageFailed):
-                if e.sid != sid:   # a driver-side stage (select) failed through one of its evaluations
-                    e = StageFailed(sid, f"{e.sid}: {e.error}")
-                    self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": e.error, "attempts": 1})
-                with self.lock:
-                    self.failed[sid] = e.error
-            elif not isinstance(e, Stopped) and not self.stop.is_set():
-                err = f"{type(e).__name__}: {e}"
-                self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": _one_line(err),
-                                      "traceback": traceback.format_exc(), "attempts": 1})
-                with self.lock:
-                    self.failed[sid] = _one_line(err)
-                e = StageFailed(sid, _one_line(err))
-            f.set_exception(e if not self.stop.is_set() or isinstance(e, StageFailed) else Stopped())
+            f.set_exception(self._failure(stage, e))
         finally:
             with self.lock:
                 self.running.pop(sid, None)
 
-    def _execute(self, sid, kind, cell, task_kind, kwargs, res_kind) -> tuple[dict, int]:
+    def _record(self, stage: Stage, out: dict, attempts: int, t: float) -> dict:
+        """Writes the finished stage's record: its own body and what every record says (the cell,
+        the session, timings, the code versions, the runner's resolved config and tags)."""
+        cell = stage.cell
+        body = stage.to_record(out)
+        body.update(stage=stage.kind, cell=cell.id, cell_key=cell.key, session=self.session, attempts=attempts,
+                    stage_s=time.time() - t, wall_s=out.get("wall_s", time.time() - t), config_hash=cell.config_hash,
+                    started_at=t, profile=cell.profile, method=cell.method,
+                    code_versions=cell.stage_versions(stage.kind, body.get("spec", {}).get("task")))
+        if stage.kind != "demos":
+            # what the runner was: its full resolved config and its tags (detector, stand-ins,
+            # ...); an evaluation's worker may return the tags of the runner it ran
+            body.update(config=cell.config, tags=out.get("tags", cell.tags) if isinstance(out, dict) else cell.tags)
+        return self.store.put(stage.sid, body)
+
+    def _failure(self, stage: Stage, e: BaseException) -> BaseException:
+        """What the cells waiting on a stage that raised ``e`` get: Stopped once the sweep stops,
+        else a StageFailed, written to the store's failures (a worker's own failures are written
+        where they are caught, in ``_on_worker``)."""
+        sid, fail = stage.sid, {"stage": stage.kind, "cell": stage.cell.id, "attempts": 1}
+        if isinstance(e, StageFailed):
+            if e.sid != sid:   # a driver-side stage (select) failed through one of its evaluations
+                e = StageFailed(sid, f"{e.sid}: {e.error}")
+                self.store.fail(sid, {**fail, "error": e.error})
+            with self.lock:
+                self.failed[sid] = e.error
+            return e
+        if isinstance(e, Stopped) or self.stop.is_set():
+            return Stopped()
+        err = _one_line(f"{type(e).__name__}: {e}")
+        self.store.fail(sid, {**fail, "error": err, "traceback": "".join(traceback.format_exception(e))})
+        with self.lock:
+            self.failed[sid] = err
+        return StageFailed(sid, err)
+
+    def _on_worker(self, stage: Stage) -> tuple[dict, int]:
+        """Runs a worker stage on Ray: its output and the attempt that gave it. A worker that dies
+        is retried (``spec.retries``); the stage's own Python error is not."""
         import ray
         from ray.exceptions import RayTaskError, TaskCancelledError
+        sid, kind, cell = stage.sid, stage.kind, stage.cell
         deaths = worker_death_errors()
-        res = self._res(res_kind)
+        res = self._res(stage.resource)
         opts = {"num_cpus": res.cpus, "num_gpus": res.gpus}
         if res.memory_gb:
             opts["memory"] = int(res.memory_gb * 2**30)
@@ -403,7 +451,7 @@ class Sweep:
         for attempt in range(1, self.spec.retries + 2):
             if self.stop.is_set():
                 raise Stopped()
-            ref = stage_task().options(**opts).remote(task_kind, {**kwargs, "cpus": res.cpus})
+            ref = stage_task().options(**opts).remote(stage.task, {**stage.kwargs, "cpus": res.cpus})
             with self.lock:
                 if sid in self.running:
                     self.running[sid].update(attempt=attempt, ref=ref)
@@ -429,7 +477,9 @@ class Sweep:
         self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": msg, "attempts": len(errors), "errors": errors})
         raise StageFailed(sid, msg)
 
-    def _wait(self, futs: list[Future]) -> list[dict]:
+    def wait(self, futs: list[Future]) -> list[dict]:
+        """The records of ``futs``, once all are settled; the first failure raised (a StageFailed
+        before a Stopped)."""
         fwait(futs)
         out = []
         first: BaseException | None = None

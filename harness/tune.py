@@ -568,13 +568,7 @@ class Trials:
         sweep, store = self.sweep, self.store
         trains = {}
         for cell in cells:
-            ds = sweep._wait([sweep.stage(d["id"], "demos", cell, "demos",
-                                          {"spec": d["spec"], "out_dir": store.path(d["dir"])},
-                                          lambda out, d=d: {"dataset": store.rel(out["path"]), "spec": d["spec"],
-                                                            "demos_recorded": out["episodes"],
-                                                            "expert_retries": out["retries"],
-                                                            "seeds": {"demo_seed": d["spec"]["seed"]}}, "demos")
-                              for d in cell.demo_stages])
+            ds = sweep.wait([sweep.demos(cell, d) for d in cell.demo_stages])
             paths = [store.path(r["dataset"]) for r in ds]
             for t in cell.train_stages:
                 if self.stopping.is_set():
@@ -586,17 +580,7 @@ class Trials:
                         known = sid in sweep.futures
                     if not known and not store.has(sid):    # a fresh run: no checkpoints of a killed one
                         shutil.rmtree(store.path("checkpoints", sid), ignore_errors=True)
-                    fut = sweep.stage(sid, "train", cell, "train",
-                                      dict(method=cell.method, profile=cell.profile, config=cell.config, datasets=paths,
-                                           policy=t["policy"], out_dir=store.path("checkpoints", sid)),
-                                      lambda out, t=t, paths=paths, cell=cell: {
-                                          "policy": t["policy"], "datasets": [store.rel(p) for p in paths],
-                                          "checkpoints": [{"policy": c["policy"], "step": c["step"],
-                                                           "path": store.rel(c["path"]), "train": t["id"]}
-                                                          for c in out["checkpoints"]],
-                                          "seeds": {"train_seed": cell.config.get("seed")},
-                                          "pid": out.get("pid"), "host": out.get("host")},
-                                      "train")
+                    fut = sweep.train(cell, t, paths)
                 trains[(cell.id, t["policy"])] = (sid, fut)
         return trains
 
@@ -689,7 +673,7 @@ class Trials:
                                 for p in cell.policies}
                         ident = {p: {"train": c["train"], "step": step} for p, c in cand.items()}
                         for task in cell.tasks:
-                            futs.append(self.sweep._evaluation(eval_id(cell, ident, task, "val", ev.val_episodes,
+                            futs.append(self.sweep.evaluation(eval_id(cell, ident, task, "val", ev.val_episodes,
                                                                        ev.val_seed), "eval", cell, task, "val", cand,
                                                                "select"))
                     pending[step] = futs
@@ -703,7 +687,7 @@ class Trials:
                       timeout=self.poll_s, return_when=FIRST_COMPLETED)
                 if not all(f.done() for f in pending[nxt]):
                     continue
-                recs = self.sweep._wait(pending[nxt])
+                recs = self.sweep.wait(pending[nxt])
                 values[nxt] = sum(r["success_rate"] for r in recs) / len(recs)
                 trial.report(values[nxt], nxt)
                 if trial.should_prune():

@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from tasks.assets import JAR_APPEARANCES, JarGeometry, jar_urdf
 from tasks.base import Task, Variation, down_quat, gripper_quat, sample_in_boundary, yaw_quat
 from tasks.layout import nearer_arm, official_to_world
-from tasks.robot import HOME, MAX_LINE_JOINT_STEP, POS_TOL, ROT_TOL
+from tasks.robot import MAX_LINE_JOINT_STEP, POS_TOL, ROT_TOL
 
 # official spawn_boundary: 0.433 (official x) x 0.485 m (official y) centred (0, -0.089)
 BOUNDARY_SIZE = (0.485, 0.433)                       # along world x, y

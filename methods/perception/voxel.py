@@ -39,7 +39,7 @@ PerAct's ``point_to_voxel_index``; the way back returns the voxel *centre* ``lo 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Union
