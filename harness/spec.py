@@ -517,7 +517,9 @@ def check_meaning(spec: Spec) -> None:
                              f"episodes (or selection.strategy: latest)")
     for i, x in enumerate(spec.exclude):
         where = f"exclude[{i}]"
-        if x.method is not None and x.method not in labels:
+        # a method the grid does not run excludes nothing (an override narrowed grid.methods);
+        # a name that is no method at all is a typo
+        if x.method is not None and x.method not in labels and method_status(x.method)[0] == "unknown":
             raise InputError(f"{where}.method: {x.method!r} is not a method of this grid; "
                              f"known: {', '.join(sorted(labels))}")
         if x.task is not None and x.task not in TASK_NAMES:

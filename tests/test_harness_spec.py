@@ -128,6 +128,9 @@ def test_plan_cells_exclusions_shared_demos_and_skips(tmp_path):
     if missing:
         sk = plan.skipped
         assert sk and all(c.method == missing[0] and "not built yet" in c.reason for c in sk)
+    # an override that narrows grid.methods leaves the spec's exclusions of the others harmless
+    narrow = load_spec(write(tmp_path, doc, "narrow.yaml"), overrides=["grid.methods=[{name: expert}]"])
+    assert {c.method for c in build_plan(narrow).cells} == {"expert"}
     # the same inputs -> the same stage ids (content addressing)
     again = build_plan(load_spec(write(tmp_path, doc)))
     assert [c.stage_ids() for c in again.cells] == [c.stage_ids() for c in plan.cells]
