@@ -420,18 +420,18 @@ class Sweep:
         """What the cells waiting on a stage that raised ``e`` get: Stopped once the sweep stops,
         else a StageFailed, written to the store's failures (a worker's own failures are written
         where they are caught, in ``_on_worker``)."""
-        sid, fail = stage.sid, {"stage": stage.kind, "cell": stage.cell.id, "attempts": 1}
+        sid = stage.sid
         if isinstance(e, StageFailed):
             if e.sid != sid:   # a driver-side stage (select) failed through one of its evaluations
                 e = StageFailed(sid, f"{e.sid}: {e.error}")
-                self.store.fail(sid, {**fail, "error": e.error})
+                self._write_failure(stage, e.error, attempts=1)
             with self.lock:
                 self.failed[sid] = e.error
             return e
         if isinstance(e, Stopped) or self.stop.is_set():
             return Stopped()
         err = _one_line(f"{type(e).__name__}: {e}")
-        self.store.fail(sid, {**fail, "error": err, "traceback": "".join(traceback.format_exception(e))})
+        self._write_failure(stage, err, attempts=1, traceback="".join(traceback.format_exception(e)))
         with self.lock:
             self.failed[sid] = err
         return StageFailed(sid, err)
@@ -441,7 +441,7 @@ class Sweep:
         is retried (``spec.retries``); the stage's own Python error is not."""
         import ray
         from ray.exceptions import RayTaskError, TaskCancelledError
-        sid, kind, cell = stage.sid, stage.kind, stage.cell
+        sid = stage.sid
         deaths = worker_death_errors()
         res = self._res(stage.resource)
         opts = {"num_cpus": res.cpus, "num_gpus": res.gpus}
@@ -463,19 +463,23 @@ class Sweep:
                 if self.stop.is_set():
                     raise Stopped() from None
                 cause = getattr(e, "cause", None)
-                msg = f"{type(cause).__name__}: {cause}" if cause is not None else _one_line(str(e))
-                self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": _one_line(msg), "attempts": attempt,
-                                      "traceback": str(e)})
-                raise StageFailed(sid, _one_line(msg)) from None
+                msg = _one_line(f"{type(cause).__name__}: {cause}" if cause is not None else str(e))
+                self._write_failure(stage, msg, attempts=attempt, traceback=str(e))
+                raise StageFailed(sid, msg) from None
             except deaths as e:
                 if self.stop.is_set():
                     raise Stopped() from None
                 errors.append(f"attempt {attempt}: {type(e).__name__}: {_one_line(str(e))}")
-                self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": errors[-1], "attempts": attempt,
-                                      "errors": errors})
+                self._write_failure(stage, errors[-1], attempts=attempt, errors=errors)
         msg = f"worker died {len(errors)} times ({self.spec.retries} retries): {errors[-1]}"
-        self.store.fail(sid, {"stage": kind, "cell": cell.id, "error": msg, "attempts": len(errors), "errors": errors})
+        self._write_failure(stage, msg, attempts=len(errors), errors=errors)
         raise StageFailed(sid, msg)
+
+    def _write_failure(self, stage: Stage, error: str, *, attempts: int, **detail) -> None:
+        """The store's failure record of a stage: the stage, its cell, the one-line error, the
+        attempt it came from, and any detail (a traceback, every dead worker's error)."""
+        self.store.fail(stage.sid, {"stage": stage.kind, "cell": stage.cell.id, "error": error,
+                                    "attempts": attempts, **detail})
 
     def wait(self, futs: list[Future]) -> list[dict]:
         """The records of ``futs``, once all are settled; the first failure raised (a StageFailed

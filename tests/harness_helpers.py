@@ -16,17 +16,19 @@ from methods.runner import EpisodeResult, Runner
 
 @dataclass
 class CrashConfig(MethodConfig):
-    how: str = "sigkill"          # "sigkill" (os.kill) or "exit" (os._exit)
+    how: str = "sigkill"          # "sigkill" (os.kill), "exit" (os._exit) or "raise" (a Python error)
 
 
 class CrashRunner(Runner):
-    """Kills its own worker process in the first episode."""
+    """Kills its own worker process in the first episode, or raises (``how: raise``)."""
     name = "crash"
     config_cls = CrashConfig
 
     def run_episode(self, env, seed, acting_arm=None, max_steps=None) -> EpisodeResult:
         if self.config.how == "exit":
             os._exit(3)
+        if self.config.how == "raise":
+            raise RuntimeError(f"crash runner raised in episode seed {seed}")
         os.kill(os.getpid(), signal.SIGKILL)
         raise AssertionError("unreachable")
 

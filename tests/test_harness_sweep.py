@@ -310,6 +310,7 @@ def test_a_crashing_worker_is_retried_then_failed_while_the_others_finish(tmp_pa
         {"name": "expert"},
         {"name": "tests.harness_helpers:CrashRunner", "label": "crash"},
         {"name": "tests.harness_helpers:CrashRunner", "label": "crash_exit", "options": {"how": "exit"}},
+        {"name": "tests.harness_helpers:CrashRunner", "label": "crash_raise", "options": {"how": "raise"}},
     ]
     doc["grid"]["seeds"] = [0]
     p = tmp_path / "s.yaml"
@@ -317,15 +318,26 @@ def test_a_crashing_worker_is_retried_then_failed_while_the_others_finish(tmp_pa
     r = run(str(p), "--json")
     assert r.returncode == 1, r.stderr[-3000:]
     s = json.loads(r.stdout)
-    assert s["cells"]["done"] == 1 and s["cells"]["failed"] == 2
-    assert set(s["failed_cells"]) == {"crash/open_drawer/d1/s0", "crash_exit/open_drawer/d1/s0"}
+    assert s["cells"]["done"] == 1 and s["cells"]["failed"] == 3
+    assert set(s["failed_cells"]) == {"crash/open_drawer/d1/s0", "crash_exit/open_drawer/d1/s0",
+                                      "crash_raise/open_drawer/d1/s0"}
     for err in s["failed_stages"].values():
-        assert "worker died 2 times (1 retries)" in err
+        assert "worker died 2 times (1 retries)" in err or "RuntimeError: crash runner raised" in err
+    shards = [json.load(open(os.path.join(out, "failures", f))) for f in os.listdir(os.path.join(out, "failures"))
+              if f.startswith("shard-")]
+    died = [f for f in shards if not f["cell"].startswith("crash_raise/")]
+    raised = [f for f in shards if f["cell"].startswith("crash_raise/")]
+    assert len(died) == 4 and len(raised) == 2   # 3 test episodes run as shards of 2 + 1
+    for f in died:     # a dead worker: retried once, every attempt's error kept
+        assert f["attempts"] == 2 and len(f["errors"]) == 2 and f["error"].startswith("worker died 2 times")
+    for f in raised:   # the stage's own Python error: not retried; its one-line error and the traceback kept
+        assert f["attempts"] == 1 and f["error"].startswith("RuntimeError: crash runner raised in episode seed")
+        assert "\n" not in f["error"] and "crash runner raised" in f["traceback"]
     df = pd.read_parquet(os.path.join(out, "results", "results.parquet"))
     assert df[["method", "success"]].values.tolist() == [["expert", 100.0]]
     st = subprocess.run([sys.executable, "-m", "harness", "status", out], cwd=ROOT, env=env(), capture_output=True,
                         text=True, timeout=60)
-    assert st.returncode == 0 and "2 failed" in st.stdout and "worker died" in st.stdout, st.stdout
+    assert st.returncode == 0 and "3 failed" in st.stdout and "worker died" in st.stdout, st.stdout
 
 
 def test_a_sweep_joins_an_existing_cluster_with_address(tmp_path):
