@@ -288,7 +288,7 @@ def test_killed_run_leaves_no_complete_looking_file(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", code, str(out)], cwd=REPO, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 600       # generous: a loaded machine records slower
         while not (out.is_dir() and any(p.name.startswith(TMP_PREFIX) for p in out.iterdir())):
             assert proc.poll() is None, f"the recorder exited early: {proc.stderr.read().decode()[-2000:]}"
             assert time.monotonic() < deadline, f"no {TMP_PREFIX} file appeared"

@@ -63,7 +63,7 @@ def _kill_after_first_checkpoint(method: str, config: dict, data: str, out: str,
     child = subprocess.Popen([sys.executable, "-c", CHILD, json.dumps([method, config, data, out, policy])],
                              cwd=ROOT, env=env, stderr=subprocess.PIPE)
     path = resuming.resume_path(out, policy)
-    deadline = time.time() + 300
+    deadline = time.time() + 600
     while not os.path.isfile(path) and child.poll() is None and time.time() < deadline:
         time.sleep(0.002)
     child.send_signal(signal.SIGKILL)

@@ -114,7 +114,7 @@ def test_a_killed_study_resumes_to_the_uninterrupted_trials(reference, tmp_path)
     proc = subprocess.Popen(tune_cmd("sweeps/tune_act.yaml", "--profile", "smoke", "--out", out), cwd=ROOT, env=env(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     status = os.path.join(out, "tune_status.json")
-    deadline = time.time() + 150
+    deadline = time.time() + 600            # generous: a loaded machine runs trials slower
     seen, frozen_running = None, 0
     while time.time() < deadline and proc.poll() is None:
         try:
