@@ -23,6 +23,7 @@ from tasks.env import BimanualEnv
 from tasks.hand_over_item import HandOverItem
 from tasks.scene import CAMERA_NAMES, CONTROL_HZ
 from tasks.types import ARMS
+from tests.waits import SUBPROCESS_WAIT_S
 
 REPO = Path(__file__).resolve().parents[1]
 SPEC = DemoSpec(task="hand_over_item", num=2, image_size=64)
@@ -288,7 +289,7 @@ def test_killed_run_leaves_no_complete_looking_file(tmp_path):
     proc = subprocess.Popen([sys.executable, "-c", code, str(out)], cwd=REPO, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 600       # generous: a loaded machine records slower
+        deadline = time.monotonic() + SUBPROCESS_WAIT_S
         while not (out.is_dir() and any(p.name.startswith(TMP_PREFIX) for p in out.iterdir())):
             assert proc.poll() is None, f"the recorder exited early: {proc.stderr.read().decode()[-2000:]}"
             assert time.monotonic() < deadline, f"no {TMP_PREFIX} file appeared"

@@ -9,6 +9,7 @@ import sys
 import time
 
 import yaml
+from tests.waits import SUBPROCESS_WAIT_S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TOY = "tests.harness_helpers:ToyTwoPolicyRunner"
@@ -72,7 +73,7 @@ def test_ctrl_c_stops_cleanly_and_a_rerun_resumes(tmp_path):
     env = dict(os.environ, PYTHONPATH=ROOT, RAY_AUTH_MODE="disabled")
     proc = subprocess.Popen([sys.executable, "-m", "harness", "sweep", str(p), "--num-cpus", "2", "--no-progress"],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 600            # generous: a loaded machine starts stages late
+    deadline = time.time() + SUBPROCESS_WAIT_S
     while time.time() < deadline:           # wait until stages are running
         try:
             st = json.load(open(os.path.join(out, "status.json")))
@@ -145,7 +146,7 @@ def test_a_sweep_stopped_mid_training_resumes_that_training(tmp_path):
     env = dict(os.environ, PYTHONPATH=ROOT, RAY_AUTH_MODE="disabled")
     proc = subprocess.Popen([sys.executable, "-m", "harness", "sweep", str(p), "--num-cpus", "1", "--no-progress"],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline, resume_file = time.time() + 600, None     # generous: a loaded machine trains slower
+    deadline, resume_file = time.time() + SUBPROCESS_WAIT_S, None
     while resume_file is None and proc.poll() is None and time.time() < deadline:
         for d, _, files in os.walk(os.path.join(out, "checkpoints")):
             if "policy_resume.pt" in files:

@@ -16,6 +16,7 @@ import pytest
 import yaml
 
 from harness.store import record_equal_view
+from tests.waits import SUBPROCESS_WAIT_S, SWEEP_TIMEOUT_S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TOY = "tests.harness_helpers:ToyTwoPolicyRunner"
@@ -52,7 +53,7 @@ def env():
 
 
 def run(path: str, *extra: str) -> subprocess.CompletedProcess:
-    return subprocess.run(sweep_cmd(path, *extra), cwd=ROOT, env=env(), capture_output=True, text=True, timeout=900)
+    return subprocess.run(sweep_cmd(path, *extra), cwd=ROOT, env=env(), capture_output=True, text=True, timeout=SWEEP_TIMEOUT_S)
 
 
 def records(run_dir: str) -> dict[str, dict]:
@@ -213,7 +214,7 @@ def test_driver_sigkill_then_rerun_equals_uninterrupted(reference, tmp_path):
     proc = subprocess.Popen(sweep_cmd(str(p)), cwd=ROOT, env=env(), stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     rec_dir = os.path.join(out, "records")
-    deadline = time.time() + 600                    # generous: sweeps beside the suite slow its Ray workers
+    deadline = time.time() + SUBPROCESS_WAIT_S
     while time.time() < deadline and proc.poll() is None:
         names = os.listdir(rec_dir) if os.path.isdir(rec_dir) else []
         if len([f for f in names if f.endswith(".json")]) >= 4 and orphan_shards(names):

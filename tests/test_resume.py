@@ -20,6 +20,7 @@ from methods import resume as resuming
 from methods.checkpoint import CheckpointError, read_header
 from methods.runner import get_runner
 from tasks.demos import DemoSpec, record_demos
+from tests.waits import SUBPROCESS_WAIT_S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 STEPS, EVERY = 40, 5
@@ -63,7 +64,7 @@ def _kill_after_first_checkpoint(method: str, config: dict, data: str, out: str,
     child = subprocess.Popen([sys.executable, "-c", CHILD, json.dumps([method, config, data, out, policy])],
                              cwd=ROOT, env=env, stderr=subprocess.PIPE)
     path = resuming.resume_path(out, policy)
-    deadline = time.time() + 600
+    deadline = time.time() + SUBPROCESS_WAIT_S
     while not os.path.isfile(path) and child.poll() is None and time.time() < deadline:
         time.sleep(0.002)
     child.send_signal(signal.SIGKILL)

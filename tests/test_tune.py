@@ -23,6 +23,7 @@ import yaml
 from methods.checkpoint import read_header, save_checkpoint
 from methods.config import MethodConfig
 from methods.runner import Runner
+from tests.waits import SUBPROCESS_WAIT_S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 TUNE_FILES = sorted(f for f in os.listdir(os.path.join(ROOT, "sweeps")) if f.startswith("tune_"))
@@ -114,7 +115,7 @@ def test_a_killed_study_resumes_to_the_uninterrupted_trials(reference, tmp_path)
     proc = subprocess.Popen(tune_cmd("sweeps/tune_act.yaml", "--profile", "smoke", "--out", out), cwd=ROOT, env=env(),
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     status = os.path.join(out, "tune_status.json")
-    deadline = time.time() + 600            # generous: a loaded machine runs trials slower
+    deadline = time.time() + SUBPROCESS_WAIT_S
     seen, frozen_running = None, 0
     while time.time() < deadline and proc.poll() is None:
         try:
