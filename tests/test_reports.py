@@ -1079,6 +1079,13 @@ def test_the_report_builds_from_each_committed_run(run: str, tmp_path: Path, cap
     if shutil.which("pdflatex") is not None:
         assert (tmp_path / "out" / "tables.pdf").is_file()
         _assert_one_page_a_table(tmp_path / "out", tables, out)
+    # byte for byte the report the committed digests describe: a change that moves no result
+    # moves no report (a deliberate one records them again: python -m tests.report_digests --write)
+    from tests import report_digests
+    recorded = json.loads(report_digests.DIGESTS.read_text())
+    diff = report_digests.differences(run, report_digests.digests(tmp_path / "out"), recorded,
+                                      pdf=shutil.which("pdflatex") is not None)
+    assert not diff, f"the report of results/{run} changed: {diff}"
 
 
 def _assert_one_page_a_table(out_dir: Path, tables: list[str], stdout: str) -> None:
