@@ -133,29 +133,19 @@ def _perception_rows(r: dict) -> list[dict]:
     return rows
 
 
-# (row label, module, function, kwargs): each row runs in a fresh process, so peak memory is its own
-TRAIN_ROWS = [
-    ("VoxAct-B cpu (50^3)", "methods.voxact_b.bench", "bench_train", {"method": "voxact_b", "profile": "cpu"}),
-    ("VoxAct-B paper (50^3, 2048x512)", "methods.voxact_b.bench", "bench_train",
-     {"method": "voxact_b", "profile": "paper", "iterations": 2}),
-    ("Bimanual PerActs paper (100^3) [reference]", "methods.voxact_b.bench", "bench_train",
-     {"method": "bimanual_peracts", "profile": "paper", "iterations": 1}),
-    ("ACT cpu", "methods.act", "bench_train", {"profile": "cpu"}),
-    ("ACT paper", "methods.act", "bench_train", {"profile": "paper", "iterations": 2}),
-    ("Diffusion Policy (CNN) cpu", "methods.diffusion_policy", "bench_train", {"profile": "cpu"}),
-    ("Diffusion Policy (transformer) cpu", "methods.diffusion_policy", "bench_train",
-     {"profile": "cpu", "backbone": "transformer"}),
-]
+def method_bench_rows(kind: str) -> list[tuple]:
+    """(method, row) for every row of ``kind`` the registered methods declare (``Runner.bench_rows``)."""
+    from methods.runner import get_runner, known_methods
+    return [(name, row) for name in known_methods() for row in get_runner(name).bench_rows() if row.kind == kind]
 
 
-def _row_in_subprocess(module: str, fn: str, kwargs: dict, device: str | None) -> dict:
+def _row_in_subprocess(method: str, kwargs: dict) -> dict:
+    """One training row in a fresh process, so its peak memory is its own."""
     import json
     import subprocess
     import sys
-    kw = dict(kwargs)
-    if device and module.endswith("voxact_b.bench"):
-        kw["device"] = device
-    code = (f"import json, {module} as m; print('@@' + json.dumps(m.{fn}(**{kw!r})))")
+    code = ("import json; from methods.runner import get_runner; "
+            f"print('@@' + json.dumps(get_runner({method!r}).bench_train(**{kwargs!r})))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=1800)
     for line in r.stdout.splitlines():
         if line.startswith("@@"):
@@ -164,34 +154,37 @@ def _row_in_subprocess(module: str, fn: str, kwargs: dict, device: str | None) -
 
 
 def bench_train(quick: bool = False) -> dict:
-    """Training iterations/s and peak memory per method and model size, each row in its own
-    process; the 100^3 Bimanual PerActs row is the same-run reference for VoxAct-B's 50^3."""
+    """Training iterations/s and peak memory per method and model size (the rows each method
+    declares), each row in its own process; a row naming a ``reference`` row gets that row's
+    figure beside its own (VoxAct-B's 50^3 beside the 100^3 Bimanual PerActs)."""
     import torch
     devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-    rows = []
+    rows, ref_of = [], {}
     for dev in devices:
-        for label, mod, fn, kw in TRAIN_ROWS:
-            if quick and "paper" in label:
+        for method, row in method_bench_rows("train"):
+            if (quick and row.paper_size) or (dev == "cuda" and not row.gpu):
                 continue
-            if dev == "cuda" and not mod.endswith("voxact_b.bench"):
-                continue
-            r = _row_in_subprocess(mod, fn, kw, dev)
+            metric = f"{row.label} [{dev}] iterations/s"
+            if row.reference:
+                ref_of[metric] = f"{row.reference} [{dev}] iterations/s"
+            r = _row_in_subprocess(method, {**row.kwargs, **({"device": dev} if row.gpu else {})})
             if "error" in r:
-                rows.append(dict(metric=f"{label} [{dev}] iterations/s", value=float("nan"), reference=None,
+                rows.append(dict(metric=metric, value=float("nan"), reference=None,
                                  reference_is=f"failed: {r['error']}"))
                 continue
-            rows.append(dict(metric=f"{label} [{dev}] iterations/s", value=r["iterations_per_s"], reference=None,
+            rows.append(dict(metric=metric, value=r["iterations_per_s"], reference=None,
                              reference_is=f"batch {r.get('batch_size')}, {r.get('parameters', 0) / 1e6:.1f}M params, "
                                           f"peak RSS {r.get('peak_rss_mb', 0):.0f} MB"
                                           + (f", peak CUDA {r['peak_cuda_mb']:.0f} MB" if "peak_cuda_mb" in r else "")
                                           + (f", {r['chunk_latency_ms']:.0f} ms/chunk" if "chunk_latency_ms" in r else "")
                                           + (f", {r['predict_latency_ms']:.0f} ms/keyframe" if "predict_latency_ms" in r else ""),
                              raw=r))
-    vox = next((r for r in rows if r["metric"].startswith("VoxAct-B paper") and r["value"] == r["value"]), None)
-    per = next((r for r in rows if r["metric"].startswith("Bimanual PerActs") and r["value"] == r["value"]), None)
-    if vox and per:
-        vox["reference"] = per["value"]
-        vox["reference_is"] += "; reference: 100^3 PerActs, same run"
+    by_metric = {r["metric"]: r for r in rows}
+    for metric, ref in ref_of.items():
+        own, other = by_metric.get(metric), by_metric.get(ref)
+        if own and other and own["value"] == own["value"] and other["value"] == other["value"]:
+            own["reference"] = other["value"]
+            own["reference_is"] += f"; reference: {ref.rsplit(' [', 1)[0]}, same run"
     return {"what": "train", "rows": rows,
             "target": "the paper implies ~5.7 it/s at batch 1 on an RTX 3080 for VoxAct-B and ~5x slower for PerActs"}
 
@@ -200,7 +193,7 @@ def run(what: str, quick: bool = False, sim: str = "pybullet", method: str | Non
     if what == "sim":
         return bench_sim(quick, sim)
     if what == "profile":
-        return bench_profile(quick, method or "voxact_b")
+        return bench_profile(quick, method)
     if what == "video":
         return bench_video(quick)
     return {"perception": bench_perception, "harness": bench_harness, "train": bench_train}[what](quick)
@@ -300,7 +293,6 @@ def bench_harness(quick: bool = False) -> dict:
 
 
 # ------------------------------------------------------------------ where the time goes
-PROFILE_METHODS = ("voxact_b", "act", "diffusion_policy", "bimanual_peracts")
 # (bucket, how a profiled function is recognised: path fragment, function name)
 TRAIN_BUCKETS = (("backward", ("", "run_backward")),
                  ("optimizer step", ("torch/optim/optimizer.py", "wrapper")),
@@ -310,7 +302,7 @@ TRAIN_BUCKETS = (("backward", ("", "run_backward")),
 EVAL_BUCKETS = (("IK", ("tasks/robot.py", "ik_from")),
                 ("rendering", ("tasks/sim/", "render")),
                 ("physics steps", ("tasks/sim/", "step")),
-                ("policy act (incl. perception)", ("methods/", "act")),
+                ("policy act (incl. perception)", ("methods/", "act")),      # Runner.act
                 ("scene building (reset)", ("tasks/scene.py", "__init__")))
 
 
@@ -333,7 +325,7 @@ def _buckets(stats, buckets, total: float) -> list[tuple[str, float]]:
     return [*got.items(), ("the rest (forward, loss, loop)" if buckets is TRAIN_BUCKETS else "the rest", rest)]
 
 
-def bench_profile(quick: bool = False, method: str = "voxact_b") -> dict:
+def bench_profile(quick: bool, method: str) -> dict:
     """A cpu-profile training run and evaluation episodes of one method under cProfile (one
     thread), with the time split into buckets: where a sweep's hours go."""
     import cProfile
@@ -404,16 +396,17 @@ def bench_video(quick: bool = False) -> dict:
     rows, raw = [], {}
     with tempfile.TemporaryDirectory(prefix="bench-video-") as root:
         runners = [("expert", make_runner("expert", "smoke", {}), 96, None)]
-        for method, size in (("act", 32), ("voxact_b", 96)):
+        for method, row in method_bench_rows("video"):
+            size = row.kwargs["image_size"]
             demos = record_demos(DemoSpec(task="open_drawer", num=1, image_size=size),
                                  os.path.join(root, f"demos{size}"), progress=False)
             r = make_runner(method, "smoke", {})
             got = r.train([demos], os.path.join(root, method), progress=False)
             r.load({p: c[-1].path for p, c in got.items()})
-            runners.append((method, r, size, 100 if method == "act" else None))
+            runners.append((method, r, size, row.kwargs.get("max_steps")))
         for method, runner, size, max_steps in runners:
             kinds = {"plain": (0, False), f"{k} videos": (k, False), "all videos": (episodes, False)}
-            if method == "voxact_b":
+            if runner.implements("voxel_grid"):
                 kinds[f"{k} videos + crop-grid PNGs"] = (k, True)
             passes: dict[str, list[dict]] = {n: [] for n in kinds}
             order = list(kinds)

@@ -126,9 +126,11 @@ def _parser() -> Parser:
     o = sub.add_parser("oracle", help="replay demos' own keyframes snapped to the action space (its ceiling)")
     o.add_argument("--task", required=True)
     o.add_argument("--demos", type=int, required=True, help="demonstrations to record (or reuse) and replay")
-    o.add_argument("--snap", default="crop50", choices=["none", "crop50", "full50", "full100"],
-                   help="none: exact keyframes; crop50: 50^3 voxels over the alpha crop (VoxAct-B); "
-                        "full50 / full100: over the whole 2 m scene (w/o VLMs / PerActs); 5-degree rotation bins")
+    o.add_argument("--method", required=True,
+                   help="whose action space: its voxel size, crop and rotation bins in --profile (e.g. voxact_b: "
+                        "50^3 over the alpha crop; voxact_b_wo_vlm: 50^3 over the 2 m scene; bimanual_peracts: 100^3)")
+    o.add_argument("--profile", default="paper", choices=["smoke", "cpu", "paper"])
+    o.add_argument("--exact", action="store_true", help="replay the exact keyframes (no snapping)")
     o.add_argument("--alpha", type=float, default=None, help="crop fraction (default: the paper's for the task)")
     o.add_argument("--merge-repeated-keyframes", action="store_true",
                    help="replay the keyframes a policy trained with merge_repeated_keyframes learns")
@@ -162,7 +164,7 @@ def _parser() -> Parser:
 
     b = sub.add_parser("bench", help="throughput benchmarks beside same-run references; detection accuracy")
     b.add_argument("what", choices=["sim", "perception", "harness", "train", "detection", "profile", "video"])
-    b.add_argument("--method", default=None, help="profile: voxact_b (default), act, diffusion_policy or bimanual_peracts")
+    b.add_argument("--method", default=None, help="profile: the method to profile (a registered name that trains)")
     b.add_argument("--json", action="store_true")
     b.add_argument("--quick", action="store_true", help="fewer repetitions")
     b.add_argument("--sim", default="pybullet", choices=sims, help="sim: this backend beside PyBullet")

@@ -150,9 +150,8 @@ def cmd_keyframe_error(args) -> int:
     from methods.checkpoint import CheckpointError
     from methods.config import ConfigError
     cls = method_class(args.method)
-    from methods.voxact_b.runner import VoxActBRunner
-    if not issubclass(cls, VoxActBRunner):
-        raise InputError(f"--method: {cls.name} is not a voxel keyframe policy")
+    if not cls.implements("keyframe_errors"):
+        raise InputError(f"--method: {cls.name} predicts no keyframes to compare")
     if args.policy not in cls.policies:
         raise InputError(f"--policy: unknown policy {args.policy!r} for {cls.name}; known: {', '.join(cls.policies)}")
     for d in args.demos:
@@ -165,9 +164,8 @@ def cmd_keyframe_error(args) -> int:
         raise InputError(f"--option: {e}") from None
     except CheckpointError as e:
         raise InputError(f"--checkpoint: {e}") from None
-    from methods.voxact_b.diagnose import keyframe_errors
     try:
-        s = keyframe_errors(runner, args.policy, args.demos, progress=not args.json).summary()
+        s = runner.keyframe_errors(args.policy, args.demos, progress=not args.json)
     except (OSError, KeyError, ValueError) as e:
         raise InputError(f"demos: {e}") from None
     if args.json:
@@ -234,11 +232,13 @@ def cmd_bench(args) -> int:
             raise InputError(f"{flag}: only bench detection takes it")
     if args.sim != "pybullet" and args.what != "sim":
         raise InputError("--sim: only bench sim takes it")
-    if args.method is not None:
-        if args.what != "profile":
-            raise InputError("--method: only bench profile takes it")
-        if args.method not in bench.PROFILE_METHODS:
-            raise InputError(f"--method: bench profile knows {', '.join(bench.PROFILE_METHODS)}, not {args.method!r}")
+    if args.method is not None and args.what != "profile":
+        raise InputError("--method: only bench profile takes it")
+    if args.what == "profile":
+        if args.method is None:
+            raise InputError("--method: bench profile needs the method to profile (a registered name that trains)")
+        if not method_class(args.method).trains():
+            raise InputError(f"--method: {args.method} trains nothing to profile")
     res = bench.run(args.what, quick=args.quick, sim=args.sim, method=args.method)
     print(json.dumps(res) if args.json else bench.format_table(res))
     return 0
@@ -323,17 +323,14 @@ def cmd_layouts(args) -> int:
 
 
 # ------------------------------------------------------------------ oracle
-#: --snap: (voxel_size, crop, rotation_resolution) of the keyframe-replay oracle
-SNAPS = {"none": (None, True, None), "crop50": (50, True, 5), "full50": (50, False, 5), "full100": (100, False, 5)}
-SNAP_TEXT = {"none": "exact keyframes", "crop50": "50^3 crop (VoxAct-B)", "full50": "50^3 full scene (w/o VLMs)",
-             "full100": "100^3 full scene (PerActs)"}
-
-
 def cmd_oracle(args) -> int:
     """Records (or reuses) N training demos, then replays each demo's own keyframes snapped as a
-    perfect voxel policy would predict them (methods/voxact_b/oracle.py)."""
+    perfect policy of ``--method`` would predict them (``Runner.keyframe_ceiling``)."""
     from tasks.demos import DemoSpec, record_demos
     cams = check_common(args)
+    cls = method_class(args.method)
+    if not cls.implements("keyframe_ceiling"):
+        raise InputError(f"--method: {cls.name} has no keyframe action space to replay in")
     if args.demos <= 0:
         raise InputError(f"--demos must be positive, got {args.demos}")
     if args.alpha is not None and not 0 < args.alpha <= 1:
@@ -343,13 +340,13 @@ def cmd_oracle(args) -> int:
                     appearance=args.appearance, spawn=args.spawn, cameras=cams, image_size=args.image_size,
                     sim=args.sim, colours=args.colours)
     path = record_demos(spec, args.out, progress=not args.json)
-    from methods.voxact_b.oracle import replay_keyframes
-    voxel_size, crop, rot = SNAPS[args.snap]
-    per = replay_keyframes(path, voxel_size=voxel_size, crop=crop, alpha=args.alpha, rotation_resolution=rot,
-                           merge_repeated_keyframes=args.merge_repeated_keyframes)
+    got = cls.keyframe_ceiling(path, profile=args.profile, exact=args.exact, alpha=args.alpha,
+                               merge_repeated_keyframes=args.merge_repeated_keyframes)
+    per = got["per_episode"]
     ok = sum(bool(p["success"]) for p in per)
-    res = {"task": args.task, "demos": args.demos, "split": args.split, "snap": args.snap,
-           "voxel_size": voxel_size, "crop": crop, "rotation_resolution": rot, "alpha": args.alpha,
+    res = {"task": args.task, "demos": args.demos, "split": args.split, "method": cls.name, "profile": args.profile,
+           "exact": args.exact, "snapped_to": got["snapped_to"], "voxel_size": got["voxel_size"], "crop": got["crop"],
+           "rotation_resolution": got["rotation_resolution"], "alpha": args.alpha,
            "merge_repeated_keyframes": args.merge_repeated_keyframes, "dataset": path,
            "successes": ok, "episodes": len(per), "success_rate": ok / len(per), "per_episode": per}
     if args.json:
@@ -357,7 +354,7 @@ def cmd_oracle(args) -> int:
     else:
         for p in per:
             print(f"{p['episode']}  acting {p['acting_arm']:<5}  keyframes {p['keyframes']}  success {p['success']}")
-        print(f"keyframe-replay oracle on {args.task}, {SNAP_TEXT[args.snap]}: {ok}/{len(per)} demos succeed")
+        print(f"keyframe-replay oracle of {cls.name} on {args.task}, {got['snapped_to']}: {ok}/{len(per)} demos succeed")
     return 0
 
 

@@ -5,7 +5,14 @@ from __future__ import annotations
 
 from typing import Any
 
-TABLE_METHODS = ("act", "diffusion_policy")   # the baselines the paper's table lists
+
+
+def table_methods() -> list[str]:
+    """The methods in the paper's hyperparameter table: those whose config class declares the
+    table's rows (``TABLE_ROWS``) itself (ACT's and Diffusion Policy's; a variant that inherits
+    its parent's config rows, the diffusion transformer, has no column of its own)."""
+    from methods.runner import get_runner, known_methods
+    return [n for n in known_methods() if "TABLE_ROWS" in vars(get_runner(n).config_cls)]
 
 
 def row_key(label: str) -> str | None:
@@ -19,7 +26,7 @@ def hyperparameter_fields() -> dict[str, dict[str, str]]:
     reads a run's values from its records' resolved configurations with it."""
     from methods.runner import get_runner
     out: dict[str, dict[str, str]] = {}
-    for name in TABLE_METHODS:
+    for name in table_methods():
         rows = {}
         for label, fieldname in get_runner(name).config_cls.TABLE_ROWS.items():
             key = row_key(label)

@@ -11,9 +11,8 @@ Order of application: the file, then its ``profiles.<profile>`` overrides, then 
 overrides from the command line (dotted paths, list items by index: ``grid.methods.0.options.x=1``;
 values are parsed as YAML, so ``grid.seeds=[0,1]`` is a list).
 
-Methods: a registered runner name, ``package.module:ClassName`` (a runner outside this project),
-or one of the paper's methods that is not built yet (:data:`PAPER_METHODS`): such cells are
-planned but skipped, with the reason in the summary. Anything else is an error.
+Methods: a registered runner name or ``package.module:ClassName`` (a runner outside this project).
+Anything else is an error.
 
 A method's options may come from a tuning study (``harness tune``): ``{name: act, options_from:
 runs/tune_act/best.yaml}`` takes the best trial's options, under the entry's own ``options`` (and
@@ -35,19 +34,6 @@ from harness.errors import InputError
 from harness.schema import TABLE_IDS  # noqa: F401  (the report tables a results row may feed)
 
 PROFILES = ("smoke", "cpu", "paper")
-# The paper's methods (Table 1 and the ablations): a sweep may list them before their package
-# registers them; their cells are then skipped as "not built yet", never faked.
-PAPER_METHODS: dict[str, str] = {
-    "diffusion_policy": "methods/diffusion_policy",
-    "act": "methods/act",
-    "voxposer": "methods/voxposer",
-    "bimanual_peracts": "methods/peract",
-    "voxact_b": "methods/voxact_b",
-    "voxact_b_wo_vlm": "methods/voxact_b",
-    "voxact_b_wo_sam": "methods/voxact_b",
-    "voxact_b_wo_acting_stabilizing": "methods/voxact_b",
-    "voxact_b_wo_arm_id": "methods/voxact_b",
-}
 STRATEGIES = ("auto", "coordinate", "latest", "full_grid", "best")
 NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
@@ -373,17 +359,12 @@ def read_best(path: str, where: str, method: str) -> dict:
 
 # ------------------------------------------------------------------ meaning
 def method_status(name: str) -> tuple[str, type | None, str]:
-    """("available", cls, "") | ("not_built", None, reason) | ("unknown", None, message)."""
-    from methods.runner import get_runner, known_methods
+    """("available", cls, "") | ("unknown", None, message)."""
+    from methods.runner import get_runner
     try:
         return "available", get_runner(name), ""
     except KeyError as e:
-        if name in PAPER_METHODS:
-            return "not_built", None, f"not available: {name} is not built yet ({PAPER_METHODS[name]} registers no runner)"
-        if ":" in name:
-            return "unknown", None, e.args[0]
-        known = sorted(set(known_methods()) | set(PAPER_METHODS))
-        return "unknown", None, f"unknown method {name!r}; known: {', '.join(known)}"
+        return "unknown", None, e.args[0]
 
 
 def option_combos(m: MethodEntry) -> list[dict]:

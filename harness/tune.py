@@ -225,11 +225,10 @@ class _Recorder:
 
 def runner_space(cls) -> dict:
     """The runner's search space as Optuna distributions, in the order it suggests them."""
+    if not cls.implements("search_space"):
+        raise InputError(f"method: {cls.name} declares no search_space(trial) to tune")
     rec = _Recorder()
-    try:
-        cls.search_space(rec)
-    except NotImplementedError:
-        raise InputError(f"method: {cls.name} declares no search_space(trial) to tune") from None
+    cls.search_space(rec)
     return rec.space
 
 
@@ -586,24 +585,11 @@ class Trials:
 
     def saved(self, sid: str, policy: str, fut: Future) -> dict[int, str]:
         """step -> checkpoint path (run-folder relative) that train stage ``sid`` has saved so far."""
-        from methods.checkpoint import CheckpointError, read_header
+        from methods.checkpoint import saved_checkpoints
         if fut.done() and fut.exception() is None:
             return {c["step"]: c["path"] for c in fut.result()["checkpoints"]}
-        d = self.store.path("checkpoints", sid)
-        out = {}
-        for f in sorted(os.listdir(d)) if os.path.isdir(d) else []:
-            if not f.endswith(".safetensors") or f.startswith("."):
-                continue
-            p = os.path.join(d, f)
-            if p not in self.headers:
-                try:
-                    self.headers[p] = read_header(p)
-                except CheckpointError:
-                    continue
-            h = self.headers[p]
-            if h["policy"] == policy:
-                out[int(h["step"])] = self.store.rel(p)
-        return out
+        got = saved_checkpoints(self.store.path("checkpoints", sid), policy, headers=self.headers)
+        return {step: self.store.rel(p) for step, p in got.items()}
 
     def cancel(self, trains: dict, slot: int) -> None:
         """Stops a pruned trial's training (unless another trial in flight trains the same)."""

@@ -27,7 +27,7 @@ deterministic for a given episode seed shows as False, and its video is of the r
   wheel's binary), at ``CONTROL_HZ / every`` frames a second;
 - ``<stem>_first.png`` and ``<stem>_last.png``: the first and last composed frames;
 - ``<stem>_voxels/k<NN>_<arm>.png``: for voxel-grid keyframe methods (a runner with a crop
-  ``bounds`` and ``config.voxel_size``), the cropped grid of each prediction, recomputed from the
+  ``voxel_bounds`` and ``voxel_grid``), the cropped grid of each prediction, recomputed from the
   observation the prediction was made from with the runner's own perception functions and drawn as
   three orthographic views (``voxel_views``: top, front, side; ``harness show`` draws the same grid
   in 3-D, seconds a grid), plus ``k<NN>_<arm>.npz`` (the grid's
@@ -166,10 +166,9 @@ class RecordingEnv:
         self._from = self._env.scene.timestep
         if self._now():
             self._targets[-1] = dict(self._current)     # the frame the action is taken from
-        bounds = getattr(self._runner, "bounds", None)
+        bounds = self._runner.voxel_bounds() if self._runner is not None else None
         obs = self._policy_obs
-        if (bounds is not None and hasattr(getattr(self._runner, "config", None), "voxel_size") and obs is not None
-                and obs.timestep == self._env.scene.timestep):
+        if bounds is not None and obs is not None and obs.timestep == self._env.scene.timestep:
             # the prediction's observation, every camera rendered now (its crop grid is recomputed later)
             self._preds.append(Prediction(max(len(self._frames) - 1, 0), tuple(sorted(pose)), obs.rendered(), bounds))
 
@@ -315,12 +314,8 @@ def _text_box(lines: tuple[str, ...], success: bool, fs: int) -> np.ndarray:
 
 
 def _crop_grid(runner, pred: Prediction):
-    """The crop grid the runner voxelized for this prediction (its cameras, bounds and size)."""
-    from methods.perception import fuse_cameras, voxelize
-    cfg = runner.config
-    names = [c for c in getattr(cfg, "cameras", pred.obs.cameras) if c in pred.obs.cameras]
-    cloud = fuse_cameras({c: pred.obs.cameras[c] for c in names})
-    return voxelize(cloud.points, cloud.colours, pred.bounds, cfg.voxel_size)
+    """The crop grid the runner voxelized for this prediction (``Runner.voxel_grid``)."""
+    return runner.voxel_grid(pred.obs, pred.bounds)
 
 
 def episode_stem(ep: EpisodeFrames) -> str:

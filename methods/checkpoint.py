@@ -82,6 +82,26 @@ def read_header(path: str) -> dict:
     return meta
 
 
+def saved_checkpoints(out_dir: str, policy: str, headers: dict[str, dict] | None = None) -> dict[int, str]:
+    """{step: path} of the checkpoints of ``policy`` a training (perhaps still running) has saved in
+    ``out_dir`` so far, read from their headers; a file being written (not yet renamed into place)
+    or not a checkpoint is passed over. ``headers``: a cache {path: header} kept between calls."""
+    headers = {} if headers is None else headers
+    out = {}
+    for f in sorted(os.listdir(out_dir)) if os.path.isdir(out_dir) else []:
+        if not f.endswith(".safetensors") or f.startswith("."):
+            continue
+        p = os.path.join(out_dir, f)
+        if p not in headers:
+            try:
+                headers[p] = read_header(p)
+            except CheckpointError:
+                continue
+        if headers[p]["policy"] == policy:
+            out[int(headers[p]["step"])] = p
+    return out
+
+
 def load_checkpoint(path: str, *, method: str, policy: str | None = None) -> tuple[dict[str, torch.Tensor], dict]:
     meta = read_header(path)
     if meta["method"] != method:

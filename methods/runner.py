@@ -28,7 +28,7 @@ import importlib
 import os
 import time
 from abc import ABC
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any, ClassVar
 
 from methods.checkpoint import Checkpoint
@@ -56,7 +56,33 @@ class EpisodeResult:
         return asdict(self)
 
 
+@dataclass(frozen=True)
+class BenchRow:
+    """A row a method adds to ``harness bench`` (``Runner.bench_rows``). ``kind="train"``: the
+    harness calls ``Runner.bench_train(**kwargs)`` of the method in a fresh process (so the peak
+    memory is the row's own); ``kind="video"``: the video benchmark trains the method's smoke
+    profile on one demo and evaluates it with and without videos, ``kwargs`` giving its
+    ``image_size`` (and ``max_steps``)."""
+    label: str
+    kind: str = "train"                     # "train" | "video"
+    kwargs: dict = field(default_factory=dict)
+    paper_size: bool = False                # a paper-size model: left out by ``--quick``
+    gpu: bool = False                       # also run on CUDA where there is a GPU (``device`` is passed)
+    reference: str | None = None            # the label of the row whose figure is this one's same-run reference
+
+
+def _qualified(cls: type) -> str:
+    return f"{cls.__module__}.{cls.__qualname__}"
+
+
 def register(cls: type["Runner"]) -> type["Runner"]:
+    """Registers ``cls`` under ``cls.name``. A name another class holds is refused (two methods
+    would otherwise share every record and row); the same class defined again (its module
+    re-imported) replaces itself."""
+    old = REGISTRY.get(cls.name)
+    if old is not None and _qualified(old) != _qualified(cls):
+        raise ValueError(f"register: method name {cls.name!r} is taken by {_qualified(old)}; "
+                         f"give {_qualified(cls)} a name of its own")
     REGISTRY[cls.name] = cls
     return cls
 
@@ -97,10 +123,9 @@ def get_runner(name: str) -> type["Runner"]:
 
 
 def train_log(out_dir: str, policy: str) -> str | None:
-    """The CSV log this project's trainers write for ``policy`` in ``out_dir``
-    (``<policy>_train_log.csv``, or ``train_log.csv`` for one policy); None where there is none yet."""
-    for name in (f"{policy}_train_log.csv", "train_log.csv"):
-        path = os.path.join(out_dir, name)
+    """The CSV log a training wrote for ``policy`` in ``out_dir`` (``Runner.train_log_path``; a
+    one-policy training made before that helper wrote ``train_log.csv``); None where there is none yet."""
+    for path in (Runner.train_log_path(out_dir, policy), os.path.join(out_dir, "train_log.csv")):
         if os.path.isfile(path):
             return path
     return None
@@ -171,6 +196,14 @@ class Runner(ABC):
         """Whether a sweep runs the method at each training seed of its grid (see ``seeded``)."""
         return cls.trains() if cls.seeded is None else bool(cls.seeded)
 
+    @classmethod
+    def implements(cls, hook: str) -> bool:
+        """Whether the method defines ``hook`` (one of the optional hooks below: ``search_space``,
+        ``load_policy``, ``keyframe_errors``, ``keyframe_ceiling``, ``bench_train``,
+        ``voxel_grid``) rather than inheriting Runner's, which refuses."""
+        owner = next(k for k in cls.__mro__ if hook in vars(k))
+        return owner is not Runner
+
     def tags(self) -> dict:
         """What results must carry about this run beyond the method's name: ``stand_ins``,
         {component: code} for each component that stands in for the paper's (the codes of
@@ -194,6 +227,64 @@ class Runner(ABC):
     def load_policy(self, policy: str, path: str) -> None:
         """Loads one policy's checkpoint (the harness's per-policy diagnostics use it)."""
         raise NotImplementedError(f"{self.name} loads its policies only together (load)")
+
+    # ---------------------------------------------------------------- what training leaves
+    @staticmethod
+    def checkpoint_path(out_dir: str, policy: str, step: int) -> str:
+        """Where a training saves ``policy``'s checkpoint of ``step`` (through
+        ``methods.checkpoint.save_checkpoint``: the harness reads its header and lists a training's
+        checkpoints with ``methods.checkpoint.saved_checkpoints``)."""
+        return os.path.join(out_dir, f"{policy}_step{step:07d}.safetensors")
+
+    @staticmethod
+    def train_log_path(out_dir: str, policy: str) -> str:
+        """Where a training writes ``policy``'s CSV log (the first column the step, then the
+        method's own columns): progress lines and ETAs read its last step, and the train record
+        carries its columns."""
+        return os.path.join(out_dir, f"{policy}_train_log.csv")
+
+    # ---------------------------------------------------------------- tuning and diagnostics (optional)
+    @staticmethod
+    def search_space(trial) -> dict[str, Any]:
+        """What ``harness tune`` varies: Optuna-style suggestions on ``trial``
+        (``suggest_float``, ``suggest_int``, ``suggest_categorical``) returned as config overrides
+        {field: value}. A method without one cannot be tuned."""
+        raise NotImplementedError("this method declares no search_space(trial)")
+
+    def keyframe_errors(self, policy: str, demos: list[str], progress: bool = True) -> dict:
+        """``harness keyframe-error``: a loaded keyframe policy's errors on the expert's keyframes of
+        ``demos`` (no rollout), as a summary dict (see ``methods/voxact_b/diagnose.py``)."""
+        raise NotImplementedError(f"{self.name} predicts no keyframes")
+
+    @classmethod
+    def keyframe_ceiling(cls, dataset: str, profile: str = "paper", exact: bool = False, alpha: float | None = None,
+                         merge_repeated_keyframes: bool = False) -> dict:
+        """``harness oracle``: the ceiling of the method's action space, each demo of ``dataset``
+        replayed with its own keyframes snapped as a perfect policy of this method would predict
+        them (``exact``: not snapped). {"snapped_to": text, "voxel_size", "crop",
+        "rotation_resolution", "per_episode": [...]}."""
+        raise NotImplementedError(f"{cls.name} has no keyframe action space")
+
+    @classmethod
+    def bench_rows(cls) -> list[BenchRow]:
+        """The rows the method adds to ``harness bench train`` and ``bench video`` (none here)."""
+        return []
+
+    @classmethod
+    def bench_train(cls, profile: str = "cpu", iterations: int | None = None, device: str = "cpu", **kw) -> dict:
+        """One ``bench train`` row: {"iterations_per_s", "batch_size", "parameters", "peak_rss_mb",
+        and any of "peak_cuda_mb", "chunk_latency_ms", "predict_latency_ms"}."""
+        raise NotImplementedError(f"{cls.name} has no training benchmark")
+
+    def voxel_bounds(self):
+        """For videos: the ``methods.perception.SceneBounds`` of the voxel grid the method's next
+        prediction is made over (VoxAct-B's crop), None for a method that acts on no voxel grid."""
+        return None
+
+    def voxel_grid(self, obs, bounds):
+        """For videos: the grid (C, V, V, V) the method builds from ``obs``'s cameras over
+        ``bounds`` (one ``voxel_bounds`` gave), recomputed after the episode."""
+        raise NotImplementedError(f"{self.name} acts on no voxel grid")
 
     # ---------------------------------------------------------------- acting
     def reset(self, env, obs, info) -> None:

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from methods.act import ACTConfig, ACTRunner, bench_train
-from methods.act.common import load_joint_demos
+from methods.act import ACTConfig, ACTRunner
+from methods.joint_chunk.common import load_joint_demos
 from methods.checkpoint import CheckpointError, read_header, save_checkpoint
 from methods.config import ConfigError
 from methods.runner import get_runner
@@ -40,7 +40,7 @@ def trained(demo_file, tmp_path_factory):
 
 
 def _log(out: str) -> list[dict]:
-    with open(os.path.join(out, "train_log.csv")) as f:
+    with open(os.path.join(out, "policy_train_log.csv")) as f:
         return list(csv.DictReader(f))
 
 
@@ -153,7 +153,7 @@ def test_smoke_rollout_through_run_episode(trained):
     # temporal aggregation: a chunk every step, averaged
     agg = ACTRunner(runner.config.replace(temporal_agg=True))
     agg.model, agg.cameras, agg.qpos_norm, agg.action_norm = runner.model, runner.cameras, runner.qpos_norm, runner.action_norm
-    from methods.act.common import ChunkExecutor
+    from methods.joint_chunk.common import ChunkExecutor
     agg.executor = ChunkExecutor(agg.execute_steps, True)
     env = BimanualEnv("open_drawer", cameras=("front",), image_size=64)
     try:
@@ -163,5 +163,5 @@ def test_smoke_rollout_through_run_episode(trained):
 
 
 def test_bench_train_smoke():
-    r = bench_train("smoke", iterations=2, cameras=1, overrides={"num_threads": 1})
+    r = ACTRunner.bench_train("smoke", iterations=2, cameras=1, overrides={"num_threads": 1})
     assert r["iterations_per_s"] > 0 and r["chunk_latency_ms"] > 0 and r["peak_rss_mb"] > 0

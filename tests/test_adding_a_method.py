@@ -1,4 +1,4 @@
-"""The README's "Adding a method" example, run end to end: train on 2 demos, save, load,
+"""docs/adding-a-method.md's examples, run end to end: train on 2 demos, save, load,
 evaluate 2 episodes; and named the way a sweep names an external method."""
 from __future__ import annotations
 
@@ -18,14 +18,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _example_source() -> str:
-    text = open(os.path.join(ROOT, "README.md")).read()
-    section = text.split("## Adding a method", 1)[1]
-    return re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    """docs/adding-a-method.md's first example (the README links it)."""
+    return _docs_example(1)
 
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_readme_example_trains_saves_loads_and_evaluates(tmp_path, monkeypatch):
+def test_docs_first_example_trains_saves_loads_and_evaluates(tmp_path, monkeypatch):
     pkg = tmp_path / "my_methods"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
@@ -81,7 +80,7 @@ def test_a_method_package_is_found_without_a_central_list(tmp_path, monkeypatch)
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_readme_example_through_a_smoke_sweep_and_a_report(tmp_path):
+def test_docs_first_example_through_a_smoke_sweep_and_a_report(tmp_path):
     """The example as a user adds it: one new package, one YAML line in a sweep; its results row
     carries the runner's label and tags, and the report has a row for it under that label."""
     import subprocess
@@ -132,3 +131,107 @@ def test_run_episode_must_return_an_episode_result():
 
     with pytest.raises(TypeError, match="Loose.run_episode returned dict, not methods.runner.EpisodeResult"):
         evaluate(Loose(), "open_drawer", 1, cameras=("front",), image_size=16, progress=False)
+
+
+# ---------------------------------------------------------------- the contract in code
+def _docs_example(n: int) -> str:
+    """The n-th python block of docs/adding-a-method.md (1-based)."""
+    text = open(os.path.join(ROOT, "docs", "adding-a-method.md")).read()
+    return re.findall(r"```python\n(.*?)```", text, re.S)[n - 1]
+
+
+def test_register_refuses_a_name_another_class_holds():
+    from methods.runner import REGISTRY, Runner, register
+
+    class First(Runner):
+        name = "contract_probe"
+
+        def act(self, obs):
+            return None
+
+    class Second(Runner):
+        name = "contract_probe"
+
+        def act(self, obs):
+            return None
+
+    try:
+        register(First)
+        assert register(First) is First                      # the same class again: a no-op
+        with pytest.raises(ValueError, match="'contract_probe' is taken by .*First; give .*Second a name of its own"):
+            register(Second)
+        assert REGISTRY["contract_probe"] is First
+    finally:
+        REGISTRY.pop("contract_probe", None)
+
+
+def test_the_optional_hooks_are_declared_on_runner_and_detected():
+    """Every hook a command calls is declared on Runner (a method without it is refused in one
+    line by the command, not an AttributeError); ``implements`` tells the ones a method defines."""
+    from methods.runner import BenchRow, Runner, get_runner
+    for hook in ("search_space", "load_policy", "keyframe_errors", "keyframe_ceiling", "bench_rows", "bench_train",
+                 "voxel_bounds", "voxel_grid", "checkpoint_path", "train_log_path"):
+        assert hasattr(Runner, hook), hook
+    vox, act, noop = get_runner("voxact_b"), get_runner("act"), get_runner("noop")
+    assert vox.implements("keyframe_errors") and vox.implements("keyframe_ceiling") and vox.implements("voxel_grid")
+    assert act.implements("search_space") and not act.implements("keyframe_errors")
+    assert not noop.implements("search_space") and noop.bench_rows() == []
+    with pytest.raises(NotImplementedError):
+        noop.search_space(None)
+    rows = [r for name in ("voxact_b", "bimanual_peracts", "act", "diffusion_policy", "diffusion_policy_transformer",
+                           "voxact_b_wo_vlm") for r in get_runner(name).bench_rows()]
+    assert all(isinstance(r, BenchRow) for r in rows)
+    train = [r.label for r in rows if r.kind == "train"]
+    assert len(train) == len(set(train)) == 7            # the ablation presets add none: VoxAct-B's network
+    assert all(r.reference in train for r in rows if r.reference)
+
+
+def test_the_harness_names_no_method():
+    """No string in harness/ is a registered method's name (the reference runners ``expert`` and
+    ``noop`` of methods/scripted.py aside): what the harness needs of a method, it asks the runner."""
+    import ast
+    import glob
+
+    from methods.runner import Runner, known_methods
+    names = set(known_methods()) - {"expert", "noop"}
+    found = []
+    for path in sorted(glob.glob(os.path.join(ROOT, "harness", "**", "*.py"), recursive=True)):
+        for node in ast.walk(ast.parse(open(path).read())):
+            if (isinstance(node, ast.Constant) and isinstance(node.value, str) and node.value in names
+                    and not hasattr(Runner, node.value)):      # "act": the hook, not the method
+                found.append(f"{os.path.relpath(path, ROOT)}:{node.lineno} {node.value!r}")
+    assert not found, found
+
+
+def _write_package(tmp_path, source: str, module: str) -> None:
+    pkg = tmp_path / "my_methods"
+    pkg.mkdir(exist_ok=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / f"{module}.py").write_text(source)
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_docs_second_example_trains_logs_saves_loads_and_evaluates(tmp_path, monkeypatch):
+    """docs/adding-a-method.md's joint-space example, from a package outside the repository: its
+    log is where the progress line reads the step, its checkpoint where the harness lists it."""
+    from methods.checkpoint import saved_checkpoints
+    from methods.runner import logged_step
+    _write_package(tmp_path, _docs_example(2), "linear_bc")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    sys.modules.pop("my_methods", None)
+    sys.modules.pop("my_methods.linear_bc", None)
+    importlib.invalidate_caches()
+    cls = get_runner("my_methods.linear_bc:LinearBCRunner")
+    assert cls.name == "linear_bc" and get_runner("linear_bc") is cls
+    demos = record_demos(DemoSpec(task="open_drawer", num=1, image_size=32), str(tmp_path / "d"), progress=False)
+    out = str(tmp_path / "ck")
+    os.makedirs(out)
+    ck = cls().train([demos], out)
+    assert logged_step(out, "policy") == 20
+    assert saved_checkpoints(out, "policy") == {20: ck["policy"][0].path}
+    runner = cls()
+    runner.load({"policy": ck["policy"][0].path})
+    res = evaluate(runner, "open_drawer", 1, image_size=32, max_steps=20, progress=False)
+    from harness.schema import FAILURE_CAUSES
+    assert res["episodes"] == 1 and res["per_episode"][0]["failure"] in FAILURE_CAUSES

@@ -37,16 +37,18 @@ def test_help_lists_subcommands():
     (("demos", "--task", "open_jar", "--num", "1", "--out", "/proc/forbidden/demos"), "--out"),
     (("eval", "--task", "open_jar", "--method", "noop", "--cameras", "top"), "--cameras"),
     (("demos", "--task", "open_jar"), "--num"),
-    (("oracle", "--task", "open_drawer", "--demos", "0"), "--demos"),
-    (("oracle", "--task", "open_drawr", "--demos", "1"), "--task"),
-    (("oracle", "--task", "open_drawer", "--demos", "1", "--snap", "full"), "--snap"),
-    (("oracle", "--task", "open_drawer", "--demos", "1", "--out", "/proc/forbidden/o"), "--out"),
+    (("oracle", "--task", "open_drawer", "--method", "voxact_b", "--demos", "0"), "--demos"),
+    (("oracle", "--task", "open_drawr", "--method", "voxact_b", "--demos", "1"), "--task"),
+    (("oracle", "--task", "open_drawer", "--demos", "1"), "--method"),
+    (("oracle", "--task", "open_drawer", "--method", "act", "--demos", "1"), "no keyframe action space"),
+    (("oracle", "--task", "open_drawer", "--method", "voxact_b", "--demos", "1", "--out", "/proc/forbidden/o"),
+     "--out"),
     (("bench", "detection", "--seeds", "2"), "--task"),
     (("bench", "detection", "--task", "open_drawer", "--seeds", "0"), "--seeds"),
     (("bench", "detection", "--task", "open_drawer", "--detector", "yolo"), "--detector"),
     (("bench", "sim", "--task", "open_drawer"), "--task"),
     (("keyframe-error", "d.h5", "--method", "act", "--policy", "policy", "--checkpoint", "c.safetensors"),
-     "not a voxel keyframe policy"),
+     "predicts no keyframes"),
     (("layouts", "--task", "open_drawr"), "--task"),
     (("layouts", "--task", "open_drawer", "--episodes", "0"), "--episodes"),
     (("eval", "--task", "hand_over_item", "--method", "noop", "--appearance", "blue"), "--colours fixed"),
@@ -87,12 +89,20 @@ def test_eval_expert_json_counts_successes():
 
 @pytest.mark.slow
 def test_oracle_replays_recorded_demos(tmp_path):
-    r = harness("oracle", "--task", "open_drawer", "--demos", "1", "--snap", "crop50", "--out", str(tmp_path), "--json")
+    """The action space comes from the method's paper profile: VoxAct-B's 50^3 crop, PerActs' 100^3
+    over the whole scene; --exact replays the keyframes as recorded."""
+    r = harness("oracle", "--task", "open_drawer", "--method", "voxact_b", "--demos", "1", "--out", str(tmp_path),
+                "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["episodes"] == 1 and d["voxel_size"] == 50 and d["crop"] and d["rotation_resolution"] == 5
     assert d["successes"] == sum(p["success"] for p in d["per_episode"]) and os.path.isfile(d["dataset"])
-    again = harness("oracle", "--task", "open_drawer", "--demos", "1", "--snap", "none", "--out", str(tmp_path))
+    full = harness("oracle", "--task", "open_drawer", "--method", "bimanual_peracts", "--demos", "1",
+                   "--out", str(tmp_path), "--json")
+    assert full.returncode == 0, full.stderr
+    assert (json.loads(full.stdout)["voxel_size"], json.loads(full.stdout)["crop"]) == (100, False)
+    again = harness("oracle", "--task", "open_drawer", "--method", "voxact_b", "--exact", "--demos", "1",
+                    "--out", str(tmp_path))
     assert again.returncode == 0, again.stderr
     assert "exact keyframes" in again.stdout and "demos succeed" in again.stdout
 

@@ -9,7 +9,7 @@ import sys
 import pytest
 import yaml
 
-from harness import cost
+from harness import bench, cost
 from harness.plan import build_plan
 from harness.spec import load_spec
 from tests.test_harness_spec import ROOT
@@ -155,10 +155,13 @@ def test_profile_buckets_count_outermost_calls_once():
 
 
 @pytest.mark.integration
-def test_bench_profile_rejects_an_unknown_method():
-    r = subprocess.run([sys.executable, "-m", "harness", "bench", "profile", "--method", "perceiver"], cwd=ROOT,
+@pytest.mark.parametrize("argv, needle", [(("--method", "perceiver"), "--method: unknown method 'perceiver'"),
+                                           (("--method", "noop"), "--method: noop trains nothing"),
+                                           ((), "--method: bench profile needs the method")])
+def test_bench_profile_rejects_a_method_it_cannot_profile(argv, needle):
+    r = subprocess.run([sys.executable, "-m", "harness", "bench", "profile", *argv], cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "--method: bench profile knows voxact_b, act, diffusion_policy" in r.stderr
+    assert r.returncode == 2 and needle in r.stderr, r.stderr
 
 
 def test_a_preset_without_records_of_its_own_is_costed_at_its_stand_ins_rate(tmp_path):
@@ -198,3 +201,15 @@ def test_a_preset_without_records_of_its_own_is_costed_at_its_stand_ins_rate(tmp
     est = cost.estimate(plan, set(), cost.Rates())
     assert est.borrowed == [] and est.unmeasured == ["demos at 128 px on pybullet", "evaluation voxact_b_wo_vlm cpu",
                                                      "train voxact_b_wo_vlm cpu"]
+
+
+@pytest.mark.integration
+def test_a_bench_train_row_runs_the_methods_own_benchmark_in_a_fresh_process():
+    """``bench train`` rows come from the runners (``Runner.bench_rows``) and run the runner's
+    ``bench_train`` in a subprocess: the harness names no method."""
+    rows = dict((r.label, (m, r)) for m, r in bench.method_bench_rows("train"))
+    assert {"VoxAct-B cpu (50^3)", "ACT cpu", "Bimanual PerActs paper (100^3) [reference]"} <= set(rows)
+    method, row = rows["ACT cpu"]
+    got = bench._row_in_subprocess(method, {"profile": "smoke", "iterations": 1, "cameras": 1,
+                                            "overrides": {"num_threads": 1}})
+    assert got["method"] == "act" and got["iterations_per_s"] > 0, got

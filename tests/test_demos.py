@@ -270,7 +270,7 @@ def test_other_schema_versions_are_refused_with_one_line(demo_file, tmp_path):
         with pytest.raises(SchemaError):
             load_episode(str(old), 0)
         # the methods' readers refuse it too
-        from methods.act.common import load_joint_demos
+        from methods.joint_chunk.common import load_joint_demos
         with pytest.raises(SchemaError):
             load_joint_demos([str(old)], ("front",), 32)
     with h5py.File(demo_file, "r") as f:

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 import torch
 
-from methods.act.common import load_joint_demos
+from methods.joint_chunk.common import load_joint_demos
 from methods.checkpoint import CheckpointError, read_header
 from methods.config import ConfigError
 from methods.diffusion_policy import (DiffusionPolicyConfig, DiffusionPolicyRunner, DiffusionTransformerRunner,
-                                      bench_train, make_noise_scheduler)
+                                      make_noise_scheduler)
 from methods.runner import get_runner
 from tasks.demos import DemoSpec, record_demos
 
@@ -42,7 +42,7 @@ def trained(demo_file, tmp_path_factory):
 
 
 def _log(out: str) -> list[dict]:
-    with open(os.path.join(out, "train_log.csv")) as f:
+    with open(os.path.join(out, "policy_train_log.csv")) as f:
         return list(csv.DictReader(f))
 
 
@@ -203,6 +203,7 @@ def test_smoke_rollout_through_run_episode(trained):
 
 @pytest.mark.parametrize("backbone", ["cnn", "transformer"])
 def test_bench_train_smoke(backbone):
-    r = bench_train("smoke", iterations=2, backbone=backbone, cameras=1,
-                    overrides={"num_threads": 1, "inference_diffusion_steps": 10})
+    cls = DiffusionTransformerRunner if backbone == "transformer" else DiffusionPolicyRunner
+    r = cls.bench_train("smoke", iterations=2, cameras=1,
+                        overrides={"num_threads": 1, "inference_diffusion_steps": 10})
     assert r["iterations_per_s"] > 0 and r["chunk_latency_ms"] > 0

@@ -13,7 +13,7 @@ import yaml
 
 from harness.errors import InputError
 from harness.plan import build_plan
-from harness.spec import PAPER_METHODS, load_spec
+from harness.spec import load_spec
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BASE = {
@@ -105,11 +105,7 @@ def test_profile_and_command_line_overrides(tmp_path):
 
 
 def test_plan_cells_exclusions_shared_demos_and_skips(tmp_path):
-    from methods.runner import known_methods
-    missing = [m for m in PAPER_METHODS if m not in known_methods()]
     methods = [{"name": "expert"}, {"name": "noop", "demos": [10]}]
-    if missing:
-        methods.append({"name": missing[0]})
     doc = {**BASE, "grid": {**BASE["grid"], "tasks": ["open_drawer", "open_jar"], "methods": methods,
                             "demos": [10, 100]},
            "exclude": [{"method": "noop", "task": "open_jar"}]}
@@ -126,9 +122,6 @@ def test_plan_cells_exclusions_shared_demos_and_skips(tmp_path):
     # where its first seed is excluded, it runs at the next one
     later = build_plan(load_spec(write(tmp_path, {**doc, "exclude": [{"method": "expert", "seed": 0}]}, "later.yaml")))
     assert {c.seed for c in later.cells if c.method == "expert"} == {1}
-    if missing:
-        sk = plan.skipped
-        assert sk and all(c.method == missing[0] and "not built yet" in c.reason for c in sk)
     # an override that narrows grid.methods leaves the spec's exclusions of the others harmless
     narrow = load_spec(write(tmp_path, doc, "narrow.yaml"), overrides=["grid.methods=[{name: expert}]"])
     assert {c.method for c in build_plan(narrow).cells} == {"expert"}

@@ -281,7 +281,7 @@ def test_shared_training_loop_writes_tensorboard(tmp_path):
     runner.train([], str(tmp_path), policy="policy")
     sc = _scalars(str(tmp_path / "tensorboard" / "policy"))
     assert set(sc) == {"loss/loss", "lr"}
-    rows = list(csv.DictReader(open(tmp_path / "train_log.csv")))
+    rows = list(csv.DictReader(open(tmp_path / "policy_train_log.csv")))
     assert [s for s, _ in sc["loss/loss"]] == [int(r["step"]) for r in rows] == [1, 2, 3, 4, 5]
     assert np.allclose([x for _, x in sc["loss/loss"]], [float(r["loss"]) for r in rows], rtol=1e-5)
     assert np.allclose([x for _, x in sc["lr"]], 1e-3)

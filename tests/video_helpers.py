@@ -1,10 +1,10 @@
 """A test-only keyframe method for the video and report-page tests, named in sweeps as
 ``tests.video_helpers:ProbeKeyframeRunner``: it "trains" through the shared training loop (CSV +
-TensorBoard logs, real checkpoints) and acts like a voxel keyframe method (a crop ``bounds``,
-``config.voxel_size``, ``PoseAction`` targets a few centimetres above the left gripper)."""
+TensorBoard logs, real checkpoints) and acts like a voxel keyframe method (the ``voxel_bounds`` / ``voxel_grid`` hooks over
+the whole scene at ``config.voxel_size``, ``PoseAction`` targets a few centimetres above the left
+gripper)."""
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,15 +30,16 @@ class ProbeKeyframeRunner(Runner):
     policies = ("policy",)
 
     def train(self, datasets, out_dir, policy=None, progress=True):
-        from methods.act.common import train_loop
+        from methods.joint_chunk.common import train_loop
         c = self.config
 
         def save(step):
-            return save_checkpoint(os.path.join(out_dir, f"policy_step{step:07d}.safetensors"),
+            return save_checkpoint(self.checkpoint_path(out_dir, "policy", step),
                                    {"w": torch.zeros(1)}, method=self.name, policy="policy", step=step,
                                    config=c.to_dict())
 
-        ckpts = train_loop(steps=c.steps, checkpoint_every=0, log_every=1, out_dir=out_dir, desc="probe",
+        ckpts = train_loop(steps=c.steps, checkpoint_every=0, log_every=1, out_dir=out_dir,
+                           log_path=self.train_log_path(out_dir, "policy"), desc="probe",
                            step_fn=lambda s: {"loss": 1.0 / s, "lr": 1e-3}, save_fn=save, fields=["loss", "lr"],
                            progress=False)
         return {"policy": ckpts}
@@ -50,6 +51,14 @@ class ProbeKeyframeRunner(Runner):
         from methods.perception.voxel import bounds_for
         self.bounds = bounds_for(1.0)
         self.count = 0
+
+    def voxel_bounds(self):
+        return getattr(self, "bounds", None)
+
+    def voxel_grid(self, obs, bounds):
+        from methods.perception import fuse_cameras, voxelize
+        cloud = fuse_cameras({c: obs.cameras[c] for c in self.config.cameras if c in obs.cameras})
+        return voxelize(cloud.points, cloud.colours, bounds, self.config.voxel_size)
 
     def act(self, obs):
         from tasks.types import PoseAction

@@ -14,9 +14,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 from methods.config import ConfigError, MethodConfig
-
-RESNET18_DEPTHS = [2, 2, 2, 2]
-RESNET18_WIDTHS = [64, 128, 256, 512]
+from methods.joint_chunk.common import RESNET18_DEPTHS, RESNET18_WIDTHS
 
 
 @dataclass

@@ -17,7 +17,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from methods.act.common import STATE_DIM, ResNetEncoder
+from methods.joint_chunk.common import STATE_DIM, ResNetEncoder
 
 
 def sinusoid_table(n: int, d: int) -> torch.Tensor:

@@ -5,10 +5,10 @@ from typing import Any
 
 import torch
 
-from methods.act.base import JointChunkRunner
+from methods.joint_chunk.runner import JointChunkRunner
 from methods.act.config import ACTConfig
 from methods.act.model import DETRVAE, act_loss
-from methods.runner import register
+from methods.runner import BenchRow, register
 
 
 @register
@@ -21,6 +21,12 @@ class ACTRunner(JointChunkRunner):
     config_cls = ACTConfig
     norm_kind = "gaussian"
     log_fields = ["loss", "l1", "kl"]
+
+    @classmethod
+    def bench_rows(cls) -> list[BenchRow]:
+        return [BenchRow("ACT cpu", kwargs={"profile": "cpu"}),
+                BenchRow("ACT paper", kwargs={"profile": "paper", "iterations": 2}, paper_size=True),
+                BenchRow("ACT", kind="video", kwargs={"image_size": 32, "max_steps": 100})]
 
     @property
     def horizon(self) -> int:

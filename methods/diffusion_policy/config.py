@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from methods.act.config import RESNET18_DEPTHS, RESNET18_WIDTHS
+from methods.joint_chunk.common import RESNET18_DEPTHS, RESNET18_WIDTHS
 from methods.config import ConfigError, MethodConfig
 
 

@@ -12,7 +12,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from methods.act.common import STATE_DIM, ResNetEncoder
+from methods.joint_chunk.common import STATE_DIM, ResNetEncoder
 
 
 class SinusoidalPosEmb(nn.Module):

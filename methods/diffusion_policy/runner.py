@@ -8,10 +8,10 @@ from typing import Any
 import torch
 import torch.nn.functional as F
 
-from methods.act.base import JointChunkRunner
+from methods.joint_chunk.runner import JointChunkRunner
 from methods.diffusion_policy.config import DiffusionPolicyConfig, DiffusionTransformerConfig
 from methods.diffusion_policy.networks import DiffusionModel
-from methods.runner import register
+from methods.runner import BenchRow, register
 
 
 def make_noise_scheduler(cfg, kind: str | None = None):
@@ -38,6 +38,10 @@ class DiffusionPolicyRunner(JointChunkRunner):
     config_cls = DiffusionPolicyConfig
     norm_kind = "minmax"
     log_fields = ["loss"]
+
+    @classmethod
+    def bench_rows(cls) -> list[BenchRow]:
+        return [BenchRow("Diffusion Policy (CNN) cpu", kwargs={"profile": "cpu"})]
 
     def __init__(self, config=None, profile: str = "smoke"):
         super().__init__(config, profile)
@@ -134,3 +138,7 @@ class DiffusionTransformerRunner(DiffusionPolicyRunner):
     name = "diffusion_policy_transformer"
     label = "Diffusion Policy (transformer)"
     config_cls = DiffusionTransformerConfig
+
+    @classmethod
+    def bench_rows(cls) -> list[BenchRow]:
+        return [BenchRow("Diffusion Policy (transformer) cpu", kwargs={"profile": "cpu"})]

@@ -8,7 +8,7 @@ Vector layout of both the proprioception and the action (16 dims)::
 
     [left joint_positions (7), left gripper_open, right joint_positions (7), right gripper_open]
 
-Diffusion Policy imports these from here (the paper gives it "the same image augmentation as ACT").
+Both import these from here (the paper gives Diffusion Policy "the same image augmentation as ACT").
 """
 from __future__ import annotations
 
@@ -33,6 +33,8 @@ from tasks.demos import check_schema
 
 ARMS = ("left", "right")
 STATE_DIM = 16
+RESNET18_DEPTHS = [2, 2, 2, 2]      # the image encoder both baselines use (ResNet-18)
+RESNET18_WIDTHS = [64, 128, 256, 512]
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
@@ -314,13 +316,13 @@ class TrainLog:
         self.f.close()
 
 
-def train_loop(*, steps: int, checkpoint_every: int, log_every: int, out_dir: str, desc: str,
+def train_loop(*, steps: int, checkpoint_every: int, log_every: int, out_dir: str, log_path: str, desc: str,
                step_fn: Callable[[int], dict[str, float]], save_fn: Callable[[int], Checkpoint],
                fields: list[str], progress: bool = True, policy: str = "policy", start_step: int = 0,
                checkpoints: list[Checkpoint] | None = None,
                after_step: Callable[[int, list[Checkpoint], bool], None] | None = None) -> list[Checkpoint]:
     """Runs ``step_fn(step)`` for steps ``start_step`` + 1..``steps`` (it returns the step's loss
-    terms), writes ``out_dir/train_log.csv`` and the same values as TensorBoard scalars
+    terms), writes them to the CSV ``log_path`` (``Runner.train_log_path``) and the same values as TensorBoard scalars
     (``out_dir/tensorboard/<policy>/``), and saves via ``save_fn`` every ``checkpoint_every`` steps
     and at the end; after each step it calls ``after_step(step, checkpoints so far, whether this
     step saved one)`` (where the resume file is written, ``methods/resume.py``). A
@@ -331,8 +333,7 @@ def train_loop(*, steps: int, checkpoint_every: int, log_every: int, out_dir: st
 
     from methods.resume import trim_csv_log
     os.makedirs(out_dir, exist_ok=True)
-    path = os.path.join(out_dir, "train_log.csv")
-    log = TrainLog(path, fields, append=start_step > 0 and trim_csv_log(path, start_step))
+    log = TrainLog(log_path, fields, append=start_step > 0 and trim_csv_log(log_path, start_step))
     tb = SummaryWriter(os.path.join(out_dir, "tensorboard", policy), purge_step=start_step + 1 if start_step else None)
     ckpts: list[Checkpoint] = list(checkpoints or [])
     bar = tqdm(range(start_step + 1, steps + 1), desc=desc, unit="step", disable=not progress, file=sys.stderr,
@@ -358,10 +359,6 @@ def train_loop(*, steps: int, checkpoint_every: int, log_every: int, out_dir: st
         tb.close()
         bar.close()
     return ckpts
-
-
-def checkpoint_path(out_dir: str, policy: str, step: int) -> str:
-    return os.path.join(out_dir, f"{policy}_step{step:07d}.safetensors")
 
 
 def peak_rss_mb() -> float:

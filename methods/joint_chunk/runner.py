@@ -11,7 +11,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from methods.act.common import (ChunkExecutor, JointDemos, Normalizer, augment_images, checkpoint_path,
+from methods.joint_chunk.common import (ChunkExecutor, JointDemos, Normalizer, augment_images,
                                 imagenet_normalize, joint_action, load_joint_demos, observation_tensors,
                                 peak_rss_mb, seed_everything, synthetic_demos, timed, train_loop)
 from methods.checkpoint import Checkpoint, CheckpointError, load_checkpoint, save_checkpoint, trainable_parameters
@@ -67,10 +67,6 @@ class JointChunkRunner(Runner):
     def inference_state(self, train_state: dict[str, Any]) -> dict[str, torch.Tensor]:
         """The weights a checkpoint stores (Diffusion Policy: the EMA copy)."""
         return self.model.state_dict()
-
-    @staticmethod
-    def search_space(trial) -> dict[str, Any]:
-        raise NotImplementedError
 
     # ------------------------------------------------------------ images
     def preprocess(self, images_u8: torch.Tensor, gen: torch.Generator | None, train: bool) -> torch.Tensor:
@@ -158,12 +154,13 @@ class JointChunkRunner(Runner):
             return out
 
         def save_fn(step: int) -> Checkpoint:
-            return save_checkpoint(checkpoint_path(out_dir, POLICY, step), self._state(self.inference_state(tr)),
+            return save_checkpoint(self.checkpoint_path(out_dir, POLICY, step), self._state(self.inference_state(tr)),
                                    method=self.name, policy=POLICY, step=step, config=self._header_config(),
                                    training={"parameters": trainable_parameters(model),
                                              **({"resumed_at": resumed_at} if resumed_at else {})})
 
         ckpts = train_loop(steps=c.steps, checkpoint_every=c.checkpoint_every, log_every=c.log_every, out_dir=out_dir,
+                           log_path=self.train_log_path(out_dir, POLICY),
                            desc=f"train {self.name}", step_fn=step_fn, save_fn=save_fn,
                            fields=[*self.log_fields, "lr"], progress=progress, start_step=start, checkpoints=prior,
                            after_step=after_step)

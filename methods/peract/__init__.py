@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from typing import ClassVar
 
-from methods.runner import register
+from methods.runner import BenchRow, register
 from methods.voxact_b.config import VoxActBConfig
 from methods.voxact_b.runner import VoxActBRunner
 
@@ -51,3 +51,10 @@ class BimanualPerActsRunner(VoxActBRunner):
     policies: ClassVar[tuple[str, ...]] = ("left", "right")
     PRESET: ClassVar[dict] = {"policy_mode": "left_right", "crop": False, "arm_id_loss": False,
                               "proprio": "own_arm", "arm_order": "left_first", "keyframe_buffers": KEYFRAME_BUFFERS}
+
+    @classmethod
+    def bench_rows(cls) -> list[BenchRow]:
+        """The paper-size row only: the same-run reference of VoxAct-B's paper row (the paper:
+        the same iterations take PerActs 5x as long)."""
+        return [BenchRow("Bimanual PerActs paper (100^3) [reference]", kwargs={"profile": "paper", "iterations": 1},
+                         paper_size=True, gpu=True)]

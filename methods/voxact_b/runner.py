@@ -14,7 +14,7 @@ import torch.nn as nn
 
 from methods.checkpoint import Checkpoint, load_checkpoint, save_checkpoint, trainable_parameters
 from methods.perception.detection import is_simulator_stand_in
-from methods.runner import Runner, register
+from methods.runner import BenchRow, Runner, register
 from methods.voxact_b.config import VoxActBConfig
 from methods.voxact_b.data import (ARM_INDEX, KeyframeDataset, crop_bounds, proprio_size, proprio_vector,
                                    rotation_from_bins)
@@ -119,6 +119,41 @@ class VoxActBRunner(Runner):
                 "merge_repeated_keyframes": trial.suggest_categorical("merge_repeated_keyframes", [False, True]),
                 "step_embedding": trial.suggest_categorical("step_embedding", [False, True])}
 
+    # ------------------------------------------------------------------ diagnostics and benchmarks
+    def keyframe_errors(self, policy: str, demos: list[str], progress: bool = True) -> dict:
+        from methods.voxact_b.diagnose import keyframe_errors
+        return keyframe_errors(self, policy, demos, progress=progress).summary()
+
+    @classmethod
+    def keyframe_ceiling(cls, dataset: str, profile: str = "paper", exact: bool = False, alpha: float | None = None,
+                         merge_repeated_keyframes: bool = False) -> dict:
+        """The keyframe-replay oracle (``methods/voxact_b/oracle.py``) at this variant's action
+        space in ``profile``: its voxel size, crop (the alpha crop, or the full 2 m scene) and
+        rotation bins."""
+        from methods.voxact_b.oracle import replay_keyframes
+        c = cls(profile=profile).config
+        V, rot = (None, None) if exact else (c.voxel_size, c.rotation_resolution)
+        per = replay_keyframes(dataset, voxel_size=V, crop=bool(c.crop), alpha=alpha if alpha is not None else c.alpha,
+                               rotation_resolution=rot, merge_repeated_keyframes=merge_repeated_keyframes)
+        where = ("exact keyframes" if exact else
+                 f"{V}^3 voxels over {'the alpha crop' if c.crop else 'the full 2 m scene'}, {rot}-degree rotation bins")
+        return {"snapped_to": where, "voxel_size": V, "crop": bool(c.crop), "rotation_resolution": rot,
+                "per_episode": per}
+
+    @classmethod
+    def bench_rows(cls) -> list[BenchRow]:
+        if cls.rates_of:            # an ablation preset: VoxAct-B's network, benched as VoxAct-B
+            return []
+        return [BenchRow("VoxAct-B cpu (50^3)", kwargs={"profile": "cpu"}, gpu=True),
+                BenchRow("VoxAct-B paper (50^3, 2048x512)", kwargs={"profile": "paper", "iterations": 2},
+                         paper_size=True, gpu=True, reference="Bimanual PerActs paper (100^3) [reference]"),
+                BenchRow("VoxAct-B", kind="video", kwargs={"image_size": 96})]
+
+    @classmethod
+    def bench_train(cls, profile: str = "cpu", iterations: int | None = None, device: str = "cpu", **kw) -> dict:
+        from methods.voxact_b.bench import bench_train
+        return bench_train(cls.name, profile, iterations, device=device, **kw)
+
     # ------------------------------------------------------------------ training
     def train(self, datasets, out_dir, policy=None, progress=True, resume: bool = False) -> dict[str, list[Checkpoint]]:
         """Trains each policy (or only ``policy``); ``resume``: go on from the policy's resume file
@@ -141,7 +176,7 @@ class VoxActBRunner(Runner):
             data = KeyframeDataset(datasets, pol, cfg)
             model = VoxelPolicy(cfg).to(cfg.device)
             opt = _optimizer(cfg, [p for p in model.parameters() if p.requires_grad])
-            log_path = os.path.join(out_dir, f"{pol}_train_log.csv")
+            log_path = self.train_log_path(out_dir, pol)
             ckpts: list[Checkpoint] = []
             start, resumed_at = 0, []
             got = resuming.load(out_dir, pol, cfg.to_dict()) if resume else None
@@ -184,7 +219,7 @@ class VoxActBRunner(Runner):
                         bar.set_postfix(loss=f"{ls['total'].item():.3f}", trans_err=f"{err:.2f}")
                     checkpointed = step % cfg.checkpoint_every == 0 or step == cfg.steps
                     if checkpointed:
-                        path = os.path.join(out_dir, f"{pol}_step{step:07d}.safetensors")
+                        path = self.checkpoint_path(out_dir, pol, step)
                         facts = {"alphas": [round(a, 4) for a in data.alphas], "samples": len(data),
                                  "parameters": trainable_parameters(model)}
                         if resumed_at:
@@ -267,12 +302,8 @@ class VoxActBRunner(Runner):
     @torch.no_grad()
     def predict(self, obs, arm: str):
         """The keyframe action for one physical arm from the current observation."""
-        from methods.perception import fuse_cameras
         cfg = self.config
-        cams = {c: obs.cameras[c] for c in cfg.cameras if c in obs.cameras}
-        cloud = fuse_cameras(cams)
-        from methods.perception import voxelize
-        vox = voxelize(cloud.points, cloud.colours, self.bounds, cfg.voxel_size)[None].to(cfg.device)
+        vox = self.voxel_grid(obs, self.bounds)[None].to(cfg.device)
         prop = proprio_vector({a: obs.arms[a].gripper_open for a in ("left", "right")},
                               {a: obs.arms[a].finger_positions for a in ("left", "right")},
                               self.count[arm], cfg.episode_length, arm if cfg.proprio == "own_arm" else None)
@@ -280,6 +311,17 @@ class VoxActBRunner(Runner):
         out = model(vox, torch.from_numpy(prop)[None].to(cfg.device), [self.goal],
                     torch.tensor([ARM_INDEX[arm]], device=cfg.device), torch.tensor([self.count[arm]], device=cfg.device))
         return decode_keyframe(out, 0, self.bounds, cfg)
+
+    def voxel_bounds(self):
+        """The crop the next keyframe is predicted over (None before the first reset)."""
+        return getattr(self, "bounds", None)
+
+    def voxel_grid(self, obs, bounds):
+        """The (10, V, V, V) grid of the configured cameras' fused point cloud over ``bounds``."""
+        from methods.perception import fuse_cameras, voxelize
+        cfg = self.config
+        cloud = fuse_cameras({c: obs.cameras[c] for c in cfg.cameras if c in obs.cameras})
+        return voxelize(cloud.points, cloud.colours, bounds, cfg.voxel_size)
 
     def act(self, obs):
         arms = self.schedule[self.turn % len(self.schedule)]
