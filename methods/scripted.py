@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import time
 
-from dataclasses import dataclass
+from pydantic.dataclasses import dataclass
+
 from methods.config import MethodConfig
 from methods.runner import EpisodeResult, Runner, register
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import os
 import signal
 import time
-from dataclasses import dataclass
 
 import torch
+from pydantic.dataclasses import dataclass
 
 from methods.checkpoint import read_header, save_checkpoint
 from methods.config import MethodConfig

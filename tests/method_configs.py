@@ -57,7 +57,6 @@ def encode(v: Any) -> Any:
 
 
 def _entry(cls, config: dict) -> dict:
-    # the key order of to_dict is kept too (json.dump below does not sort inside "dict")
     return {"class": cls.config_cls.__name__, "to_dict": encode(config), "identity": encode(cls.config_cls.identity(config))}
 
 
@@ -78,9 +77,12 @@ def snapshot() -> dict:
 
 
 def differences(stored: dict, now: dict) -> list[str]:
-    """The cases whose class, dict or identity differ (key order included), or that one side lacks."""
+    """The cases whose class, dict or identity differ in a key, a value or a value's type, or that
+    one side lacks. The order of a dict's keys is not compared: stage ids hash the configs with
+    sorted keys, and nothing else reads the order (reports sort them, records and checkpoints are
+    read by key); a config class's fields come in its base classes' order first."""
     return [k for k in sorted(set(stored) | set(now))
-            if json.dumps(stored.get(k)) != json.dumps(now.get(k))]
+            if json.dumps(stored.get(k), sort_keys=True) != json.dumps(now.get(k), sort_keys=True)]
 
 
 def load() -> dict:

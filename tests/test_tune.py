@@ -14,11 +14,11 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
 
 import pandas as pd
 import pytest
 import yaml
+from pydantic.dataclasses import dataclass
 
 from methods.checkpoint import read_header, save_checkpoint
 from methods.config import MethodConfig

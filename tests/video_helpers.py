@@ -5,22 +5,21 @@ the whole scene at ``config.voxel_size``, ``PoseAction`` targets a few centimetr
 gripper)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
+from pydantic.dataclasses import dataclass
 
 from methods.checkpoint import save_checkpoint
-from methods.config import MethodConfig
+from methods.config import ListOrTuple, MethodConfig, Number
 from methods.runner import Runner
 
 
 @dataclass
 class ProbeConfig(MethodConfig):
     voxel_size: int = 8
-    cameras: tuple = ("front", "left_wrist", "right_wrist")
+    cameras: ListOrTuple[tuple[str, ...]] = ("front", "left_wrist", "right_wrist")
     keyframes: int = 2            # keyframe actions per episode
-    rise: float = 0.03            # metres above the left gripper per keyframe
+    rise: Number = 0.03           # metres above the left gripper per keyframe
     steps: int = 4                # training steps (a checkpoint at the last)
 
 

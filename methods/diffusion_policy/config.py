@@ -5,76 +5,68 @@ the transformer, 8 layers, embedding 256, 4 heads, chunk (action horizon) 100, a
 0.3, 100 train and 100 test diffusion steps, EMA power 0.75) and its text (batch 32, 128x128
 images, the image augmentation of ACT). ``TABLE_ROWS`` maps the table's rows to fields. Values
 the paper does not give follow Chi et al.'s reference implementation (and the Mobile ALOHA
-repository's Diffusion Policy the paper adapted) and are marked so.
+repository's Diffusion Policy the paper adapted) and are marked so. The training, observation and
+acting fields it shares with ACT are ``methods.joint_chunk.config.JointChunkConfig``'s.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import ClassVar
+from dataclasses import field
+from typing import ClassVar, Literal
 
+from pydantic import PositiveInt, model_validator
+from pydantic.dataclasses import dataclass
+
+from methods.config import ConfigError, ListOrTuple, Number
 from methods.joint_chunk.common import RESNET18_DEPTHS, RESNET18_WIDTHS
-from methods.config import ConfigError, MethodConfig
+from methods.joint_chunk.config import JointChunkConfig
 
 
 @dataclass
-class DiffusionPolicyConfig(MethodConfig):
-    backbone: str = "cnn"               # "cnn": 1-D temporal U-Net with FiLM | "transformer": time-series diffusion transformer
-    # training
-    steps: int = 20
-    checkpoint_every: int = 10
-    log_every: int = 1
-    batch_size: int = 8
-    lr: float = 1e-4
-    weight_decay: float = 1e-6          # the U-Net's (Chi et al.); the transformer uses transformer_weight_decay
-    transformer_weight_decay: float = 1e-3
-    obs_encoder_weight_decay: float = 1e-6
-    betas: list[float] | None = None    # None: (0.95, 0.999) for the U-Net, (0.9, 0.95) for the transformer (Chi et al.)
+class DiffusionPolicyConfig(JointChunkConfig):
+    # "cnn": 1-D temporal U-Net with FiLM | "transformer": time-series diffusion transformer
+    backbone: Literal["cnn", "transformer"] = "cnn"
+    # training (steps, batch_size, lr, ...: JointChunkConfig)
+    weight_decay: Number = 1e-6         # the U-Net's (Chi et al.); the transformer uses transformer_weight_decay
+    transformer_weight_decay: Number = 1e-3
+    obs_encoder_weight_decay: Number = 1e-6
+    # None: (0.95, 0.999) for the U-Net, (0.9, 0.95) for the transformer (Chi et al.)
+    betas: ListOrTuple[list[Number]] | None = None
     warmup_steps: int = 5               # cosine schedule with linear warm-up (Chi et al.: 500 / 1000)
-    ema_power: float = 0.75
-    ema_max_decay: float = 0.9999
+    ema_power: Number = 0.75
+    ema_max_decay: Number = 0.9999
     # diffusion
-    horizon: int = 16                   # the action prediction horizon (the table's "chunk size")
-    train_diffusion_steps: int = 100
-    inference_diffusion_steps: int = 100
-    scheduler: str = "ddpm"             # "ddpm" | "ddim" (both from diffusers)
+    horizon: PositiveInt = 16           # the action prediction horizon (the table's "chunk size")
+    train_diffusion_steps: PositiveInt = 100
+    inference_diffusion_steps: PositiveInt = 100
+    scheduler: Literal["ddpm", "ddim"] = "ddpm"     # both from diffusers
     beta_schedule: str = "squaredcos_cap_v2"
     # U-Net
-    down_dims: list[int] = field(default_factory=lambda: [32, 64, 128])
+    down_dims: ListOrTuple[list[int]] = field(default_factory=lambda: [32, 64, 128])
     kernel_size: int = 5
     n_groups: int = 8
     diffusion_step_embed_dim: int = 32
     # transformer
-    n_layer: int = 2
-    n_head: int = 2
-    n_emb: int = 32
-    p_drop_attn: float = 0.3
-    p_drop_emb: float = 0.0
+    n_layer: PositiveInt = 2
+    n_head: PositiveInt = 2
+    n_emb: PositiveInt = 32
+    p_drop_attn: Number = 0.3
+    p_drop_emb: Number = 0.0
     causal_attn: bool = True
-    # observations
-    image_size: int = 32
-    cameras: list[str] | None = None    # None: every camera of the training demos
-    backbone_depths: list[int] = field(default_factory=lambda: [1, 1, 1, 1])
-    backbone_widths: list[int] = field(default_factory=lambda: [8, 16, 32, 64])
-    backbone_norm: str = "group"        # Chi et al. swap BatchNorm for GroupNorm (EMA)
-    backbone_path: str | None = None
+    # observations (image_size, cameras, the backbone: JointChunkConfig; Chi et al. swap BatchNorm
+    # for GroupNorm (EMA), backbone_norm's default)
     num_keypoints: int = 32             # spatial softmax keypoints per camera
     feature_dim: int = 64               # per-camera image feature
     augment: bool = True                # ACT's (Mobile ALOHA's) augmentation, as the paper did
-    crop_ratio: float = 0.95
-    rotate_deg: float = 5.0
-    color_jitter: bool = True
-    # acting
-    execute_steps: int | None = None    # None: the whole horizon, then re-plan
-    device: str = "cpu"
-    num_threads: int = 0
+    # acting (execute_steps: None, the whole horizon, then re-plan; device, num_threads: JointChunkConfig)
 
+    CHUNK_FIELD: ClassVar[str] = "horizon"
     TABLE_ROWS: ClassVar[dict[str, str]] = {
         "learning rate": "lr", "weight decay (for transformer only)": "transformer_weight_decay",
         "# layers": "n_layer", "embedding dimension": "n_emb", "# heads": "n_head", "chunk size": "horizon",
         "attention dropout probability": "p_drop_attn", "train diffusion steps": "train_diffusion_steps",
         "test diffusion steps": "inference_diffusion_steps", "ema power": "ema_power"}
-    RUNTIME_FIELDS: ClassVar[tuple[str, ...]] = ("execute_steps", "inference_diffusion_steps", "scheduler", "device",
-                                                 "num_threads", "seed", "profile")
+    RUNTIME_FIELDS: ClassVar[tuple[str, ...]] = JointChunkConfig.RUNTIME_FIELDS + ("inference_diffusion_steps",
+                                                                                   "scheduler")
 
     PROFILES: ClassVar[dict] = {
         "smoke": {},
@@ -89,15 +81,8 @@ class DiffusionPolicyConfig(MethodConfig):
                       backbone_widths=RESNET18_WIDTHS),
     }
 
-    def __post_init__(self) -> None:
-        if self.backbone not in ("cnn", "transformer"):
-            raise ConfigError(f"backbone: unknown {self.backbone!r}; known: cnn, transformer")
-        if self.scheduler not in ("ddpm", "ddim"):
-            raise ConfigError(f"scheduler: unknown {self.scheduler!r}; known: ddpm, ddim")
-        for k in ("steps", "batch_size", "horizon", "train_diffusion_steps", "inference_diffusion_steps", "image_size",
-                  "n_layer", "n_head", "n_emb"):
-            if getattr(self, k) <= 0:
-                raise ConfigError(f"{k}: must be positive, got {getattr(self, k)}")
+    @model_validator(mode="after")
+    def _networks(self):
         if self.inference_diffusion_steps > self.train_diffusion_steps:
             raise ConfigError(f"inference_diffusion_steps: {self.inference_diffusion_steps} exceeds "
                               f"train_diffusion_steps ({self.train_diffusion_steps})")
@@ -108,17 +93,12 @@ class DiffusionPolicyConfig(MethodConfig):
                                   f"got {self.horizon}")
         if self.n_emb % self.n_head:
             raise ConfigError(f"n_emb: {self.n_emb} must be divisible by n_head ({self.n_head})")
-        if self.execute_steps is not None and not 1 <= self.execute_steps <= self.horizon:
-            raise ConfigError(f"execute_steps: must be in 1..horizon ({self.horizon}), got {self.execute_steps}")
-        if not 0 < self.crop_ratio <= 1:
-            raise ConfigError(f"crop_ratio: must be in (0, 1], got {self.crop_ratio}")
-        if self.cameras is not None:
-            self.cameras = list(self.cameras)
+        return self
 
 
 @dataclass
 class DiffusionTransformerConfig(DiffusionPolicyConfig):
     """The same options with the time-series diffusion transformer as default (the paper's
     better variant on Open Drawer and Open Jar)."""
-    backbone: str = "transformer"
+    backbone: Literal["cnn", "transformer"] = "transformer"
     PROFILES: ClassVar[dict] = {k: {**v, "backbone": "transformer"} for k, v in DiffusionPolicyConfig.PROFILES.items()}

@@ -192,8 +192,8 @@ class JointChunkRunner(Runner):
         values = {k: v for k, v in saved.items() if k in known}
         values.update(runtime)
         try:
-            self.config = self.config_cls(**values)
-        except (TypeError, ConfigError) as e:
+            self.config = self.config_cls.create(**values)
+        except ConfigError as e:
             raise CheckpointError(f"checkpoint {checkpoints[POLICY]!r} holds a configuration this code cannot use ({e})") from None
         self.cameras = tuple(saved.get("cameras") or ())
         try:

@@ -1,4 +1,4 @@
-"""VoxAct-B's configuration: one dataclass, three profiles. The ``paper`` profile is the paper's
+"""VoxAct-B's configuration: one (pydantic) dataclass, three profiles. The ``paper`` profile is the paper's
 appendix ("Additional Implementation Details") and PerAct's defaults where the paper is silent.
 
 Two networks (``network``): ``peract``, the official one (``methods/voxact_b/perceiver_io.py``:
@@ -10,10 +10,13 @@ the cpu profile's committed results were trained with it, and at the cpu sizes i
 time a laptop has (measurements below). Both train and act through the same runner code."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import ClassVar
+from dataclasses import field
+from typing import ClassVar, Literal
 
-from methods.config import MethodConfig
+from pydantic import field_validator, model_validator
+from pydantic.dataclasses import dataclass
+
+from methods.config import ConfigError, ListOrTuple, MethodConfig, Number
 
 # paper: the official network at VoxAct-B's configuration (peract/conf/method/PERACT_BC.yaml and the
 # training scripts: 50^3 voxels, patches 5 / stride 5, 2048 x 512 latents, depth 6, 8 latent heads,
@@ -54,17 +57,18 @@ class VoxActBConfig(MethodConfig):
     # --- perception (the VLM stage and the alpha crop)
     voxel_size: int = 50                  # V: V^3 voxels
     crop: bool = True                     # False: "w/o VLMs", the full 2 m scene cube with the same V
-    alpha: float | None = None            # crop side = alpha * 2 m; None: the paper's per-task alpha
+    alpha: Number | None = None           # crop side = alpha * 2 m; None: the paper's per-task alpha
     auto_alpha: bool = False              # appendix "Automatic Selection of alpha"
     detector: str = "sim_mask"            # evaluation detector; the paper's is owlvit_sam (needs weights)
     detector_config: dict = field(default_factory=dict)
-    cameras: tuple = ("front", "left_wrist", "right_wrist")
+    cameras: ListOrTuple[tuple[str, ...]] = ("front", "left_wrist", "right_wrist")
     image_size: int = 128
     # --- the policies
-    policy_mode: str = "acting_stabilizing"   # or "left_right" ("w/o acting and stabilizing", PerActs)
+    # "left_right": "w/o acting and stabilizing", PerActs
+    policy_mode: Literal["acting_stabilizing", "left_right"] = "acting_stabilizing"
     arm_id_loss: bool = True                   # False: "w/o arm ID"
     # --- the Perceiver (PerAct's PerceiverIO)
-    network: str = "peract"               # the official network ("peract") or this project's ("compact"): module doc
+    network: Literal["peract", "compact"] = "peract"   # the official network or this project's: module doc
     stem_channels: int = 64
     patch: int = 5
     token_dim: int = 128                  # peract: 2 x stem_channels (voxel + proprioception channels)
@@ -72,22 +76,23 @@ class VoxActBConfig(MethodConfig):
     latent_dim: int = 512
     layers: int = 6
     heads: int = 8
-    dropout: float = 0.1
+    dropout: Number = 0.1
     final_conv: bool = True                # PerAct's 3x3x3 conv block before the translation head
     step_embedding: bool = False           # a learned embedding of the keyframe index (model.py)
     text_encoder: str = "learned"          # or a local path of a transformers CLIP text model
-    proprio: str = "both_arms"            # "both_arms": 7 inputs (VoxAct-B's); "own_arm": 4 (PerAct's single-arm policy)
+    # "both_arms": 7 inputs (VoxAct-B's); "own_arm": 4 (PerAct's single-arm policy)
+    proprio: Literal["both_arms", "own_arm"] = "both_arms"
     rotation_resolution: int = 5
     # --- training
-    lr: float = 5e-4
-    optimizer: str = "lamb"
-    weight_decay: float = 1e-6
+    lr: Number = 5e-4
+    optimizer: Literal["lamb", "adam"] = "lamb"
+    weight_decay: Number = 1e-6
     batch_size: int = 1
     steps: int = 400_000
     checkpoint_every: int = 10_000
-    trans_label_sigma: float = 0.0       # > 0: Gaussian next-best-voxel target (voxels); 0: one-hot (paper)
-    aug_translation: float = 0.125        # metres, each axis (PerAct's SE(3) augmentation)
-    aug_yaw_deg: float = 45.0
+    trans_label_sigma: Number = 0.0       # > 0: Gaussian next-best-voxel target (voxels); 0: one-hot (paper)
+    aug_translation: Number = 0.125       # metres, each axis (PerAct's SE(3) augmentation)
+    aug_yaw_deg: Number = 45.0
     demo_augmentation_every: int = 10     # extra inputs every k frames between keyframes (PerAct)
     merge_repeated_keyframes: bool = False  # drop "stopped" keyframes that repeat the previous pose (data.py)
     # None: the demos' stored keyframes (stopped buffer 4 for the acting arm, 12 for the
@@ -96,23 +101,26 @@ class VoxActBConfig(MethodConfig):
     keyframe_buffers: dict | None = None
     # --- rollout
     episode_length: int = 25              # keyframe predictions per arm (official code: 25)
-    execution: str = "alternate"          # "alternate" (one arm a turn, arm_order) or "concurrent"
-    arm_order: str = "stabilizing_first"  # the turns: stabilizing, acting, ... (VoxAct-B) or left, right, ... (PerActs)
+    execution: Literal["alternate", "concurrent"] = "alternate"   # "alternate": one arm a turn, arm_order
+    # the turns: stabilizing, acting, ... (VoxAct-B) or left, right, ... (PerActs)
+    arm_order: Literal["stabilizing_first", "left_first"] = "stabilizing_first"
     device: str = "cpu"
     num_threads: int = 1                  # torch intra-op threads, as ACT's (0: torch's default; 1: one worker a core)
 
-    def __post_init__(self):
-        from methods.config import ConfigError
+    @field_validator("keyframe_buffers")
+    @classmethod
+    def _keyframe_buffers(cls, kb):
+        if kb is not None:
+            if set(kb) != {"left", "right"} or \
+                    not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in kb.values()):
+                raise ConfigError(f"keyframe_buffers: a positive integer for each of left and right, got {kb!r}")
+            kb = {"left": kb["left"], "right": kb["right"]}
+        return kb
+
+    @model_validator(mode="after")
+    def _network(self):
         if self.voxel_size % self.patch:
             raise ConfigError(f"voxel_size: {self.voxel_size} is not a multiple of patch {self.patch}")
-        if self.policy_mode not in ("acting_stabilizing", "left_right"):
-            raise ConfigError(f"policy_mode: unknown mode {self.policy_mode!r}; known: acting_stabilizing, left_right")
-        if self.execution not in ("alternate", "concurrent"):
-            raise ConfigError(f"execution: unknown mode {self.execution!r}; known: alternate, concurrent")
-        if self.optimizer not in ("lamb", "adam"):
-            raise ConfigError(f"optimizer: unknown optimizer {self.optimizer!r}; known: lamb, adam")
-        if self.network not in ("peract", "compact"):
-            raise ConfigError(f"network: unknown network {self.network!r}; known: peract, compact")
         if self.network == "peract":
             if self.token_dim != 2 * self.stem_channels:
                 raise ConfigError(f"token_dim: the official network's tokens are the {self.stem_channels} voxel "
@@ -125,14 +133,4 @@ class VoxActBConfig(MethodConfig):
                                   "proprioception's timestep; it has no keyframe-index embedding")
             if not self.final_conv:
                 raise ConfigError("final_conv: the official network always has PerAct's 3x3x3 final block")
-        if self.proprio not in ("both_arms", "own_arm"):
-            raise ConfigError(f"proprio: unknown choice {self.proprio!r}; known: both_arms, own_arm")
-        if self.arm_order not in ("stabilizing_first", "left_first"):
-            raise ConfigError(f"arm_order: unknown order {self.arm_order!r}; known: stabilizing_first, left_first")
-        if self.keyframe_buffers is not None:
-            kb = self.keyframe_buffers
-            if not isinstance(kb, dict) or set(kb) != {"left", "right"} or \
-                    not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in kb.values()):
-                raise ConfigError(f"keyframe_buffers: a positive integer for each of left and right, got {kb!r}")
-            self.keyframe_buffers = {"left": kb["left"], "right": kb["right"]}
-        self.cameras = tuple(self.cameras)
+        return self
