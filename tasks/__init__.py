@@ -5,8 +5,11 @@
     import tasks
     env = tasks.make("open_drawer", seed=0, acting_arm="left")
     obs, info = env.reset()
+
+``import tasks`` loads nothing but the registry's names (no simulator, no numpy): a simulator is
+imported where one is made (``tasks.sim.make_sim``), so any room may use ``tasks.atomic``, the
+project's file writes, without starting PyBullet.
 """
-from tasks.sim import _quiet  # noqa: F401  (first: pybullet's banner goes to stderr)
 from tasks.registry import TASK_NAMES, get_task, task_classes
 
 

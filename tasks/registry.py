@@ -1,11 +1,16 @@
-"""Task registry: names -> Task classes."""
+"""Task registry: names -> Task classes (the task modules are imported when a class is asked for)."""
 from __future__ import annotations
 
-from tasks.base import Task
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tasks.base import Task
 
 
 def task_classes() -> dict[str, type[Task]]:
     import importlib
+
+    from tasks.base import Task
     out = {}
     for name in TASK_NAMES:
         mod = importlib.import_module(f"tasks.{name}")

@@ -3,9 +3,11 @@ kinematics model the arms solve IK with (PyBullet's damped least squares on a pr
 from __future__ import annotations
 
 import numpy as np
-import pybullet as pb
 
+from tasks.sim._quiet import import_pybullet
 from tasks.sim.base import Contact, KinematicsModel, RenderResult, Sim
+
+pb = import_pybullet()      # its build-time banner to stderr, not stdout
 
 
 def _contact(c) -> Contact:
