@@ -95,20 +95,6 @@ def stale_reason(versions: dict | None, kind: str | None = None) -> str | None:
     return "; ".join(diffs) or None
 
 
-def version_components(versions: dict | None) -> dict[str, int]:
-    """A record's ``code_versions`` flattened to component -> version: ``task <name>``,
-    ``runner <name>``, ``demo schema`` (empty for a record made before versions were)."""
-    out: dict[str, int] = {}
-    for t, v in ((versions or {}).get("tasks") or {}).items():
-        out[f"task {t}"] = int(v)
-    r = (versions or {}).get("runner")
-    if r:
-        out[f"runner {r['name']}"] = int(r["version"])
-    if (versions or {}).get("demo_schema") is not None:
-        out["demo schema"] = int(versions["demo_schema"])
-    return out
-
-
 # ------------------------------------------------------------------ git
 def git_commit(root: str | None = None) -> str:
     """HEAD's commit, read from .git (no git process); "unknown" without one."""

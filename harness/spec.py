@@ -32,7 +32,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from harness.errors import InputError
-from harness.schema import TABLE_IDS  # noqa: F401  (the report tables a results row may feed)
+from reports.schema import TABLE_IDS  # noqa: F401  (the report tables a results row may feed)
 
 PROFILES = ("smoke", "cpu", "paper")
 # The paper's methods (Table 1 and the ablations): a sweep may list them before their package

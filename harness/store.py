@@ -24,7 +24,8 @@ runner's resolved ``config`` and ``tags()``, the git commit and whether the tree
 checkpoint's ``sha256`` (of the file's bytes) and ``last_losses``, the last row of the runner's
 CSV training log (``train_log``; every column); the select, validation and test records carry the
 digests in the checkpoints they name, checked against the files by the worker that loaded them.
-The results tables' schema is harness/schema.py.
+The results tables' schema is reports/schema.py, the records' read side reports/records.py (the
+reports read a run folder without the harness).
 """
 from __future__ import annotations
 
@@ -38,14 +39,17 @@ from typing import Any
 
 from tasks.atomic import TMP_PREFIX, atomic_write
 from harness.provenance import provenance
-from harness.schema import (CHECKPOINT_COLUMNS, EVALUATION_COLUMNS, RECORD_VERSION, RESULTS_COLUMNS, SCHEMA_VERSION,
-                            failures_json, waypoint_miss_json)
+from harness.schema import failures_json, waypoint_miss_json
+from reports.records import RunRecords
+from reports.schema import CHECKPOINT_COLUMNS, EVALUATION_COLUMNS, RECORD_VERSION, RESULTS_COLUMNS, SCHEMA_VERSION
 
 
-class Store:
+class Store(RunRecords):
+    """The run folder's records, written (the read side, shared with the reports, is
+    ``reports.records.RunRecords``), its failures, lock, summary and results tables."""
+
     def __init__(self, run_dir: str):
-        self.root = os.path.abspath(run_dir)
-        self.records_dir = os.path.join(self.root, "records")
+        super().__init__(run_dir)
         self.failures_dir = os.path.join(self.root, "failures")
         self._lock_fd: int | None = None
 
@@ -128,19 +132,6 @@ class Store:
         return n
 
     # ------------------------------------------------------------ records
-    def record_path(self, sid: str) -> str:
-        return os.path.join(self.records_dir, sid + ".json")
-
-    def has(self, sid: str) -> bool:
-        return os.path.exists(self.record_path(sid))
-
-    def get(self, sid: str) -> dict | None:
-        try:
-            with open(self.record_path(sid)) as f:
-                return json.load(f)
-        except FileNotFoundError:
-            return None
-
     def put(self, sid: str, record: dict[str, Any]) -> dict:
         rec = {"record_version": RECORD_VERSION, "id": sid, **record, **provenance(),
                "written_at": time.time()}
@@ -153,11 +144,6 @@ class Store:
     def fail(self, sid: str, info: dict) -> None:
         atomic_write(os.path.join(self.failures_dir, sid + ".json"),
                      json.dumps({"id": sid, **info, "failed_at": time.time()}, default=str))
-
-    def done_ids(self) -> set[str]:
-        if not os.path.isdir(self.records_dir):
-            return set()
-        return {f[:-5] for f in os.listdir(self.records_dir) if f.endswith(".json") and not f.startswith(".")}
 
     def failed(self) -> dict[str, dict]:
         out = {}
@@ -176,64 +162,20 @@ class Store:
                     out[sid] = rec
         return out
 
-    def all_records(self) -> dict[str, dict]:
-        out = {}
-        for sid in sorted(self.done_ids()):
-            r = self.get(sid)
-            if r is not None:
-                out[sid] = r
-        return out
-
     # ------------------------------------------------------------ results tables
     def cell_record_ids(self, cell) -> list[str]:
         """Every record a cell's results come from: its stages, its shards, its selection's
         validation evaluations (and their shards)."""
         return self.record_ids(cell.stage_ids(), cell.select_stage["id"] if cell.select_stage else None)
 
-    def record_ids(self, stage_ids, select_id: str | None = None) -> list[str]:
-        """``stage_ids`` (a cell's, as plan.json lists them) and the validation evaluations (and
-        their shards) that the selection ``select_id`` ran."""
-        ids = list(stage_ids)
-        if select_id:
-            sel = self.get(select_id)
-            for e in (sel or {}).get("evaluations", []):
-                for rid in e.get("records", []):
-                    ids.append(rid)
-                    ids.extend((self.get(rid) or {}).get("shards", []))
-        return list(dict.fromkeys(ids))
-
     def cell_provenance(self, cell) -> dict:
         """:meth:`records_provenance` of a cell's records (:meth:`cell_record_ids`)."""
         return self.records_provenance(self.cell_record_ids(cell))
 
-    def records_provenance(self, ids) -> dict:
-        """What the records ``ids`` were made from, as results.parquet's provenance columns: the
-        distinct commits (``git_commits``); whether any came from a tree with uncommitted changes
-        (``git_dirty``) and which (``git_dirty_stages``: "<stage kind>@<commit>", comma-separated);
-        and every code version among them (``code_versions``: JSON, component -> the distinct
-        versions, :func:`harness.provenance.version_components`). A cell's stages running at
-        several commits is normal (a resumed or merged sweep); what makes its numbers another
-        code's is a dirty tree or a component at two versions."""
-        from harness.provenance import version_components
-        commits, dirty_stages, versions = set(), set(), {}
-        for rid in ids:
-            r = self.get(rid)
-            if r is None:
-                continue
-            commit = str(r.get("git_commit") or "unknown")
-            commits.add(commit)
-            if r.get("git_dirty"):
-                dirty_stages.add(f"{r.get('stage') or rid.split('-', 1)[0]}@{commit[:7]}")
-            for k, v in version_components(r.get("code_versions")).items():
-                versions.setdefault(k, set()).add(v)
-        return {"git_commits": ",".join(sorted(commits)), "git_dirty": bool(dirty_stages),
-                "git_dirty_stages": ",".join(sorted(dirty_stages)),
-                "code_versions": json.dumps({k: sorted(v) for k, v in sorted(versions.items())})}
-
     # ------------------------------------------------------------ results tables
     def rebuild(self, plan) -> dict[str, int]:
         """results.parquet (+ checkpoints.parquet, evaluations.parquet) from the records and the plan
-        (columns: harness/schema.py)."""
+        (columns: reports/schema.py)."""
         import pandas as pd
         rows, curves, evals = [], [], []
         for c in plan.runnable:

@@ -32,8 +32,19 @@ LaTeX needs (Debian)::
 
     apt-get install -y --no-install-recommends texlive-latex-base texlive-latex-recommended poppler-utils
 """
-from .build import build_report
-from .data import REPORT_SCHEMA_VERSION, ReportInputError, aggregate, load_paper, load_results
+import importlib
+
+#: the package's names -> the module defining them, imported when a name is first read, so that
+#: ``import reports`` (and the harness's ``import reports.schema``) loads no pandas or matplotlib
+_LAZY = {"build_report": "build", "REPORT_SCHEMA_VERSION": "data", "ReportInputError": "data",
+         "aggregate": "data", "load_paper": "data", "load_results": "data"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "REPORT_SCHEMA_VERSION", "ReportInputError", "aggregate", "build_report", "load_paper",

@@ -46,9 +46,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from harness.store import Store
-
 from .data import fill_training_free, run_folders
+from .records import RunRecords
 from .standins import upper_bound
 from .stats import BOOT_SEED, LEVEL, N_BOOT, CellOutcomes, Gap, cell_outcomes, holm, paired_gap
 from .tables import escape_latex
@@ -131,7 +130,7 @@ class Evidence:
 def cell_evidence(run_dir: Path | str | Sequence[Path | str]) -> dict[Key, Evidence]:
     """Per cell, the evidence of its test episodes (results.parquet's ``failures`` and
     ``waypoint_miss``, and the episodes of the test records its ``record`` column names, read
-    through the run's store), summed over the run folders when several are given."""
+    through the run's records), summed over the run folders when several are given."""
     out: dict[Key, Evidence] = {}
     for run in run_folders(run_dir):
         _add_evidence(out, run)
@@ -148,7 +147,7 @@ def _add_evidence(out: dict[Key, Evidence], run: Path) -> None:
     df = df.assign(variant=df["variant"].fillna("").astype(str))
     if "trains" in df.columns:         # a training-free method's one run fills every demo column
         df = fill_training_free(df, set(df.loc[~df["trains"].fillna(True).astype(bool), "method"].astype(str)))
-    store = Store(str(run))
+    store = RunRecords(run)
     for _, r in df.iterrows():
         key = (str(r["table"]), str(r["method"]), str(r["task"]), int(r["demos"]), str(r["variant"]))
         ev = out.setdefault(key, Evidence())

@@ -66,7 +66,8 @@ by :func:`load_results`. Its columns (more are allowed and ignored):
                     sweep profile (``smoke``, ``cpu``, ``paper``): the cell's stand-ins and upper
                     bound (reports/standins.py) and the profile its numbers come from.
 
-The schema (columns, table ids, version) is defined once, in ``harness/schema.py``.
+The schema (columns, table ids, version) is defined once, in ``reports/schema.py``; the records
+are read through ``reports/records.py`` (the harness's store writes both).
 
 Optionally ``RUN_DIR/results/checkpoints.parquet`` (:func:`load_checkpoints`) holds the
 checkpoint search: columns ``cell, policy, checkpoint_step, success``, one row per validation
@@ -87,12 +88,13 @@ import numpy as np
 import pandas as pd
 import yaml
 
-from harness.schema import (  # the results schema, shared with the harness's store
+from .records import RunRecords
+from .schema import (  # the results schema, which the harness's store writes
     CHECKPOINT_COLUMNS,
     RESULTS_COLUMNS,
     TABLE_IDS,
 )
-from harness.schema import SCHEMA_VERSION as REPORT_SCHEMA_VERSION
+from .schema import SCHEMA_VERSION as REPORT_SCHEMA_VERSION
 
 KEY_COLUMNS: tuple[str, ...] = ("table", "method", "task", "demos", "variant")
 LONG_COLUMNS: tuple[str, ...] = (*KEY_COLUMNS, "seed", "success", "n_seeds", "detector", "n_seeds_asked",
@@ -528,16 +530,15 @@ def _versions_of(text: object) -> dict[str, list[int]]:
 def _records_provenance(run: Path, df: pd.DataFrame) -> pd.DataFrame | None:
     """Per row of ``df`` (results.parquet, with its ``cell`` column), the provenance columns
     computed from the run folder's records as the store computes them
-    (:meth:`harness.store.Store.records_provenance`); None where the folder has no plan.json
-    and records, or the results no ``cell`` column."""
-    from harness.store import Store
+    (:meth:`reports.records.RunRecords.records_provenance`); None where the folder has no
+    plan.json and records, or the results no ``cell`` column."""
     if "cell" not in df.columns or not (run / "records").is_dir():
         return None
     try:
         cells = {c["id"]: c for c in json.loads((run / "plan.json").read_text()).get("cells", [])}
     except (OSError, ValueError, AttributeError):
         return None
-    store = Store(str(run))
+    store = RunRecords(run)
     per_cell: dict[str, dict] = {}
     rows = []
     for cell_id in df["cell"].astype(str):

@@ -99,14 +99,31 @@ def test_no_import_circles_and_no_private_helpers_across_modules():
 
 
 def test_one_results_schema_for_the_store_and_the_reports():
-    import harness.schema as schema
+    """The reports own the results schema and the records' read side; the store writes with them."""
     import harness.spec
     import harness.store
     import reports.data
+    import reports.records
+    import reports.schema as schema
     assert reports.data.TABLE_IDS is schema.TABLE_IDS and harness.spec.TABLE_IDS is schema.TABLE_IDS
-    assert reports.data.RESULTS_COLUMNS is schema.RESULTS_COLUMNS
-    assert reports.data.CHECKPOINT_COLUMNS is schema.CHECKPOINT_COLUMNS
+    assert reports.data.RESULTS_COLUMNS is schema.RESULTS_COLUMNS is harness.store.RESULTS_COLUMNS
+    assert reports.data.CHECKPOINT_COLUMNS is schema.CHECKPOINT_COLUMNS is harness.store.CHECKPOINT_COLUMNS
     assert reports.data.REPORT_SCHEMA_VERSION == harness.store.SCHEMA_VERSION == schema.SCHEMA_VERSION
+    assert issubclass(harness.store.Store, reports.records.RunRecords)
+    assert harness.store.Store.get is reports.records.RunRecords.get
+    assert harness.store.Store.records_provenance is reports.records.RunRecords.records_provenance
+
+
+def test_the_reports_import_no_harness_or_method_module():
+    """reports/ reads results; the harness imports it (the report command, the schema), never the
+    other way round, so there is no circle between the two rooms."""
+    offending = []
+    for path, text in _sources("reports"):
+        for n in ast.walk(ast.parse(text)):
+            names = ([n.module or ""] if isinstance(n, ast.ImportFrom) and not n.level
+                     else [a.name for a in n.names] if isinstance(n, ast.Import) else [])
+            offending += [f"{path}: {m}" for m in names if m.split(".")[0] in ("harness", "methods")]
+    assert offending == []
 
 
 def test_failure_counts_tolerate_old_episodes():

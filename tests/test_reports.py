@@ -544,7 +544,7 @@ def test_the_store_writes_what_a_cell_s_records_were_made_from(tmp_path: Path) -
     assert got["git_dirty_stages"] == "demos@aaaaaaa"
     assert json.loads(got["code_versions"]) == {"demo schema": [4], "runner act": [1], "task open_drawer": [2, 3]}
     assert store.records_provenance(["train-x"])["git_dirty_stages"] == ""
-    from harness.schema import PROVENANCE_COLUMNS
+    from reports.schema import PROVENANCE_COLUMNS
     assert {"git_dirty_stages", "code_versions"} <= set(PROVENANCE_COLUMNS)
 
 
