@@ -3,17 +3,22 @@ cause), the outcome counts and waypoint misses that the store writes into result
 ``failures`` and ``waypoint_miss`` columns.
 
 The results schema itself (columns, table ids, versions) is ``reports/schema.py``, owned by the
-reports that read it; the store imports it to write.
+reports that read it; the store imports it to write. :data:`FAILURE_CAUSES` is computed when first
+read (it imports every task class), so importing this module loads no task and no simulator.
 """
 from __future__ import annotations
 
 import json
 from collections.abc import Iterable, Mapping
+from functools import cache
 
 #: an episode's outcome (``record["episodes"][i]["failure"]``): "success" or a cause
 SUCCESS = "success"
 UNKNOWN = "unknown"     # an episode recorded before outcomes were, and not successful
-def _causes() -> tuple[str, ...]:
+
+
+@cache
+def failure_causes() -> tuple[str, ...]:
     """"success", the executor's motion failures, then every task's unmet conditions."""
     from tasks.executor import MOTION_FAILURES
     from tasks.registry import task_classes
@@ -23,7 +28,10 @@ def _causes() -> tuple[str, ...]:
     return tuple(out)
 
 
-FAILURE_CAUSES: tuple[str, ...] = _causes()
+def __getattr__(name: str):
+    if name == "FAILURE_CAUSES":     # every episode outcome a record may hold: failure_causes()
+        return failure_causes()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def episode_outcome(episode: Mapping) -> str:

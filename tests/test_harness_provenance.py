@@ -126,6 +126,19 @@ def test_the_reports_import_no_harness_or_method_module():
     assert offending == []
 
 
+def test_failure_causes_are_every_task_cause_computed_when_read():
+    import harness.schema as schema
+    from tasks.executor import MOTION_FAILURES
+    from tasks.registry import task_classes
+    causes = schema.FAILURE_CAUSES
+    assert causes is schema.failure_causes() and causes[0] == schema.SUCCESS
+    assert causes[1:1 + len(MOTION_FAILURES)] == MOTION_FAILURES and len(set(causes)) == len(causes)
+    assert all(c in causes for cls in task_classes().values() for c in cls.causes)
+    assert "drawer_not_open" in causes and "lid_on" in causes
+    with pytest.raises(AttributeError):
+        schema.NO_SUCH_NAME
+
+
 def test_failure_counts_tolerate_old_episodes():
     from harness.schema import failure_counts
     eps = [{"success": True, "failure": "success"}, {"success": False, "failure": "ik_failed"},
