@@ -31,7 +31,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from harness.errors import InputError
-from harness.schema import TABLE_IDS  # noqa: F401  (the report tables a results row may feed)
+from reports.schema import TABLE_IDS  # noqa: F401  (the report tables a results row may feed)
 
 PROFILES = ("smoke", "cpu", "paper")
 STRATEGIES = ("auto", "coordinate", "latest", "full_grid", "best")
