@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import signal
 import tempfile
+from contextlib import contextmanager
 
 from harness.store import Store
 from tasks.atomic import atomic_write
@@ -90,10 +91,23 @@ def reap_orphans(ray_dir: str) -> list[int]:
     return killed
 
 
-def stop_ray(store: Store, started: bool) -> None:
+@contextmanager
+def driving(store: Store):
+    """A driver's session on a run folder (``harness sweep``'s, ``harness tune``'s): the folder
+    locked for the block (one driver per folder; an InputError names the live one), and at its
+    end, however it ends, Ray shut down if the block started or joined it (``start_ray``) and the
+    folder unlocked."""
+    store.lock()
+    try:
+        yield
+    finally:
+        stop_ray(store)
+
+
+def stop_ray(store: Store) -> None:
     """The end of a driver's session: Ray shut down (best effort) and the run folder unlocked."""
     import ray
-    if started or ray.is_initialized():
+    if ray.is_initialized():
         try:
             ray.shutdown()
         except Exception:   # noqa: BLE001

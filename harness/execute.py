@@ -29,13 +29,14 @@ import time
 import traceback
 import uuid
 from collections.abc import Callable
+from contextlib import contextmanager
 from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures import wait as fwait
 import dataclasses
 from dataclasses import dataclass
 
 from harness import select as selection
-from harness.cluster import start_ray, stage_task, stop_ray, worker_death_errors
+from harness.cluster import driving, start_ray, stage_task, worker_death_errors
 from harness.plan import Cell, Plan, eval_id, shards, skipped_reasons
 from harness.progress import Progress, Snapshot
 from harness.schema import failure_counts
@@ -79,14 +80,12 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
     from harness.plan import plan_json
     from harness.spec import spec_to_yaml
     store = Store(run_dir)
-    store.lock()
-    started = False
-    try:
+    with driving(store):
         store.clean_partials()
         atomic_write(store.path("spec.yaml"), spec_to_yaml(plan.spec))
         atomic_write(store.path("plan.json"), json.dumps(plan_json(plan, store.done_ids(), set(store.failed())),
                                                           indent=1, default=str))
-        started = start_ray(store, address, num_cpus)
+        start_ray(store, address, num_cpus)
         sweep = Sweep(plan, store, progress=progress, stop_after=stop_after, time_limit_s=time_limit_s)
         try:
             summary = sweep.run()
@@ -95,8 +94,6 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
         summary["results"] = store.path("results", "results.parquet")
         store.write_summary(summary)
         return summary
-    finally:
-        stop_ray(store, started)
 
 
 class Sweep:
@@ -105,13 +102,13 @@ class Sweep:
         self.plan, self.store, self.spec = plan, store, plan.spec
         self.max_cells = max_cells
         self.session = uuid.uuid4().hex[:10]
-        self.lock = threading.Lock()          # guards the tables below
-        self.futures: dict[str, Future] = {}   # sid -> its one execution, shared by the cells naming it
+        self._lock = threading.Lock()          # guards the tables below
+        self._futures: dict[str, Future] = {}   # sid -> its one execution, shared by the cells naming it
         # a stage that several cells name (a shared demo set) is recorded as the plan's first such
         # cell's, whichever cell's thread asks first: the records do not depend on thread timing
         by_id = {c.id: c for c in plan.runnable}
         self.owner: dict[str, Cell] = {sid: by_id[m["cells"][0]] for sid, m in plan.stages().items()}
-        self.running: dict[str, dict] = {}     # sid -> {"kind", "cell", "since", "attempt", "ref", "cpus"}
+        self._running: dict[str, dict] = {}     # sid -> {"kind", "cell", "since", "attempt", "ref", "cpus"}
         # recorded stages that run again for want of their files (stages_to_redo): decided once, for
         # every cell alike, so the first cell to ask runs the stage and the others share that run
         self.redo: set[str] = set()
@@ -128,8 +125,8 @@ class Sweep:
         self.cell_errors: dict[str, str] = {}
         self.stop = threading.Event()
         self.t0 = time.time()
-        self.stage_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="stage")
-        self.merge_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="merge")
+        self._stage_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="stage")
+        self._merge_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="merge")
         self.progress = Progress(plan, store, session=self.session, t0=self.t0, show=progress, done=self.done)
         self.stop_after = stop_after   # tests: stop after this many stages executed
         self.time_limit_s = time_limit_s
@@ -142,11 +139,7 @@ class Sweep:
         cells = self.plan.runnable
         pool = ThreadPoolExecutor(max_workers=max(1, min(self.max_cells, len(cells))), thread_name_prefix="cell")
         futs = [pool.submit(self._cell_guard, c) for c in cells]
-        old = {}
-        if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
-                old[s] = signal.signal(s, self.request_stop)
-        try:
+        with self.stoppable(pool):
             while True:
                 pending = [f for f in futs if not f.done()]
                 if not pending:
@@ -158,12 +151,6 @@ class Sweep:
                     self.time_limit_reached = True
                     self.request_stop()
                 self.render()
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)
-        pool.shutdown(wait=True)
-        self.merge_pool.shutdown(wait=True)
-        self.stage_pool.shutdown(wait=True)
         self.render(final=True)
         return self.summary()
 
@@ -173,18 +160,80 @@ class Sweep:
             return
         self.run_cell(cell)
 
+    # -------------------- the driver's side: stopping, and what harness/tune/ asks of a sweep
+    @contextmanager
+    def stoppable(self, *pools: ThreadPoolExecutor):
+        """A driver's loop over this sweep (``run``'s over cells; harness/tune/driver.py's over
+        trials): while it runs, Ctrl-C and SIGTERM stop the sweep cleanly (``request_stop``; a
+        rerun resumes), where a signal can be caught (the main thread), and an exception leaving
+        the loop stops it too. On the way out the previous handlers come back, then ``pools`` (the
+        driver's own threads) and the sweep's stage threads are waited for."""
+        old = {}
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                old[s] = signal.signal(s, self.request_stop)
+        try:
+            yield
+        except BaseException:
+            self.request_stop()              # the threads end before their pools are shut
+            raise
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+            for pool in (*pools, self._merge_pool, self._stage_pool):
+                pool.shutdown(wait=True)
+
     def request_stop(self, *_a) -> None:
+        """Stops the sweep: no stage starts any more, and those on Ray are cancelled (their
+        futures hold Stopped)."""
         if self.stop.is_set():
             return
         self.stop.set()
         import ray
-        with self.lock:
-            refs = [r["ref"] for r in self.running.values() if r.get("ref") is not None]
+        with self._lock:
+            refs = [r["ref"] for r in self._running.values() if r.get("ref") is not None]
         for ref in refs:
             try:
                 ray.cancel(ref, force=True)
             except Exception:   # noqa: BLE001 - already finished or gone
                 pass
+
+    def stop_requested(self) -> bool:
+        return self.stop.is_set()
+
+    def submitted(self, sid: str) -> bool:
+        """Whether stage ``sid`` has an execution (or its record) this session, which a later
+        ``submit`` of the same id shares."""
+        with self._lock:
+            return sid in self._futures
+
+    def cancel(self, sid: str, wait_s: float = 10.0) -> bool:
+        """Cancels stage ``sid``'s Ray task, its future then settled with Stopped; False when it
+        finished first. A stage is on Ray a moment after its thread starts: this waits up to
+        ``wait_s`` for it to get there."""
+        import ray
+        with self._lock:
+            fut = self._futures.get(sid)
+        deadline = time.time() + wait_s
+        while fut is not None and not fut.done() and time.time() < deadline:
+            with self._lock:
+                ref = (self._running.get(sid) or {}).get("ref")
+            if ref is not None:
+                try:
+                    ray.cancel(ref, force=True)
+                    return True
+                except Exception:   # noqa: BLE001 - finished meanwhile
+                    return False
+            time.sleep(0.05)
+        return False
+
+    def forget(self, sid: str) -> None:
+        """Drops stage ``sid``'s execution if it ended without a record (cancelled or failed), so
+        the next ``submit`` of that id runs it afresh; a running or recorded one stays."""
+        with self._lock:
+            fut = self._futures.get(sid)
+            if fut is not None and fut.done() and fut.exception() is not None:
+                del self._futures[sid]
 
     def summary(self) -> dict:
         failures = self.store.failed()
@@ -369,12 +418,12 @@ class Sweep:
     def submit(self, stage: Stage) -> Future:
         """The future of ``stage``'s record: the record itself where one exists (and the stage is
         not to be redone), else one execution that every cell naming the stage id shares."""
-        with self.lock:
-            f = self.futures.get(stage.sid)
+        with self._lock:
+            f = self._futures.get(stage.sid)
             if f is not None:
                 return f
             f = Future()
-            self.futures[stage.sid] = f
+            self._futures[stage.sid] = f
         rec = None if stage.sid in self.redo else self.store.get(stage.sid)
         if rec is not None:
             f.set_result(rec)
@@ -382,7 +431,7 @@ class Sweep:
         owner = self.owner.get(stage.sid, stage.cell)
         if owner is not stage.cell:
             stage = dataclasses.replace(stage, cell=owner)
-        (self.merge_pool if stage.merge else self.stage_pool).submit(self._run, stage, f)
+        (self._merge_pool if stage.merge else self._stage_pool).submit(self._run, stage, f)
         return f
 
     def _run(self, stage: Stage, f: Future) -> None:
@@ -393,8 +442,8 @@ class Sweep:
             if self.stop.is_set():
                 raise Stopped()
             t = time.time()
-            with self.lock:
-                self.running[sid] = {"kind": stage.kind, "cell": stage.cell.id, "since": t, "attempt": 1,
+            with self._lock:
+                self._running[sid] = {"kind": stage.kind, "cell": stage.cell.id, "since": t, "attempt": 1,
                                      "ref": None, "cpus": 0.0 if stage.compute else self._res(stage.resource).cpus}
             if stage.compute is not None:
                 out, attempts = stage.compute(), 1
@@ -402,7 +451,7 @@ class Sweep:
                 out, attempts = self._on_worker(stage)
             rec = self._record(stage, out, attempts, t)
             self.progress.stage_finished(sid, stage.kind, stage.cell.id, rec)
-            with self.lock:
+            with self._lock:
                 self.done.add(sid)
                 self.failed.pop(sid, None)
                 self.ran[sid] = time.time() - t
@@ -412,8 +461,8 @@ class Sweep:
         except BaseException as e:   # noqa: BLE001 - handed to the waiting cells
             f.set_exception(self._failure(stage, e))
         finally:
-            with self.lock:
-                self.running.pop(sid, None)
+            with self._lock:
+                self._running.pop(sid, None)
 
     def _record(self, stage: Stage, out: dict, attempts: int, t: float) -> dict:
         """Writes the finished stage's record: its own body and what every record says (the cell,
@@ -439,14 +488,14 @@ class Sweep:
             if e.sid != sid:   # a driver-side stage (select) failed through one of its evaluations
                 e = StageFailed(sid, f"{e.sid}: {e.error}")
                 self._write_failure(stage, e.error, attempts=1)
-            with self.lock:
+            with self._lock:
                 self.failed[sid] = e.error
             return e
         if isinstance(e, Stopped) or self.stop.is_set():
             return Stopped()
         err = _one_line(f"{type(e).__name__}: {e}")
         self._write_failure(stage, err, attempts=1, traceback="".join(traceback.format_exception(e)))
-        with self.lock:
+        with self._lock:
             self.failed[sid] = err
         return StageFailed(sid, err)
 
@@ -466,9 +515,9 @@ class Sweep:
             if self.stop.is_set():
                 raise Stopped()
             ref = stage_task().options(**opts).remote(stage.task, {**stage.kwargs, "cpus": res.cpus})
-            with self.lock:
-                if sid in self.running:
-                    self.running[sid].update(attempt=attempt, ref=ref)
+            with self._lock:
+                if sid in self._running:
+                    self._running[sid].update(attempt=attempt, ref=ref)
             try:
                 return ray.get(ref), attempt
             except TaskCancelledError:
@@ -517,8 +566,8 @@ class Sweep:
 
     # -------------------- progress (harness/progress.py)
     def snapshot(self) -> Snapshot:
-        with self.lock:
-            return Snapshot(running={sid: dict(r) for sid, r in self.running.items()}, done=set(self.done),
+        with self._lock:
+            return Snapshot(running={sid: dict(r) for sid, r in self._running.items()}, done=set(self.done),
                             failed=dict(self.failed), cell_state=dict(self.cell_state), ran=set(self.ran))
 
     def render(self, final: bool = False) -> None:

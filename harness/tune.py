@@ -47,7 +47,6 @@ import json
 import math
 import os
 import shutil
-import signal
 import sys
 import threading
 import time
@@ -558,7 +557,6 @@ class Trials:
         self.lock = threading.Lock()
         self.train_users: dict[str, set[int]] = {}
         self.headers: dict[str, dict] = {}
-        self.stopping = threading.Event()
 
     # -------------------------------------------- demos and training
     def start_training(self, cells, slot: int) -> dict:
@@ -570,14 +568,12 @@ class Trials:
             ds = sweep.wait([sweep.demos(cell, d) for d in cell.demo_stages])
             paths = [store.path(r["dataset"]) for r in ds]
             for t in cell.train_stages:
-                if self.stopping.is_set():
+                if sweep.stop_requested():
                     raise Stopped()
                 sid = t["id"]
                 with self.lock:
                     self.train_users.setdefault(sid, set()).add(slot)
-                    with sweep.lock:
-                        known = sid in sweep.futures
-                    if not known and not store.has(sid):    # a fresh run: no checkpoints of a killed one
+                    if not sweep.submitted(sid) and not store.has(sid):   # a fresh run: no checkpoints of a killed one
                         shutil.rmtree(store.path("checkpoints", sid), ignore_errors=True)
                     fut = sweep.train(cell, t, paths)
                 trains[(cell.id, t["policy"])] = (sid, fut)
@@ -593,7 +589,6 @@ class Trials:
 
     def cancel(self, trains: dict, slot: int) -> None:
         """Stops a pruned trial's training (unless another trial in flight trains the same)."""
-        import ray
         mine = []
         with self.lock:
             for sid, fut in trains.values():
@@ -601,26 +596,11 @@ class Trials:
                 users.discard(slot)
                 if not users and not fut.done():
                     mine.append((sid, fut))
-        cancelled = []
-        for sid, fut in mine:
-            deadline = time.time() + 10          # a stage is on Ray a moment after its thread starts
-            while not fut.done() and time.time() < deadline:
-                with self.sweep.lock:
-                    ref = (self.sweep.running.get(sid) or {}).get("ref")
-                if ref is not None:
-                    try:
-                        ray.cancel(ref, force=True)
-                        cancelled.append((sid, fut))
-                    except Exception:   # noqa: BLE001 - finished meanwhile
-                        pass
-                    break
-                time.sleep(0.05)
+        cancelled = [(sid, fut) for sid, fut in mine if self.sweep.cancel(sid)]
         for sid, fut in cancelled:
             fwait([fut], timeout=30)
-            if fut.done() and fut.exception() is not None:
-                with self.lock, self.sweep.lock:      # a later trial of the same options trains it afresh
-                    if self.sweep.futures.get(sid) is fut:
-                        del self.sweep.futures[sid]
+            with self.lock:                      # a later trial of the same options trains it afresh
+                self.sweep.forget(sid)
 
     def release(self, trains: dict, slot: int) -> None:
         with self.lock:
@@ -644,7 +624,7 @@ class Trials:
             pending: dict[int, list[Future]] = {}     # step -> its validation evaluations
             values: dict[int, float] = {}
             while True:
-                if self.stopping.is_set():
+                if self.sweep.stop_requested():
                     raise Stopped()
                 for sid, fut in trains.values():
                     if fut.done() and fut.exception() is not None:
@@ -703,7 +683,7 @@ def run_study(tune: TuneSpec, run_dir: str, *, tune_file: str = "", storage: str
               address: str | None = None, num_cpus: int | None = None, progress: bool = True) -> dict:
     from optuna.trial import TrialState
 
-    from harness.cluster import start_ray, stop_ray
+    from harness.cluster import driving, start_ray
     from harness.execute import Sweep
     from harness.plan import Plan
     from harness.store import Store
@@ -715,34 +695,26 @@ def run_study(tune: TuneSpec, run_dir: str, *, tune_file: str = "", storage: str
     base = _checked_trial_spec(tune, {k: _first(d) for k, d in space.items()}, "search_space")
     writable_dir(run_dir, "output")
     store = Store(run_dir)
-    store.lock()
-    started = False
-    try:
+    with driving(store):
         store.clean_partials()
         study = open_study(tune, kind, where, tune_file)
         done, interrupted = slot_states(study)
         atomic_write(store.path("tune.yaml"), yaml.safe_dump(tune.model_dump(mode="json"), sort_keys=False))
         atomic_write(store.path(STORAGE_FILE), store.portable(f"{kind}:{where}") + "\n")
-        started = start_ray(store, address, num_cpus)
+        start_ray(store, address, num_cpus)
         sweep = Sweep(Plan(spec=base, cells=[]), store, progress=False)
         trials = Trials(tune, sweep)
         t0 = time.time()
         session_walls: list[float] = []
-
-        def stop(*_a):
-            trials.stopping.set()
-            sweep.request_stop()
-        old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM)} \
-            if threading.current_thread() is threading.main_thread() else {}
 
         # 2. ask / run / tell, `parallel` slots in flight; slot s waits for slots 0..s-parallel
         todo = [s for s in range(tune.trials) if s not in done]
         inflight: dict[int, tuple[Any, Future, float]] = {}
         pool = ThreadPoolExecutor(max_workers=tune.parallel, thread_name_prefix="trial")
         last = {"t": 0.0, "line": ""}
-        try:
-            while (todo or inflight) and not (trials.stopping.is_set() and not inflight):
-                while (todo and not trials.stopping.is_set() and len(inflight) < tune.parallel
+        with sweep.stoppable(pool):      # Ctrl-C, SIGTERM or an error: the trials stop, their threads end
+            while (todo or inflight) and not (sweep.stop_requested() and not inflight):
+                while (todo and not sweep.stop_requested() and len(inflight) < tune.parallel
                        and all(x in done for x in range(todo[0] - tune.parallel + 1))):
                     slot = todo.pop(0)
                     study.sampler.prepare(slot)
@@ -776,29 +748,18 @@ def run_study(tune: TuneSpec, run_dir: str, *, tune_file: str = "", storage: str
                 atomic_write(store.path("tune_status.json"), json.dumps(status, default=str))
                 if progress:
                     _render(status, last)
-        except BaseException:
-            stop()                             # the trial threads end before the pools are shut
-            raise
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)
-            pool.shutdown(wait=True)
-            sweep.merge_pool.shutdown(wait=True)
-            sweep.stage_pool.shutdown(wait=True)
 
         # 3. the outputs
         write_outputs(tune, study, store, kind, where, tune_file)
         figures = write_figures(study, store)
         status = progress_status(tune, study, {}, sweep, t0, session_walls)
         summary = {**status, "run_dir": store.root, "storage": f"{kind}:{where}", "interrupted_marked": interrupted,
-                   "stopped": trials.stopping.is_set() and status["finished"] < tune.trials,
+                   "stopped": sweep.stop_requested() and status["finished"] < tune.trials,
                    "best_yaml": store.path("best.yaml") if os.path.isfile(store.path("best.yaml")) else None,
                    "trials_parquet": store.path("trials.parquet"), "figures": figures,
                    "session_trial_s": session_walls, "elapsed_s": time.time() - t0}
         store.write_summary(summary)
         return summary
-    finally:
-        stop_ray(store, started)
 
 
 def tune_options(tune: TuneSpec, trial, space: dict) -> dict:
@@ -822,10 +783,9 @@ def study_counts(study) -> dict:
 def progress_status(tune: TuneSpec, study, inflight: dict, sweep, t0: float, walls: list[float]) -> dict:
     c = study_counts(study)
     best = best_trial(study)
-    with sweep.lock:
-        kinds: dict[str, int] = {}
-        for r in sweep.running.values():
-            kinds[r["kind"]] = kinds.get(r["kind"], 0) + 1
+    kinds: dict[str, int] = {}
+    for r in sweep.snapshot().running.values():
+        kinds[r["kind"]] = kinds.get(r["kind"], 0) + 1
     left = tune.trials - c["finished"]
     eta = left * sum(walls) / len(walls) / tune.parallel if walls and left > 0 else None
     return {"study": tune.study_name, "trials": tune.trials, **c, "running": sorted(inflight),
