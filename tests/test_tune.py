@@ -1,4 +1,4 @@
-"""``harness tune``: Optuna studies whose trials run as Ray stages (harness/tune.py).
+"""``harness tune``: Optuna studies whose trials run as Ray stages (harness/tune/).
 
 A smoke study of tiny ACT runs uninterrupted; the same study is SIGKILLed half-way and rerun, and
 ends with the same trials (slot by slot: parameters, states, values, intermediate values) and the
@@ -407,10 +407,10 @@ def test_a_tune_file_s_variation_picks_the_simulator_of_every_trial():
     """``variation: {sim: sapien}`` in a tune file: the trials' demos, training and validation run
     on SAPIEN (the demo stages are SAPIEN's), as a sweep's variation would have them."""
     from harness.plan import build_plan
-    from harness.tune import _checked_trial_spec, _first, load_tune, space_of
+    from harness.tune import checked_trial_spec, first_value, load_tune, space_of
     tune = load_tune(os.path.join(ROOT, "sweeps", "tune_act.yaml"), "smoke", ["variation={sim: sapien}"])
     space = space_of(tune)
-    spec = _checked_trial_spec(tune, {k: _first(d) for k, d in space.items()}, "search_space")
+    spec = checked_trial_spec(tune, {k: first_value(d) for k, d in space.items()}, "search_space")
     cell = build_plan(spec).runnable[0]
     assert cell.variation["sim"] == cell.variation["test_sim"] == "sapien"
     assert {d["spec"]["sim"] for d in cell.demo_stages} == {"sapien"}
