@@ -3,7 +3,8 @@ as Ray stages through the sweep machinery (harness/execute.py's ``Sweep``).
 
 The modules, in the order a study uses them (each reads top to bottom):
 
-- ``spec.py``: the tune file's schema (``TuneSpec``), ``load_tune`` and its checks, and a trial
+- ``spec.py``: the tune file's schema (``TuneSpec``, whose ``evaluation`` and ``resources`` are
+  the sweep spec's own models with a study's defaults), ``load_tune`` and its checks, and a trial
   as the one-method sweep it runs (``trial_spec``).
 - ``space.py``: the search space, the runner's ``search_space(trial)`` as Optuna distributions
   narrowed as the tune file says, and the trial a runner's ``search_space`` sees.

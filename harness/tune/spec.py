@@ -5,19 +5,22 @@ A tune file names the method, the task(s), the demo count, the training seed(s),
 the number of trials and how many run at once (``parallel``), the sampler (TPE or random, seeded),
 the pruner (median by default), the per-trial budget (the ``profile`` and ``budget.options``:
 method options every trial trains with) and, optionally, a search space narrower than the
-runner's (harness/tune/space.py). A bad key, an unknown parameter or a range outside the
+runner's (harness/tune/space.py). Its ``evaluation`` and ``resources`` are the sweep spec's own
+models (harness/spec.py's ``Evaluation`` and ``Resources``, through :func:`narrowed`) less what a
+study never runs, with a study's defaults. A bad key, an unknown parameter or a range outside the
 runner's names its path and exits 2, before anything is written.
 """
 from __future__ import annotations
 
+import copy
 import os
 from typing import Any, Literal
 
-from pydantic import Field, ValidationError
+from pydantic import Field, ValidationError, create_model
 
 from harness.errors import InputError
-from harness.spec import (NAME_RE, Resource, Strict, Variation, origin_of, method_status, read_yaml, resolve_doc,
-                          validate_doc, validation_message)
+from harness.spec import (NAME_RE, Evaluation, Resource, Resources, Strict, Variation, origin_of, method_status,
+                          read_yaml, resolve_doc, validate_doc, validation_message)
 from harness.tune.space import dist_json, dist_values, first_value, options_for, space_of
 
 
@@ -42,19 +45,24 @@ class Budget(Strict):
     options: dict[str, Any] = Field(default_factory=dict)   # method options of every trial (steps, ...)
 
 
-class TuneEvaluation(Strict):
-    val_episodes: int = Field(10, ge=1)
-    val_seed: int | None = None        # base of the val seed stream (default 43)
-    demo_seed: int | None = None       # base of the training demos' seed stream (default 0)
-    image_size: int = Field(128, ge=8)
-    max_steps: int | None = Field(None, ge=1)
-    shard_episodes: int = Field(5, ge=0, strict=True)
+def narrowed(base: type[Strict], name: str, *, drop: tuple[str, ...] = (), **fields) -> type[Strict]:
+    """A model of ``base``'s fields, in its order, less those in ``drop``: each as ``base`` declares
+    it (type, default, bounds, so its validation messages) unless ``fields`` declares it anew (a
+    ``Field``), then the new fields of ``fields`` (``(type, Field)``)."""
+    kept = {k: (f.annotation, fields.pop(k) if k in fields else copy.copy(f))
+            for k, f in base.model_fields.items() if k not in drop}
+    return create_model(name, __base__=Strict, __module__=__name__, __doc__=f"{base.__name__}, for a study",
+                        **kept, **fields)
 
 
-class TuneResources(Strict):
-    demos: Resource = Field(default_factory=Resource)
-    train: Resource = Field(default_factory=Resource)
-    eval: Resource = Field(default_factory=Resource)
+# A study evaluates the validation split only: the sweep spec's evaluation (harness/spec.py) less
+# the test split and its videos, and 10 validation episodes by default (at least one: the objective)
+TuneEvaluation = narrowed(Evaluation, "TuneEvaluation", drop=("test_episodes", "test_seed", "videos", "video_every"),
+                          val_episodes=Field(10, ge=1))
+# Where a study's stages run: the sweep spec's demos and train entries, and ``eval`` for every
+# validation evaluation (what a sweep's select and test entries hold)
+TuneResources = narrowed(Resources, "TuneResources", drop=("select", "test"),
+                         eval=(Resource, Field(default_factory=Resource)))
 
 
 class TuneSpec(Strict):
