@@ -18,6 +18,14 @@ table of in-flight futures by stage id, behind a lock). ``_run`` executes it, on
 (``_record``) or its failure (``_failure``). Workers compute and return; only the driver writes
 records, so nothing a killed driver's workers do afterwards can add to or change the store. A
 sharded evaluation (harness/plan.py) is a driver-side merge stage that waits on its shard stages.
+
+What another driver asks of a ``Sweep`` (harness/tune/ runs its trials on one) is public: the
+stage submitters (``demos``, ``train``, ``evaluation``, ``selection``) and ``wait``;
+``submitted``, ``cancel`` and ``forget`` of a stage id; ``snapshot``; and the stop both drivers
+share, ``stoppable`` (Ctrl-C, SIGTERM, an exception) with ``request_stop`` / ``stop_requested``.
+The tables behind the lock and the stage pools are the class's own (underscored). The file is
+longer than ~500 lines because those tables are shared by every part of the class under one
+lock: split across modules, the lock's users would be too.
 """
 from __future__ import annotations
 
