@@ -333,7 +333,7 @@ def bench_profile(quick: bool, method: str) -> dict:
 
     import torch
 
-    from harness.evaluate import evaluate
+    from harness.evaluation.evaluate import evaluate
     from methods.runner import get_runner
     from tasks.demos import DemoSpec, record_demos
     torch.set_num_threads(1)
@@ -388,7 +388,7 @@ def bench_video(quick: bool = False) -> dict:
     import tempfile
     import time
 
-    from harness.evaluate import evaluate
+    from harness.evaluation.evaluate import evaluate
     from harness.stages import make_runner
     from tasks.demos import DemoSpec, record_demos
 

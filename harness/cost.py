@@ -27,7 +27,7 @@ import statistics
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from harness import select as selection
+from harness.evaluation import select as selection
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 KINDS = ("demos", "train", "select", "test")

@@ -34,7 +34,7 @@ from __future__ import annotations
 from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass, field
 
-from harness.text import fmt_duration
+from harness.cli.text import fmt_duration
 
 StageGroup = tuple[str, str]       # (kind, method): stages whose durations are alike
 

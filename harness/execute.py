@@ -3,7 +3,7 @@
 ``run_sweep`` locks the run folder, writes the resolved spec and the plan, starts Ray
 (harness/cluster.py) and hands the plan to a ``Sweep``. ``Sweep.run`` gives each cell a thread
 running ``Sweep.run_cell``: record the demos, train the policies, select their checkpoints on
-validation episodes (harness/select.py), test the chosen ones, each stage its record when one
+validation episodes (harness/evaluation/select.py), test the chosen ones, each stage its record when one
 exists. Then the results tables are rebuilt from the records (harness/store.py). Ctrl-C or SIGTERM
 stops cleanly, a rerun resumes, a dead worker is retried. What the sweep shows while it runs (the
 progress line, ``status.json``, the ETA) is harness/progress.py's; publishing a run's records
@@ -34,7 +34,7 @@ from concurrent.futures import wait as fwait
 import dataclasses
 from dataclasses import dataclass
 
-from harness import select as selection
+from harness.evaluation import select as selection
 from harness.cluster import start_ray, stage_task, stop_ray, worker_death_errors
 from harness.plan import Cell, Plan, eval_id, shards, skipped_reasons
 from harness.progress import Progress, Snapshot
@@ -253,7 +253,7 @@ class Sweep:
         return self.submit(Stage(t["id"], "train", cell, "train", to_record, task="train", kwargs=kwargs))
 
     def selection(self, cell: Cell, checkpoints: dict[str, list[dict]]) -> Future:
-        """The cell's selection stage: its strategy (harness/select.py) searched on the driver, each
+        """The cell's selection stage: its strategy (harness/evaluation/select.py) searched on the driver, each
         candidate scored by validation evaluations on workers."""
         return self.submit(Stage(cell.select_stage["id"], "select", cell, "select", lambda out: out,
                                  compute=lambda: self._select(cell, checkpoints)))
@@ -313,7 +313,7 @@ class Sweep:
             if recs:                                  # the digests the shards' workers loaded
                 out["checkpoint_sha256"] = {p: c["sha256"] for p, c in recs[0]["checkpoints"].items() if "sha256" in c}
             if any("videos" in r for r in recs):      # K of all the shards' videos, failures first
-                from harness.video import remove_video, select_videos
+                from harness.evaluation.video import remove_video, select_videos
                 kept, dropped = select_videos([v for r in recs for v in r.get("videos", [])], self.spec.evaluation.videos)
                 for v in dropped:
                     remove_video(v, self.store.root)
@@ -332,7 +332,7 @@ class Sweep:
                   variation=cell.variation, split=split, episodes=episodes, seed=seed, image_size=cell.image_size,
                   max_steps=self.spec.evaluation.max_steps, episode_range=episode_range,
                   checkpoint_sha256=digests or None)
-        if split == "test" and self.spec.evaluation.videos:     # the test stage's videos (harness/video.py)
+        if split == "test" and self.spec.evaluation.videos:     # the test stage's videos (harness/evaluation/video.py)
             kw.update(videos=self.spec.evaluation.videos, video_dir=self.store.path("videos", *cell.id.split("/"), task),
                       video_root=self.store.root, video_every=self.spec.evaluation.video_every)
         return kw

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from harness.eta import Estimate, Measured, Unfinished, estimate, running_on_workers, steps_left_s
 from harness.plan import Plan, cell_status
 from harness.store import Store
-from harness.text import fmt_duration
+from harness.cli.text import fmt_duration
 from tasks.atomic import atomic_write
 
 # the resources (spec.resources.<kind>) each planned stage kind holds; a selection's are its evaluations'

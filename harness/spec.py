@@ -30,7 +30,7 @@ from typing import Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from harness.errors import InputError
+from harness.cli.errors import InputError
 from reports.schema import TABLE_IDS  # noqa: F401  (the report tables a results row may feed)
 
 PROFILES = ("smoke", "cpu", "paper")
@@ -95,7 +95,7 @@ class Evaluation(Strict):
     # episodes per Ray stage: a longer evaluation (test or validation) runs as near-equal contiguous
     # shards of the episode seeds, merged into one record (0: one stage per evaluation)
     shard_episodes: int = Field(5, ge=0, strict=True)
-    # MP4s of this many test episodes per cell and task, failures first (harness/video.py), under RUN/videos/
+    # MP4s of this many test episodes per cell and task, failures first (harness/evaluation/video.py), under RUN/videos/
     videos: int = Field(0, ge=0, strict=True)
     # a video frame every this many control steps (2: 10 frames a second of the 20 Hz control)
     video_every: int = Field(2, ge=1, strict=True)

@@ -108,7 +108,7 @@ def run_eval(method: str, profile: str, config: dict, checkpoints: dict[str, str
     record): a checkpoint file with other bytes is an error, not an evaluation. The result names the
     digests of the files loaded (``checkpoint_sha256``)."""
     _threads(cpus)
-    from harness.evaluate import evaluate
+    from harness.evaluation.evaluate import evaluate
     t0 = time.perf_counter()
     digests = {p: file_sha256(path) for p, path in (checkpoints or {}).items()}
     for policy, want in (checkpoint_sha256 or {}).items():
@@ -128,7 +128,7 @@ def run_eval(method: str, profile: str, config: dict, checkpoints: dict[str, str
     if digests:
         out["checkpoint_sha256"] = digests
     if "videos" in res:
-        from harness.video import relative
+        from harness.evaluation.video import relative
         out.update(videos=[relative(v, video_root or video_dir) for v in res["videos"]],
                    video_write_s=res["video_write_s"], video_replay_s=res["video_replay_s"])
     return out

@@ -86,7 +86,7 @@ class Store(RunRecords):
         except BlockingIOError:
             os.close(fd)
             pid = self.lock_holder()
-            from harness.errors import InputError
+            from harness.cli.errors import InputError
             raise InputError(f"{self.root}: a sweep is already running in this folder (pid {pid})") from None
         os.ftruncate(fd, 0)
         os.write(fd, str(os.getpid()).encode())

@@ -58,11 +58,11 @@ from typing import Any, Literal
 import yaml
 from pydantic import Field, ValidationError
 
-from harness.errors import InputError
-from harness.inputs import writable_dir
+from harness.cli.errors import InputError
+from harness.cli.inputs import writable_dir
 from harness.spec import (NAME_RE, Resource, Strict, Variation, origin_of, method_status, read_yaml, resolve_doc,
                           validate_doc, validation_message)
-from harness.text import fmt_duration
+from harness.cli.text import fmt_duration
 from tasks.atomic import atomic_path, atomic_write
 
 JOURNAL = "optuna_journal.log"

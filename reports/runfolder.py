@@ -5,7 +5,7 @@ failure causes per cell, and the evaluation videos (each function reads files on
   joined to their cell and policy by ``records/<train id>.json`` and to the cell's tasks and label
   by ``plan.json``; long form, one row per (train stage, logged step);
 - :func:`load_failures`: results.parquet's ``failures`` JSON column, one row per (cell, task, cause);
-- :func:`load_videos`: the sidecars ``videos/**/<episode>.json`` that harness/video.py writes beside
+- :func:`load_videos`: the sidecars ``videos/**/<episode>.json`` that harness/evaluation/video.py writes beside
   each MP4, with every path made relative to the run folder.
 """
 from __future__ import annotations

@@ -20,12 +20,12 @@ Re-placement after the roles (official Open Jar evaluation: building the languag
 ``pending_replacement`` set; the caller chooses the roles on that first observation, then calls
 ``replace_after_roles()``, which moves the object to the task's next feasible re-placement, lets it
 settle and returns the observation the episode starts from. Until then ``step`` refuses to run.
-The demos never re-place (the default is False; ``harness.evaluate`` turns it on).
+The demos never re-place (the default is False; ``harness.evaluation.evaluate`` turns it on).
 
 Evaluation diagnostics (never in what a policy sees): ``waypoint_miss()`` measures, per role, how
 near each arm's grasp point came to the expert's waypoints of the layout, at the end of every step.
 ``watch(fn, every)`` has the scene call ``fn(scene)`` after every N-th control step of an episode
-(the evaluation's video recorder, harness/video.py); an env never watched calls nothing.
+(the evaluation's video recorder, harness/evaluation/video.py); an env never watched calls nothing.
 """
 from __future__ import annotations
 

@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from harness.evaluate import evaluate
+from harness.evaluation.evaluate import evaluate
 from methods.runner import get_runner
 from tasks.demos import DemoSpec, record_demos
 

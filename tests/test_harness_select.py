@@ -5,7 +5,7 @@ import itertools
 
 import pytest
 
-from harness import select as S
+from harness.evaluation import select as S
 
 
 def ckpts(n: int, policy: str) -> list[dict]:

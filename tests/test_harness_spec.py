@@ -11,7 +11,7 @@ import sys
 import pytest
 import yaml
 
-from harness.errors import InputError
+from harness.cli.errors import InputError
 from harness.plan import build_plan
 from harness.spec import load_spec
 

@@ -258,7 +258,7 @@ class _RoleSpy(Runner):
 @pytest.mark.integration
 @pytest.mark.parametrize("mode", ["official", "fixed"])
 def test_a_runner_chooses_its_roles_before_the_replacement(mode):
-    from harness.evaluate import evaluate
+    from harness.evaluation.evaluate import evaluate
     spy = _RoleSpy({})
     res = evaluate(spy, "open_jar", 1, "test", cameras=("front",), image_size=32, progress=False,
                    jar_replacement=mode)
@@ -336,7 +336,7 @@ def test_lid_lifted_straight_up_without_the_turn_succeeds(monkeypatch):
 def test_a_video_starts_from_the_replacement(tmp_path):
     """The video of an evaluated Open Jar episode starts where the episode does, after the
     re-placement (the settling steps in between are not frames): as many frames as without it."""
-    from harness.evaluate import evaluate
+    from harness.evaluation.evaluate import evaluate
     from methods.scripted import NoopRunner
     frames = {}
     for mode in ("official", "fixed"):

@@ -156,7 +156,7 @@ def test_official_network_learns_a_batch(demos):
 @pytest.mark.integration
 @pytest.mark.slow
 def test_official_network_trains_loads_and_acts_through_the_runner(demos, tmp_path):
-    from harness.evaluate import evaluate
+    from harness.evaluation.evaluate import evaluate
     R = get_runner("voxact_b")
     cfg = {"image_size": SIZE, "cameras": ("front",), "steps": 2, "checkpoint_every": 2, "episode_length": 2,
            **SMALL_PERACT}
@@ -205,7 +205,7 @@ def test_bimanual_peracts_keyframes_use_the_buffer_of_each_arm(demos):
 @pytest.mark.integration
 @pytest.mark.slow
 def test_bimanual_peracts_acts_left_then_right_whatever_the_roles(demos, tmp_path):
-    from harness.evaluate import evaluate
+    from harness.evaluation.evaluate import evaluate
     R = get_runner("bimanual_peracts")
     cfg = {"image_size": SIZE, "cameras": ("front",), "steps": 2, "checkpoint_every": 2, "episode_length": 2}
     ck = R(cfg, profile="smoke").train([demos], str(tmp_path / "ck"), progress=False)

@@ -1125,9 +1125,9 @@ def test_episode_arm_protocol():
 
 
 def test_test_split_of_25_evaluates_12_left_then_13_right():
-    """Through ``harness.evaluate`` (the episodes either side of the switch, as a shard of the 25
+    """Through ``harness.evaluation.evaluate`` (the episodes either side of the switch, as a shard of the 25
     runs them): episode 11 is the last left-acting one, 12 the first right-acting one."""
-    from harness.evaluate import evaluate
+    from harness.evaluation.evaluate import evaluate
     from methods.runner import get_runner
     res = evaluate(get_runner("noop")(), "hand_over_item", 25, "test", cameras=("front",), image_size=16,
                    progress=False, episode_range=(11, 13))

@@ -1,4 +1,4 @@
-"""Evaluation videos (harness/video.py) and the training loops' TensorBoard logs: real episodes,
+"""Evaluation videos (harness/evaluation/video.py) and the training loops' TensorBoard logs: real episodes,
 real ffmpeg (imageio-ffmpeg's binary, the MP4s decoded back), real TensorBoard event files."""
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from harness.video import ARM_COLOURS, EpisodeFrames, compose, project, select_videos
+from harness.evaluation.video import ARM_COLOURS, EpisodeFrames, compose, project, select_videos
 from tests.video_helpers import ProbeKeyframeRunner
 
 CAMS = ("front", "left_wrist", "right_wrist")
@@ -37,7 +37,7 @@ def test_project_inverts_the_perception_back_projection():
 
 @pytest.fixture(scope="module")
 def probe_eval(tmp_path_factory):
-    from harness.evaluate import evaluate
+    from harness.evaluation.evaluate import evaluate
     out = tmp_path_factory.mktemp("videos")
     runner = ProbeKeyframeRunner({"keyframes": 2})
     res = evaluate(runner, "open_drawer", 2, cameras=CAMS, image_size=32, progress=False,
@@ -115,7 +115,7 @@ def test_voxel_grid_per_prediction(probe_eval):
 def expert_eval(tmp_path_factory):
     """The scripted expert on Open Drawer: one episode without videos, then 3 episodes keeping
     K=1 video; every camera render and every keyframe motion counted (the real methods, wrapped)."""
-    from harness.evaluate import evaluate
+    from harness.evaluation.evaluate import evaluate
     from harness.stages import make_runner
     from tasks.executor import Executor
     from tasks.scene import BimanualScene
@@ -209,7 +209,7 @@ def test_env_watch_calls_its_observer_every_n_control_steps():
 def test_a_motion_that_fails_before_moving_keeps_its_target_on_the_frame():
     """A keyframe action whose plan fails (here an invalid quaternion) moves nothing: the episode's
     one frame still shows where the action aimed."""
-    from harness.video import RecordingEnv
+    from harness.evaluation.video import RecordingEnv
     from methods.runner import EpisodeResult
     from tasks.env import BimanualEnv
     from tasks.types import PoseAction

@@ -175,7 +175,7 @@ def test_variants_configure_as_the_paper_says(method):
 @pytest.mark.integration
 @pytest.mark.parametrize("task", ["open_jar", "open_drawer", "put_item_in_drawer", "hand_over_item"])
 def test_smoke_rollout_completes_on_each_task(task, tmp_path):
-    from harness.evaluate import evaluate
+    from harness.evaluation.evaluate import evaluate
     d = record_demos(DemoSpec(task=task, num=1, image_size=SIZE, cameras=("front",)), str(tmp_path), progress=False)
     R = get_runner("voxact_b")
     cfg = {"image_size": SIZE, "cameras": ("front",), "episode_length": 2, "steps": 2, "checkpoint_every": 2}
@@ -282,7 +282,7 @@ def test_multi_task_policy_trains_on_three_tasks_and_acts_on_each(tmp_path):
     import subprocess
     import sys
 
-    from harness.evaluate import evaluate
+    from harness.evaluation.evaluate import evaluate
     from methods.perception.voxel import PAPER_ALPHA
     tasks = ["open_jar", "open_drawer", "put_item_in_drawer"]
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -322,7 +322,7 @@ def test_auto_alpha_is_estimated_per_demo_and_never_falls_back(demos, tmp_path):
     """Appendix "Automatic Selection of alpha": with auto_alpha, training crops each demo at the
     alpha its own detected object gives (the demos' cabinets are scaled differently, so the alphas
     differ) and evaluation at the episode's; no detected points is an error, not the fixed alpha."""
-    from harness.evaluate import evaluate
+    from harness.evaluation.evaluate import evaluate
     from methods.perception.voxel import PAPER_ALPHA
     from methods.voxact_b.data import crop_alpha
     cfg = _cfg(auto_alpha=True)

@@ -1,11 +1,12 @@
-"""``python -m harness <command>``: the parser; the commands are harness/commands.py."""
+"""``python -m harness <command>``: the parser, and which function runs each command
+(harness/cli/episodes.py, scene.py, runs.py)."""
 from __future__ import annotations
 
 import sys
 
-from harness import commands
-from harness.errors import InputError, Parser, fail
-from harness.inputs import variation_args
+from harness.cli import episodes, runs, scene
+from harness.cli.errors import InputError, Parser, fail
+from harness.cli.inputs import variation_args
 from tasks.sim import RendererUnavailable
 
 
@@ -177,6 +178,12 @@ def _parser() -> Parser:
     return p
 
 
+COMMANDS = {"demos": episodes.cmd_demos, "eval": episodes.cmd_eval, "train": episodes.cmd_train,
+            "keyframe-error": episodes.cmd_keyframe_error, "oracle": episodes.cmd_oracle,
+            "show": scene.cmd_show, "render": scene.cmd_render, "layouts": scene.cmd_layouts, "bench": scene.cmd_bench,
+            "sweep": runs.cmd_sweep, "tune": runs.cmd_tune, "status": runs.cmd_status}
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] == "report":
@@ -191,7 +198,7 @@ def main(argv=None) -> int:
         if args.command is None:
             p.print_help()
             return 0
-        return commands.COMMANDS[args.command](args)
+        return COMMANDS[args.command](args)
     except (InputError, RendererUnavailable) as e:
         return fail(str(e))
     except KeyboardInterrupt:

@@ -11,7 +11,7 @@ expert, sent it). A frame shows the target of the motion it is part of; the fram
 action is taken from shows that action's. ``finish`` closes an episode into an ``EpisodeFrames``;
 ``stop`` removes the hook. The video plays in simulated time: ``CONTROL_HZ / N`` frames a second.
 
-What recording costs stays with the K episodes recorded: ``harness.evaluate`` wraps the env only
+What recording costs stays with the K episodes recorded: ``harness.evaluation.evaluate`` wraps the env only
 for them. When K covers every episode run, each is recorded as it runs; otherwise the evaluation
 runs unrecorded (nothing renders for the video, no hook is installed), picks its K episodes
 (failures first, then the earliest: ``select_videos``) and runs each of them again, recorded,

@@ -18,7 +18,7 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
     expert's waypoints, a diagnostic read after the episode). Episode i's seed is
     ``split_seed * 100000 + i``. ``episode_range`` (start, stop) runs just those of the ``episodes`` (a shard); seeds and arms are the same as in a full run.
     ``video_dir`` with ``video_episodes`` K > 0: MP4s of K of the episodes run, failures first, a
-    frame every ``video_every`` control steps (harness/video.py: K covering every episode run
+    frame every ``video_every`` control steps (harness/evaluation/video.py: K covering every episode run
     records them as they run, fewer are replayed after the evaluation, so only the K render; keyframe
     voxel methods also write their crop grids unless ``video_voxels`` is False); the result's
     ``videos`` lists them, ``video_replay_s`` and ``video_write_s`` what they cost.
@@ -42,7 +42,7 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
         raise ValueError(f"episode_range: {episode_range} is not within the {episodes} episodes")
     record = bool(video_dir) and video_episodes > 0
     if record:
-        from harness.video import VIDEO_EVERY, RecordingEnv, select_videos, write_episode
+        from harness.evaluation.video import VIDEO_EVERY, RecordingEnv, select_videos, write_episode
         every = VIDEO_EVERY if video_every is None else int(video_every)
     live = record and video_episodes >= stop - start        # every episode run is kept: record as they run
     videos, video_write_s, video_replay_s = [], 0.0, 0.0

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import os
 
-from harness.errors import InputError
+from harness.cli.errors import InputError
 
 
 def variation_args(p) -> None:
