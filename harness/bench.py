@@ -224,11 +224,11 @@ def bench_harness(quick: bool = False) -> dict:
 
     import ray
 
-    from harness.cluster import start_ray
-    from harness.execute import Sweep
-    from harness.plan import build_plan
-    from harness.spec import Evaluation, validate_doc
-    from harness.store import Store
+    from harness.sweep.cluster import start_ray
+    from harness.sweep.execute import Sweep
+    from harness.sweep.plan import build_plan
+    from harness.sweep.spec import Evaluation, validate_doc
+    from harness.sweep.store import Store
 
     cells, episodes = (4, 4) if quick else (8, 6)
     per_shard = 2 if quick else Evaluation.model_fields["shard_episodes"].default
@@ -389,7 +389,7 @@ def bench_video(quick: bool = False) -> dict:
     import time
 
     from harness.evaluation.evaluate import evaluate
-    from harness.stages import make_runner
+    from harness.sweep.stages import make_runner
     from tasks.demos import DemoSpec, record_demos
 
     episodes, reps, k = (3, 1, 2) if quick else (6, 2, 2)

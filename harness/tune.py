@@ -1,5 +1,5 @@
 """``python -m harness tune FILE``: an Optuna study of one method's hyperparameters, its trials run
-as Ray stages through the sweep machinery (harness/execute.py).
+as Ray stages through the sweep machinery (harness/sweep/execute.py).
 
 A tune file (``sweeps/tune_*.yaml``) names the method, the task(s), the demo count, the training
 seed(s), the objective, the number of trials and how many run at once (``parallel``), the sampler
@@ -25,7 +25,7 @@ How a study runs, top to bottom in :func:`run_study`:
    each slot with a seed hashed from (``sampler.seed``, ``s``). So a slot's parameters and its
    pruning depend on the seed and the slots before it, never on timing: a killed and resumed
    study ends where an uninterrupted one does.
-4. A trial is the cells of a one-method sweep (:func:`trial_spec`, harness/plan.py) run through
+4. A trial is the cells of a one-method sweep (:func:`trial_spec`, harness/sweep/plan.py) run through
    the same ``Sweep`` stages: the demos (one dataset shared by every trial), one train stage per
    policy and seed, and a validation evaluation of each checkpoint as soon as training saves it
    (the ids a sweep's checkpoint selection uses; evaluations shard as a sweep's do). The mean
@@ -60,7 +60,7 @@ from pydantic import Field, ValidationError
 
 from harness.cli.errors import InputError
 from harness.cli.inputs import writable_dir
-from harness.spec import (NAME_RE, Resource, Strict, Variation, origin_of, method_status, read_yaml, resolve_doc,
+from harness.sweep.spec import (NAME_RE, Resource, Strict, Variation, origin_of, method_status, read_yaml, resolve_doc,
                           validate_doc, validation_message)
 from harness.cli.text import fmt_duration
 from tasks.atomic import atomic_path, atomic_write
@@ -363,7 +363,7 @@ def options_for(tune: TuneSpec, params: dict) -> dict:
 
 def trial_spec(tune: TuneSpec, options: dict):
     """A trial as a one-method sweep: its cells (one per task entry and seed) and stage ids are the
-    ones a sweep of these options would have (harness/plan.py), so records are shared with it."""
+    ones a sweep of these options would have (harness/sweep/plan.py), so records are shared with it."""
     ev = tune.evaluation
     res = tune.resources
     doc = {"name": tune.name, "profile": tune.profile,
@@ -563,7 +563,7 @@ class Trials:
     # -------------------------------------------- demos and training
     def start_training(self, cells, slot: int) -> dict:
         """(cell id, policy) -> (train stage id, future); the demos first (shared by all trials)."""
-        from harness.execute import Stopped
+        from harness.sweep.execute import Stopped
         sweep, store = self.sweep, self.store
         trains = {}
         for cell in cells:
@@ -630,8 +630,8 @@ class Trials:
     # -------------------------------------------- the trial
     def run(self, trial, slot: int, options: dict) -> tuple:
         """("complete", value) | ("pruned", step) | ("failed", error) | ("stopped",)"""
-        from harness.execute import StageFailed, Stopped
-        from harness.plan import build_plan, eval_id
+        from harness.sweep.execute import StageFailed, Stopped
+        from harness.sweep.plan import build_plan, eval_id
         t0 = time.time()
         trains: dict = {}
         try:
@@ -703,10 +703,10 @@ def run_study(tune: TuneSpec, run_dir: str, *, tune_file: str = "", storage: str
               address: str | None = None, num_cpus: int | None = None, progress: bool = True) -> dict:
     from optuna.trial import TrialState
 
-    from harness.cluster import start_ray, stop_ray
-    from harness.execute import Sweep
-    from harness.plan import Plan
-    from harness.store import Store
+    from harness.sweep.cluster import start_ray, stop_ray
+    from harness.sweep.execute import Sweep
+    from harness.sweep.plan import Plan
+    from harness.sweep.store import Store
 
     # 1. the study (a storage holding another tune file's study is refused before anything is written)
     kind, where = storage_of(tune, run_dir, storage)
@@ -853,7 +853,7 @@ def study_status(run_dir: str, storage: str | None = None) -> dict:
     so far, and what a live driver is running (read from the storage; nothing is written)."""
     import optuna
 
-    from harness.store import Store
+    from harness.sweep.store import Store
     store = Store(run_dir)
     try:
         with open(store.path("tune.yaml")) as f:
@@ -994,13 +994,13 @@ def dry_run(tune: TuneSpec, run_dir: str, storage: str | None) -> dict:
     finished = check_existing(tune, kind, where)
     space = space_of(tune)
     base = _checked_trial_spec(tune, {k: _first(d) for k, d in space.items()}, "search_space")
-    from harness.plan import build_plan
+    from harness.sweep.plan import build_plan
     cells = build_plan(base).runnable
     c0 = cells[0]
     ck = c0.config.get("checkpoint_every")
     steps = c0.config.get("steps")
     n_ck = (steps // ck + (steps % ck != 0)) if isinstance(steps, int) and isinstance(ck, int) and ck > 0 else None
-    from harness.cost import measured_rates, record_dirs, trial_seconds
+    from harness.sweep.cost import measured_rates, record_dirs, trial_seconds
     per_trial_s, unmeasured = trial_seconds(cells, tune.evaluation.val_episodes, measured_rates(record_dirs(run_dir)))
     left = max(tune.trials - finished, 0)
     cost = {"per_trial_cpu_hours": None if per_trial_s is None else per_trial_s * tune.resources.train.cpus / 3600.0,

@@ -1,5 +1,5 @@
 """A run folder's records, read side: ``RUN/records/<stage id>.json``, one per finished stage or
-evaluation. The harness's store (``harness/store.py``) writes them and builds on
+evaluation. The harness's store (``harness/sweep/store.py``) writes them and builds on
 :class:`RunRecords`, so the layout and what is computed from the records are defined once, here,
 where the reports can read them without importing the harness.
 """

@@ -1,5 +1,5 @@
 """The results schema: what the harness's store writes and the reports read (one definition for
-both, owned by the reader; ``harness/store.py`` imports it to write).
+both, owned by the reader; ``harness/sweep/store.py`` imports it to write).
 
 ``RUN/results/results.parquet`` has one row per (cell, test task): the columns below. The
 reports require :data:`RESULTS_COLUMNS` and read the optional provenance ones when present.

@@ -44,7 +44,7 @@ def test_docs_first_example_trains_saves_loads_and_evaluates(tmp_path, monkeypat
     res = evaluate(runner, "hand_over_item", 2, image_size=96, progress=False)
     assert res["episodes"] == 2 and len(res["per_episode"]) == 2
     # the toy policy's mean poses need not be reachable: every episode ends with a recorded outcome
-    from harness.schema import FAILURE_CAUSES
+    from harness.sweep.schema import FAILURE_CAUSES
     assert all(p["failure"] in FAILURE_CAUSES for p in res["per_episode"]), res["per_episode"]
 
 
@@ -233,5 +233,5 @@ def test_docs_second_example_trains_logs_saves_loads_and_evaluates(tmp_path, mon
     runner = cls()
     runner.load({"policy": ck["policy"][0].path})
     res = evaluate(runner, "open_drawer", 1, image_size=32, max_steps=20, progress=False)
-    from harness.schema import FAILURE_CAUSES
+    from harness.sweep.schema import FAILURE_CAUSES
     assert res["episodes"] == 1 and res["per_episode"][0]["failure"] in FAILURE_CAUSES

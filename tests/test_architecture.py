@@ -15,7 +15,7 @@ PACKAGES = ("tasks", "methods", "harness", "reports")
 
 def _named_paths() -> set[str]:
     """The repository paths the page names: backticked tokens whose first part is a folder of the
-    repository (``harness/spec.py``, ``methods/act/``, ``sweeps/tune_*.yaml``)."""
+    repository (``harness/sweep/spec.py``, ``methods/act/``, ``sweeps/tune_*.yaml``)."""
     text = (ROOT / "docs" / "architecture.md").read_text()
     folders = {p.name for p in ROOT.iterdir() if p.is_dir() and not p.name.startswith(".git")}
     return {t for t in re.findall(r"`([^`\s]+)`", text) if "/" in t and t.split("/", 1)[0] in folders}

@@ -9,9 +9,10 @@ import sys
 import pytest
 import yaml
 
-from harness import bench, cost
-from harness.plan import build_plan
-from harness.spec import load_spec
+from harness import bench
+from harness.sweep import cost
+from harness.sweep.plan import build_plan
+from harness.sweep.spec import load_spec
 from tests.test_harness_spec import ROOT
 
 

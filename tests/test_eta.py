@@ -1,7 +1,7 @@
-"""The sweep's ETA (harness/eta.py): the estimator on hand-made inputs, and on timelines of made-up
+"""The sweep's ETA (harness/sweep/eta.py): the estimator on hand-made inputs, and on timelines of made-up
 sweeps that the test runs itself on a simulated scheduler (every stage's work fixed, workers that
 take the submitted stages in order, as Ray does on the 2 cores), replayed tick by tick the way the
-live sweep feeds the estimator (harness/execute.py: Sweep.eta). No wall clock and no committed
+live sweep feeds the estimator (harness/sweep/execute.py: Sweep.eta). No wall clock and no committed
 run: what a tick's ETA should be follows from the made-up sweep alone."""
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from harness.eta import Estimate, Measured, Unfinished, estimate, running_on_workers, steps_left_s
+from harness.sweep.eta import Estimate, Measured, Unfinished, estimate, running_on_workers, steps_left_s
 
 CPUS = 2.0          # the simulated scheduler's one-CPU workers; every stage takes 1 CPU
 
@@ -350,10 +350,10 @@ def test_progress_takes_the_training_whose_log_moves_as_the_running_one(tmp_path
     # must show the one whose log is being written, not the first submitted
     import yaml
 
-    from harness.plan import build_plan
-    from harness.progress import Progress, Snapshot
-    from harness.spec import load_spec
-    from harness.store import Store
+    from harness.sweep.plan import build_plan
+    from harness.sweep.progress import Progress, Snapshot
+    from harness.sweep.spec import load_spec
+    from harness.sweep.store import Store
     doc = {"name": "p", "grid": {"tasks": ["open_drawer"], "demos": [2], "seeds": [0],
                                  "methods": [{"name": "voxact_b"}]},
            "evaluation": {"val_episodes": 1, "test_episodes": 1}}

@@ -14,7 +14,7 @@ TOY = "tests.harness_helpers:ToyTwoPolicyRunner"
 
 # ------------------------------------------------------------------ failures never vanish
 def test_failed_reports_unreadable_failure_records(tmp_path):
-    from harness.store import Store
+    from harness.sweep.store import Store
     s = Store(str(tmp_path))
     s.fail("train-good", {"stage": "train", "error": "RuntimeError: boom"})
     os.makedirs(s.failures_dir, exist_ok=True)
@@ -100,18 +100,18 @@ def test_no_import_circles_and_no_private_helpers_across_modules():
 
 def test_one_results_schema_for_the_store_and_the_reports():
     """The reports own the results schema and the records' read side; the store writes with them."""
-    import harness.spec
-    import harness.store
+    import harness.sweep.spec
+    import harness.sweep.store
     import reports.data
     import reports.records
     import reports.schema as schema
-    assert reports.data.TABLE_IDS is schema.TABLE_IDS and harness.spec.TABLE_IDS is schema.TABLE_IDS
-    assert reports.data.RESULTS_COLUMNS is schema.RESULTS_COLUMNS is harness.store.RESULTS_COLUMNS
-    assert reports.data.CHECKPOINT_COLUMNS is schema.CHECKPOINT_COLUMNS is harness.store.CHECKPOINT_COLUMNS
-    assert reports.data.REPORT_SCHEMA_VERSION == harness.store.SCHEMA_VERSION == schema.SCHEMA_VERSION
-    assert issubclass(harness.store.Store, reports.records.RunRecords)
-    assert harness.store.Store.get is reports.records.RunRecords.get
-    assert harness.store.Store.records_provenance is reports.records.RunRecords.records_provenance
+    assert reports.data.TABLE_IDS is schema.TABLE_IDS and harness.sweep.spec.TABLE_IDS is schema.TABLE_IDS
+    assert reports.data.RESULTS_COLUMNS is schema.RESULTS_COLUMNS is harness.sweep.store.RESULTS_COLUMNS
+    assert reports.data.CHECKPOINT_COLUMNS is schema.CHECKPOINT_COLUMNS is harness.sweep.store.CHECKPOINT_COLUMNS
+    assert reports.data.REPORT_SCHEMA_VERSION == harness.sweep.store.SCHEMA_VERSION == schema.SCHEMA_VERSION
+    assert issubclass(harness.sweep.store.Store, reports.records.RunRecords)
+    assert harness.sweep.store.Store.get is reports.records.RunRecords.get
+    assert harness.sweep.store.Store.records_provenance is reports.records.RunRecords.records_provenance
 
 
 def test_the_reports_import_no_harness_or_method_module():
@@ -127,7 +127,7 @@ def test_the_reports_import_no_harness_or_method_module():
 
 
 def test_failure_causes_are_every_task_cause_computed_when_read():
-    import harness.schema as schema
+    import harness.sweep.schema as schema
     from tasks.executor import MOTION_FAILURES
     from tasks.registry import task_classes
     causes = schema.FAILURE_CAUSES
@@ -140,7 +140,7 @@ def test_failure_causes_are_every_task_cause_computed_when_read():
 
 
 def test_failure_counts_tolerate_old_episodes():
-    from harness.schema import failure_counts
+    from harness.sweep.schema import failure_counts
     eps = [{"success": True, "failure": "success"}, {"success": False, "failure": "ik_failed"},
            {"success": False, "failure": "ik_failed"}, {"success": False}, {"success": True}]
     assert failure_counts(eps) == {"success": 2, "ik_failed": 2, "unknown": 1}
@@ -149,8 +149,8 @@ def test_failure_counts_tolerate_old_episodes():
 
 # ------------------------------------------------------------------ versions in the cache keys
 def _plan():
-    from harness.plan import build_plan
-    from harness.spec import validate_doc
+    from harness.sweep.plan import build_plan
+    from harness.sweep.spec import validate_doc
     doc = {"name": "v", "grid": {"tasks": ["open_drawer"], "methods": [{"name": "expert"}, {"name": TOY, "label": "toy2"}],
                                  "demos": [1], "seeds": [0], "variations": [{"cameras": ["front"]}]},
            "evaluation": {"val_episodes": 2, "test_episodes": 2, "image_size": 16}}
@@ -205,7 +205,7 @@ def test_a_new_task_version_records_its_demos_in_another_folder(monkeypatch):
 
 
 def test_stale_reason_names_what_changed(monkeypatch):
-    from harness.provenance import stage_versions, stale_reason
+    from harness.sweep.provenance import stage_versions, stale_reason
     from tasks.registry import get_task
     v = stage_versions("train", ("open_drawer",), "expert")
     assert stale_reason(v) is None

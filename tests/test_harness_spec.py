@@ -12,8 +12,8 @@ import pytest
 import yaml
 
 from harness.cli.errors import InputError
-from harness.plan import build_plan
-from harness.spec import load_spec
+from harness.sweep.plan import build_plan
+from harness.sweep.spec import load_spec
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BASE = {
@@ -140,8 +140,8 @@ def test_alpha_axis_and_two_policy_datasets_are_shared(tmp_path):
     demos = [s for s, v in stages.items() if v["kind"] == "demos"]
     assert len(demos) == 1 and len(stages[demos[0]]["cells"]) == 4      # one dataset for all four cells
     assert sum(v["kind"] == "train" for v in stages.values()) == 8       # two policies per cell
-    from harness.plan import variant_name
-    from harness.spec import Variation
+    from harness.sweep.plan import variant_name
+    from harness.sweep.spec import Variation
     assert variant_name(Variation(), {"alpha": "auto"}) == "auto_alpha"
     assert variant_name(Variation(), {"alpha": 0.3}) == "alpha=0.3"
     assert variant_name(Variation(name="fas"), {}) == "fas"
@@ -191,7 +191,7 @@ def test_cli_bad_spec_is_one_line_exit_2(tmp_path):
 
 @pytest.mark.integration
 def test_shards_slice_the_episodes_and_leave_evaluation_ids_alone(tmp_path):
-    from harness.plan import shard_slices
+    from harness.sweep.plan import shard_slices
     assert shard_slices(25, 5) == [(0, 5), (5, 10), (10, 15), (15, 20), (20, 25)]
     assert shard_slices(6, 5) == [(0, 3), (3, 6)]                  # near-equal, not 5 + 1
     assert shard_slices(7, 2) == [(0, 2), (2, 4), (4, 6), (6, 7)]

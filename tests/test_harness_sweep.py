@@ -15,7 +15,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from harness.store import record_equal_view
+from harness.sweep.store import record_equal_view
 from tests.waits import SUBPROCESS_WAIT_S, SWEEP_TIMEOUT_S
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]   # real Ray sweeps, each tens of seconds
@@ -143,7 +143,7 @@ def test_expected_success_rates_and_the_coordinate_search(reference):
 
 
 def test_records_carry_tags_config_versions_and_the_tree_state(reference):
-    from harness.provenance import stage_versions
+    from harness.sweep.provenance import stage_versions
     recs = records(reference["dir"])
     for r in recs.values():
         assert r["record_version"] == 2 and "git_dirty" in r and r["method"]
@@ -306,8 +306,10 @@ def test_sharded_and_unsharded_runs_record_the_same_episodes(reference, tmp_path
         merged = {k: v for k, v in record_equal_view(sharded[sid]).items() if k != "shards"}
         assert record_equal_view(rec) == merged, sid
     for name in ("results", "checkpoints", "evaluations"):
-        a = pd.read_parquet(os.path.join(out, "results", f"{name}.parquet"))
-        b = pd.read_parquet(os.path.join(reference["dir"], "results", f"{name}.parquet"))
+        # git_dirty_stages names the stages made from an uncommitted tree, shards included: in a
+        # checkout with local changes the sharded run lists stages the plain one does not have
+        a = pd.read_parquet(os.path.join(out, "results", f"{name}.parquet")).drop(columns="git_dirty_stages", errors="ignore")
+        b = pd.read_parquet(os.path.join(reference["dir"], "results", f"{name}.parquet")).drop(columns="git_dirty_stages", errors="ignore")
         pd.testing.assert_frame_equal(a, b, check_like=True)
 
 
@@ -426,8 +428,10 @@ def test_collect_merges_run_folders_into_the_uninterrupted_results(reference, tm
     assert s["selection_cost"] == reference["summary"]["selection_cost"]
     assert records(out) == records(reference["dir"])
     for name in ("results", "checkpoints", "evaluations"):
-        a = pd.read_parquet(os.path.join(out, "results", f"{name}.parquet"))
-        b = pd.read_parquet(os.path.join(reference["dir"], "results", f"{name}.parquet"))
+        # git_dirty_stages names the stages made from an uncommitted tree, shards included: in a
+        # checkout with local changes the sharded run lists stages the plain one does not have
+        a = pd.read_parquet(os.path.join(out, "results", f"{name}.parquet")).drop(columns="git_dirty_stages", errors="ignore")
+        b = pd.read_parquet(os.path.join(reference["dir"], "results", f"{name}.parquet")).drop(columns="git_dirty_stages", errors="ignore")
         pd.testing.assert_frame_equal(a, b, check_like=True)
     assert json.load(open(os.path.join(out, "plan.json")))["counts"]["cells_done"] == s["cells"]["done"]
 
@@ -448,7 +452,7 @@ def test_a_training_record_names_what_it_produced(tmp_path):
     import csv
     import re
 
-    from harness.stages import file_sha256, run_eval
+    from harness.sweep.stages import file_sha256, run_eval
     out = str(tmp_path / "run")
     options = {"steps": 4, "checkpoint_every": 2, "log_every": 1, "image_size": 32, "batch_size": 2,
                "chunk_size": 5, "num_threads": 1}

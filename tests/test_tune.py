@@ -168,9 +168,9 @@ def test_a_killed_study_resumes_to_the_uninterrupted_trials(reference, tmp_path)
 @pytest.mark.integration
 @pytest.mark.slow
 def test_options_from_reaches_the_trained_config(reference, tmp_path):
-    from harness.plan import build_plan
-    from harness.spec import load_spec, spec_to_yaml, validate_doc
-    from harness.stages import run_train
+    from harness.sweep.plan import build_plan
+    from harness.sweep.spec import load_spec, spec_to_yaml, validate_doc
+    from harness.sweep.stages import run_train
     best_path = str(tmp_path / "best.yaml")
     with open(os.path.join(reference["dir"], "best.yaml")) as f:
         text = f.read()
@@ -406,7 +406,7 @@ def test_dry_run_prints_the_study_without_writing(tmp_path, capsys):
 def test_a_tune_file_s_variation_picks_the_simulator_of_every_trial():
     """``variation: {sim: sapien}`` in a tune file: the trials' demos, training and validation run
     on SAPIEN (the demo stages are SAPIEN's), as a sweep's variation would have them."""
-    from harness.plan import build_plan
+    from harness.sweep.plan import build_plan
     from harness.tune import _checked_trial_spec, _first, load_tune, space_of
     tune = load_tune(os.path.join(ROOT, "sweeps", "tune_act.yaml"), "smoke", ["variation={sim: sapien}"])
     space = space_of(tune)

@@ -116,7 +116,7 @@ def expert_eval(tmp_path_factory):
     """The scripted expert on Open Drawer: one episode without videos, then 3 episodes keeping
     K=1 video; every camera render and every keyframe motion counted (the real methods, wrapped)."""
     from harness.evaluation.evaluate import evaluate
-    from harness.stages import make_runner
+    from harness.sweep.stages import make_runner
     from tasks.executor import Executor
     from tasks.scene import BimanualScene
     out = tmp_path_factory.mktemp("expert_videos")

@@ -120,7 +120,7 @@ def test_registry_config_and_tags():
     assert "voxposer" in known_methods()
     cls = get_runner("voxposer")
     assert cls is VoxPoserRunner and cls.policies == () and not cls.trains()
-    from harness.spec import method_status
+    from harness.sweep.spec import method_status
     assert method_status("voxposer")[0] == "available"
     for p in ("smoke", "cpu", "paper"):
         assert VoxPoserConfig.from_profile(p).profile == p

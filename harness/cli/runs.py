@@ -12,15 +12,15 @@ from harness.cli.text import fmt_duration, parse_duration
 
 # ------------------------------------------------------------------ sweep
 def _load(args):
-    from harness.plan import build_plan
-    from harness.spec import load_spec
+    from harness.sweep.plan import build_plan
+    from harness.sweep.spec import load_spec
     spec = load_spec(args.file, args.profile, args.overrides)
     run_dir = args.out or spec.out_dir(os.getcwd())
     return spec, build_plan(spec), run_dir
 
 
 def dry_run_text(plan, done: set, failed: set, run_dir: str) -> str:
-    from harness.plan import plan_json
+    from harness.sweep.plan import plan_json
     d = plan_json(plan, done, failed)
     cnt = d["counts"]
     lines = [f"sweep {plan.spec.name} (profile {plan.spec.profile}) -> {run_dir}",
@@ -28,7 +28,7 @@ def dry_run_text(plan, done: set, failed: set, run_dir: str) -> str:
     st = ", ".join(f"{k} {v['done']}/{v['total']} done" for k, v in cnt["stages"].items())
     lines.append(f"stages: {st or 'none'} (select runs several validation evaluations)")
     lines += shards_text(plan)
-    from harness import cost
+    from harness.sweep import cost
     lines.append(cost.estimate(plan, done, cost.measured_rates(cost.record_dirs(run_dir)),
                                cost.resumed_steps(plan, done, run_dir)).text())
     reasons: dict[str, int] = {}
@@ -44,7 +44,7 @@ def dry_run_text(plan, done: set, failed: set, run_dir: str) -> str:
 
 def shards_text(plan) -> list[str]:
     """A line on how evaluations are sharded into Ray stages (none when nothing is)."""
-    from harness.plan import shard_slices
+    from harness.sweep.plan import shard_slices
     ev = plan.spec.evaluation
     splits = [("test", ev.test_episodes)] + ([("validation", ev.val_episodes)]
                                              if any(c.policies for c in plan.runnable) else [])
@@ -57,17 +57,17 @@ def shards_text(plan) -> list[str]:
 
 
 def cmd_sweep(args) -> int:
-    from harness.store import Store
+    from harness.sweep.store import Store
     spec, plan, run_dir = _load(args)
     store = Store(run_dir)
     if args.dry_run:
-        from harness.plan import plan_json
-        from harness.store import stages_to_redo
-        # a recorded stage whose files are gone and still needed runs again (harness/store.py)
+        from harness.sweep.plan import plan_json
+        from harness.sweep.store import stages_to_redo
+        # a recorded stage whose files are gone and still needed runs again (harness/sweep/store.py)
         done = store.done_ids() - {sid for c in plan.runnable for sid in stages_to_redo(c, store)}
         failed = set(store.failed())
         if args.json:
-            from harness import cost
+            from harness.sweep import cost
             est = cost.estimate(plan, done, cost.measured_rates(cost.record_dirs(run_dir)),
                                 cost.resumed_steps(plan, done, run_dir))
             print(json.dumps({"run_dir": run_dir, **plan_json(plan, done, failed), "cost": est.as_dict()}, default=str))
@@ -91,11 +91,11 @@ def cmd_sweep(args) -> int:
             raise InputError(f"--merge {src}: not a run folder (no records/)")
     writable_dir(run_dir, "output")
     if args.collect:
-        from harness.collect import collect_sweep
+        from harness.sweep.collect import collect_sweep
         summary = collect_sweep(plan, run_dir, tuple(args.merge))
         print(json.dumps(summary, default=str) if args.json else collect_text(summary))
         return 0
-    from harness.execute import run_sweep
+    from harness.sweep.execute import run_sweep
     # stdout carries only the summary: what Ray prints there goes to stderr meanwhile
     sys.stdout.flush()
     saved = os.dup(1)
@@ -176,7 +176,7 @@ def cmd_tune(args) -> int:
 
 # ------------------------------------------------------------------ status
 def cmd_status(args) -> int:
-    from harness.store import Store
+    from harness.sweep.store import Store
     store = Store(args.run_dir)
     pp = store.path("plan.json")
     if not os.path.isfile(pp) and os.path.isfile(store.path("tune.yaml")):     # a tune study's run folder
@@ -246,8 +246,8 @@ def cmd_status(args) -> int:
             raise InputError(f"--rebuild: a sweep is running in {args.run_dir} (pid {holder}); it rebuilds when done")
         import yaml
 
-        from harness.plan import build_plan
-        from harness.spec import validate_doc
+        from harness.sweep.plan import build_plan
+        from harness.sweep.spec import validate_doc
         with open(store.path("spec.yaml")) as f:
             out["rebuilt"] = store.rebuild(build_plan(validate_doc(yaml.safe_load(f))))
     if args.tensorboard:
@@ -305,7 +305,7 @@ def tensorboard_runs(store, planned: dict) -> dict:
 def stale_records(store) -> dict[str, str]:
     """Record id -> why the current code would not reuse it (its recorded code versions differ
     from the current ones, or it has none)."""
-    from harness.provenance import stale_reason
+    from harness.sweep.provenance import stale_reason
     out = {}
     cache: dict[str, str | None] = {}
     for sid, r in store.all_records().items():

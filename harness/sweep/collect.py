@@ -14,8 +14,8 @@ from __future__ import annotations
 import json
 import os
 
-from harness.plan import Plan, plan_json, skipped_reasons
-from harness.store import Store, selection_cost
+from harness.sweep.plan import Plan, plan_json, skipped_reasons
+from harness.sweep.store import Store, selection_cost
 from tasks.atomic import atomic_write
 
 
@@ -23,7 +23,7 @@ def collect_sweep(plan: Plan, run_dir: str, merge_from: tuple[str, ...] = ()) ->
     """Copies the plan's records from ``merge_from`` (other run folders of the same sweep, e.g.
     chunks run on other machines) into ``run_dir``: their stages, shards and selections'
     validation evaluations; records of other sweeps there stay behind. Returns the summary."""
-    from harness.spec import spec_to_yaml
+    from harness.sweep.spec import spec_to_yaml
     store = Store(run_dir)
     store.lock()
     try:

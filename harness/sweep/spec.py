@@ -481,7 +481,7 @@ def check_meaning(spec: Spec) -> None:
                 raise InputError(f"{where}.sweep.{k}: also set in options; pick one")
         if cls is None:
             continue
-        from harness.resolve import resolve_config
+        from harness.sweep.resolve import resolve_config
         policies: tuple = ()
         for combo in option_combos(m):
             for v in g.variations:

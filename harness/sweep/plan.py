@@ -16,7 +16,7 @@ per-episode results in episode order. A shard's id is its evaluation's id plus i
 
 Every stage id is a hash of everything its result depends on (content addressing), the code's
 versions included (each task's ``version``, the demo schema, the runner's ``version``:
-harness/provenance.py): a rerun finds what is done by id, two cells that need the same work share
+harness/sweep/provenance.py): a rerun finds what is done by id, two cells that need the same work share
 it, and a bumped version gives new ids, so the affected stages run again. A method config's field
 added after results were recorded enters the ids only at a value other than the one that reproduces
 the code from before it (``MethodConfig.identity``): adding an option does not orphan those results.
@@ -28,9 +28,9 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
-from harness.provenance import stage_versions
-from harness.resolve import resolve_config
-from harness.spec import Spec, Variation, method_status, option_combos, sim_axis, variation_dict
+from harness.sweep.provenance import stage_versions
+from harness.sweep.resolve import resolve_config
+from harness.sweep.spec import Spec, Variation, method_status, option_combos, sim_axis, variation_dict
 
 
 def digest(obj: Any, n: int = 12) -> str:

@@ -1,6 +1,6 @@
 """What a running sweep shows: the progress line on stderr and ``status.json`` in the run folder.
 
-``harness/execute.py`` runs the stages and, once a second, hands ``Progress.render`` a
+``harness/sweep/execute.py`` runs the stages and, once a second, hands ``Progress.render`` a
 ``Snapshot`` of its state (taken under its lock); each finished stage's record goes to
 ``Progress.stage_finished``, which keeps the work the ETA is measured from. Nothing here submits,
 waits on or records a stage.
@@ -15,10 +15,10 @@ What the line says::
   submitted stages in submission order, so the oldest that fit in the free CPUs run
   (``running_on_workers``);
 - a running training's step is read from its log (``methods.runner.logged_step``);
-- the ETA is harness/eta.py's model over the stages finished this session, the running stages'
+- the ETA is harness/sweep/eta.py's model over the stages finished this session, the running stages'
   time on workers so far (a running training: its steps to go at the rate its log shows) and, for
   a kind and method that has not finished a stage yet, the seconds that earlier runs' records
-  predict (harness/cost.py).
+  predict (harness/sweep/cost.py).
 """
 from __future__ import annotations
 
@@ -29,9 +29,9 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from harness.eta import Estimate, Measured, Unfinished, estimate, running_on_workers, steps_left_s
-from harness.plan import Plan, cell_status
-from harness.store import Store
+from harness.sweep.eta import Estimate, Measured, Unfinished, estimate, running_on_workers, steps_left_s
+from harness.sweep.plan import Plan, cell_status
+from harness.sweep.store import Store
 from harness.cli.text import fmt_duration
 from tasks.atomic import atomic_write
 
@@ -65,8 +65,8 @@ class Progress:
         # a train stage's policy and step count, for "at step 870/2000"
         self.train_of = {t["id"]: (t["policy"], int(c.config.get("steps") or 0))
                          for c in plan.runnable for t in c.train_stages}
-        # each stage's prior: the work earlier runs' records predict for it (harness/cost.py)
-        from harness.cost import measured_rates, record_dirs, resumed_steps, stage_seconds
+        # each stage's prior: the work earlier runs' records predict for it (harness/sweep/cost.py)
+        from harness.sweep.cost import measured_rates, record_dirs, resumed_steps, stage_seconds
         done = store.done_ids() if done is None else done   # the Sweep passes the set it has listed
         self.prior_s = {sid: st.seconds for sid, st in
                         stage_seconds(plan, done, measured_rates(record_dirs(store.root)),
@@ -179,7 +179,7 @@ class Progress:
         return steps_left_s(first, (now, r["step"]), r["steps"])
 
     def eta(self, snap: Snapshot, live: dict[str, dict] | None = None) -> Estimate:
-        """The time the unfinished planned stages still need (harness/eta.py's model); ``live``
+        """The time the unfinished planned stages still need (harness/sweep/eta.py's model); ``live``
         (``Progress.live``) brings the running trainings' steps."""
         live = live or {}
         now = time.time()

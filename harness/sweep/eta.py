@@ -1,6 +1,6 @@
 """The sweep's ETA: how long its unfinished stages still need, from the measured durations of
 finished stages of the same kind and method. Pure (no Ray, no clock), so that it can be checked
-on a recorded timeline (tests/test_eta.py); ``harness/execute.py`` feeds it the live sweep.
+on a recorded timeline (tests/test_eta.py); ``harness/sweep/execute.py`` feeds it the live sweep.
 
 The model. A stage's *work* is how long it ran on a worker: the stage function's own ``wall_s``,
 which leaves out the time it waited in Ray's queue (a ``select`` stage waits on the driver while
@@ -20,7 +20,7 @@ gone at since the sweep first saw it on a worker prices its steps to go (``left_
 the other trainings of its method took.
 
 Before a kind and method has a finished stage in this session, a stage may bring a *prior*: the
-seconds that earlier runs' records predict for it (harness/cost.py's rates: per training step,
+seconds that earlier runs' records predict for it (harness/sweep/cost.py's rates: per training step,
 per episode, per demo, from ``results/*/records`` and the run folder). A prior stands in for the
 missing measurement until one exists, and the ETA says so: ``ETA 1h05m (partly from earlier
 runs)``. Only a stage with neither is unmeasured.

@@ -1,23 +1,23 @@
 """Ray for the sweeps: the remote stage task, which errors mean a dead worker, and a local
 cluster's life (its temp dir inside the run folder, the orphans a killed driver left, start and
-stop). harness/execute.py schedules stages on it; nothing here knows a plan."""
+stop). harness/sweep/execute.py schedules stages on it; nothing here knows a plan."""
 from __future__ import annotations
 
 import os
 import signal
 import tempfile
 
-from harness.store import Store
+from harness.sweep.store import Store
 from tasks.atomic import atomic_write
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 _REMOTE = None
 
 
 def stage_task():
-    """The Ray remote function that runs one stage on a worker (harness/stages.py's FUNCTIONS);
+    """The Ray remote function that runs one stage on a worker (harness/sweep/stages.py's FUNCTIONS);
     made once per process, after Ray is imported."""
     global _REMOTE
     if _REMOTE is None:
@@ -27,7 +27,7 @@ def stage_task():
         def stage_task(kind: str, kwargs: dict) -> dict:
             import socket
 
-            from harness.stages import FUNCTIONS
+            from harness.sweep.stages import FUNCTIONS
             out = FUNCTIONS[kind](**kwargs)
             out["pid"] = os.getpid()
             out["host"] = socket.gethostname()

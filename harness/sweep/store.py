@@ -38,8 +38,8 @@ import time
 from typing import Any
 
 from tasks.atomic import TMP_PREFIX, atomic_write
-from harness.provenance import provenance
-from harness.schema import failures_json, waypoint_miss_json
+from harness.sweep.provenance import provenance
+from harness.sweep.schema import failures_json, waypoint_miss_json
 from reports.records import RunRecords
 from reports.schema import CHECKPOINT_COLUMNS, EVALUATION_COLUMNS, RECORD_VERSION, RESULTS_COLUMNS, SCHEMA_VERSION
 

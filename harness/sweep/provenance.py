@@ -4,7 +4,7 @@ commit and whether the tree had uncommitted changes, package versions.
 Code versions: each task class has ``version`` (its layout, physics, expert, success check),
 the demo files have ``tasks.demos.SCHEMA_VERSION`` and each runner has ``version`` (its training
 and rollout). A stage's versions are those its result depends on (:func:`stage_versions`); they go
-into its id (harness/plan.py) and its record, so that bumping one makes a sweep redo what it
+into its id (harness/sweep/plan.py) and its record, so that bumping one makes a sweep redo what it
 affects and ``harness status`` lists the records that the current code would not reuse.
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ import platform
 import subprocess
 from collections.abc import Sequence
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PACKAGES = ("numpy", "torch", "pybullet", "ompl", "sapien", "ray", "pydantic", "h5py", "gymnasium", "voxactb-bench")
 
 

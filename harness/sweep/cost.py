@@ -29,7 +29,7 @@ from typing import NamedTuple
 
 from harness.evaluation import select as selection
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 KINDS = ("demos", "train", "select", "test")
 
 

@@ -1,13 +1,13 @@
 """Running a sweep's plan on Ray, top to bottom.
 
 ``run_sweep`` locks the run folder, writes the resolved spec and the plan, starts Ray
-(harness/cluster.py) and hands the plan to a ``Sweep``. ``Sweep.run`` gives each cell a thread
+(harness/sweep/cluster.py) and hands the plan to a ``Sweep``. ``Sweep.run`` gives each cell a thread
 running ``Sweep.run_cell``: record the demos, train the policies, select their checkpoints on
 validation episodes (harness/evaluation/select.py), test the chosen ones, each stage its record when one
-exists. Then the results tables are rebuilt from the records (harness/store.py). Ctrl-C or SIGTERM
+exists. Then the results tables are rebuilt from the records (harness/sweep/store.py). Ctrl-C or SIGTERM
 stops cleanly, a rerun resumes, a dead worker is retried. What the sweep shows while it runs (the
-progress line, ``status.json``, the ETA) is harness/progress.py's; publishing a run's records
-without running anything is harness/collect.py's.
+progress line, ``status.json``, the ETA) is harness/sweep/progress.py's; publishing a run's records
+without running anything is harness/sweep/collect.py's.
 
 Mechanics. The driver keeps one thread per cell in flight (at most ``max_cells``) and one per stage
 in flight; these block in ``ray.get`` (no polling). ``run_cell`` builds each stage as a ``Stage``
@@ -17,7 +17,7 @@ table of in-flight futures by stage id, behind a lock). ``_run`` executes it, on
 (``_on_worker``: Ray, a dead worker retried) or on the driver, then writes its record
 (``_record``) or its failure (``_failure``). Workers compute and return; only the driver writes
 records, so nothing a killed driver's workers do afterwards can add to or change the store. A
-sharded evaluation (harness/plan.py) is a driver-side merge stage that waits on its shard stages.
+sharded evaluation (harness/sweep/plan.py) is a driver-side merge stage that waits on its shard stages.
 """
 from __future__ import annotations
 
@@ -35,11 +35,11 @@ import dataclasses
 from dataclasses import dataclass
 
 from harness.evaluation import select as selection
-from harness.cluster import start_ray, stage_task, stop_ray, worker_death_errors
-from harness.plan import Cell, Plan, eval_id, shards, skipped_reasons
-from harness.progress import Progress, Snapshot
-from harness.schema import failure_counts
-from harness.store import Store, selection_cost, stages_to_redo
+from harness.sweep.cluster import start_ray, stage_task, stop_ray, worker_death_errors
+from harness.sweep.plan import Cell, Plan, eval_id, shards, skipped_reasons
+from harness.sweep.progress import Progress, Snapshot
+from harness.sweep.schema import failure_counts
+from harness.sweep.store import Store, selection_cost, stages_to_redo
 from tasks.atomic import atomic_write
 
 
@@ -57,7 +57,7 @@ class StageFailed(Exception):
 class Stage:
     """One planned stage to run: where it runs, and how its output becomes its record.
 
-    A worker stage names its task (harness/stages.py: demos, train, eval) and the task's
+    A worker stage names its task (harness/sweep/stages.py: demos, train, eval) and the task's
     arguments; a driver-side stage (a selection, a sharded evaluation's merge) names a function
     instead, and a merge runs in its own thread pool so it never holds the threads its shards need.
     """
@@ -76,8 +76,8 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
               progress: bool = True, stop_after: int | None = None, time_limit_s: float | None = None) -> dict:
     """Locks the run folder, writes the resolved spec and plan, runs, rebuilds the results tables.
     ``time_limit_s``: stop as Ctrl-C does once the sweep has run that long."""
-    from harness.plan import plan_json
-    from harness.spec import spec_to_yaml
+    from harness.sweep.plan import plan_json
+    from harness.sweep.spec import spec_to_yaml
     store = Store(run_dir)
     store.lock()
     started = False
@@ -515,7 +515,7 @@ class Sweep:
     def _res(self, kind: str):
         return getattr(self.spec.resources, kind)
 
-    # -------------------- progress (harness/progress.py)
+    # -------------------- progress (harness/sweep/progress.py)
     def snapshot(self) -> Snapshot:
         with self.lock:
             return Snapshot(running={sid: dict(r) for sid, r in self.running.items()}, done=set(self.done),
