@@ -49,9 +49,8 @@ def _hparam_table(tex: str) -> tuple[list[list[str]], dict[str, list[str]]]:
 @pytest.mark.integration
 def test_the_table_of_a_cpu_run_shows_the_cpu_profile_beside_the_paper_s_and_no_tuned_values(tmp_path):
     """Table 1's ACT ran at the cpu profile: the table sets the values of its records' resolved
-    configuration (record test-8f88d91cf056: hidden 128, 2/3 layers, lr 1e-4) beside the paper's,
-    and no tuned values, although results/tune_act-cpu holds a study's best options: Table 1 never
-    used them."""
+    configuration (hidden 128, 2/3 layers, lr 1e-4) beside the paper's, and no tuned values,
+    although results/tune_act-cpu holds a study's best options: Table 1 never used them."""
     import json
     from harness.hparams import hyperparameter_fields
     from reports.build import build_report
@@ -64,7 +63,9 @@ def test_the_table_of_a_cpu_run_shows_the_cpu_profile_beside_the_paper_s_and_no_
     header, rows = _hparam_table(tex)
     assert header[-1] == ["Hyperparameter", "paper", "cpu", "paper", "cpu"]
     assert "ACT" in header[0][1] and "Diffusion Policy" in header[0][2] and "tuned" not in tex
-    record = json.load(open(os.path.join(ROOT, "results", "table1-cpu", "records", "test-8f88d91cf056.json")))
+    import glob
+    tests = [json.load(open(f)) for f in sorted(glob.glob(os.path.join(ROOT, "results", "table1-cpu", "records", "test-*.json")))]
+    record = next(r for r in tests if r["method"] == "act")      # any of its ACT test records
     assert record["method"] == "act" and record["profile"] == "cpu"
     fields, paper = hyperparameter_fields()["act"], paper_hyperparameters()["act"]
     for key, field in fields.items():

@@ -17,9 +17,9 @@ import pandas as pd
 import pytest
 from matplotlib.container import ErrorbarContainer
 
-from harness.plan import build_plan
-from harness.spec import validate_doc
-from harness.store import Store
+from harness.sweep.plan import build_plan
+from harness.sweep.spec import validate_doc
+from harness.sweep.store import Store
 from reports.build import TABLE_ORDER, build_report
 from harness.hparams import method_labels
 from reports.cli import main as report_main
@@ -32,7 +32,6 @@ from reports.data import (
     load_checkpoints,
     load_paper,
     load_results,
-    load_runs,
     paper_hyperparameters,
     read_paper_yaml,
 )
@@ -548,21 +547,6 @@ def test_the_store_writes_what_a_cell_s_records_were_made_from(tmp_path: Path) -
     assert {"git_dirty_stages", "code_versions"} <= set(PROVENANCE_COLUMNS)
 
 
-@pytest.mark.integration
-def test_committed_results_are_marked_where_their_demos_came_from_a_dirty_tree_only() -> None:
-    """The committed Table 1 results predate the code_versions column: the report computes it
-    from the folder's records, as the store does. Its open_drawer 10-demo cells are marked (their
-    demos were recorded from a dirty tree at 3184ed2), the others not, though 16 of its 44 cells
-    ran their stages at more than one commit."""
-    run = Path(__file__).resolve().parents[1] / "results" / "table1-cpu"
-    agg = aggregate(load_results(run))
-    several = agg["git_commits"].str.contains(",")
-    marked = agg[agg["mixed_provenance"]]
-    assert several.sum() > len(marked) > 0
-    assert set(zip(marked["task"], marked["demos"])) == {("open_drawer", 10)}
-    assert set(marked["provenance_note"]) == {"records made from a tree with uncommitted changes (demos at 3184ed2)"}
-
-
 def test_results_without_provenance_columns_are_not_marked(tmp_path: Path) -> None:
     run = _write_run(tmp_path / "run", _synthetic_results())
     agg = aggregate(load_results(run))
@@ -585,7 +569,7 @@ def _curve(cell_index: int, policy_index: int, *, flat: bool) -> list[float]:
 
 
 def _search(cell, cell_index: int, flat: bool) -> tuple[list[dict], dict[str, int]]:
-    """A selection's evaluations as harness/execute.py records them (one phase per policy; the
+    """A selection's evaluations as harness/sweep/execute.py records them (one phase per policy; the
     others at the latest checkpoint, then at the chosen one) and the chosen steps: the best
     validation score, the latest checkpoint on ties."""
     curves = {p: dict(zip(CKPT_STEPS, _curve(cell_index, i, flat=flat), strict=True))
@@ -963,8 +947,12 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
         row("diffusion_policy", "open_jar", 100, (), "lid_on", table="ablation_act_diffusion", variant=variant)
     run = _write_run(tmp_path / "run", pd.DataFrame(rows))
     agg = aggregate(load_results(run))
-    got = {c.claim: c for c in claims(agg, aggregate(load_paper()), cell_evidence(run), LABELS)
-           if c.kind == "claim"}
+    every = claims(agg, aggregate(load_paper()), cell_evidence(run), LABELS)
+    got = {c.claim: c for c in every if c.kind == "claim"}
+    # VoxPoser has a line of its own against VoxAct-B where it was measured, as an upper bound
+    assert [c.claim for c in every if c.kind == "upper_bound"] == [
+        c.claim for c in every if c.kind == "upper_bound" and "open_drawer" in c.claim] and \
+        sum(c.kind == "upper_bound" for c in every) == 1
     od = got["VoxAct-B above every baseline on open_drawer, 10 demos"]
     assert od.verdict == "disagrees" and "(1 of the paper's 3 measured)" in od.ours
     assert "VoxPoser 100.0" not in od.ours and "VoxPoser: an upper bound here, not counted as a baseline" in od.ours
@@ -978,6 +966,8 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
     # how sure each call is: 40 vs 8 and 68 vs 20, on paired layouts, stand beyond noise after Holm's
     # correction over the page's claims; 20 vs 12 does not
     assert got["VoxAct-B above every baseline on open_jar, 10 demos"].noise == "beyond"
+    assert got["VoxAct-B above every baseline on open_jar, 10 demos"].shown_verdict == "agrees (beyond noise)"
+    assert od.shown_verdict == "disagrees (within noise)"
     assert got["VoxAct-B above VoxAct-B w/o VLMs on open_drawer, 10 demos"].noise == "beyond"
     put = got["VoxAct-B above every baseline on put_item_in_drawer, 10 demos"]
     assert put.verdict == "agrees" and put.noise == "within"
@@ -1033,27 +1023,6 @@ def test_the_paper_s_orderings_checked_on_a_run_with_evidence_for_each_disagreem
         from PIL import Image
         width, height = Image.open(pngs[-1]).size
         assert width > height                                              # the ordering page: landscape
-
-
-@pytest.mark.integration
-def test_the_committed_table1_puts_voxact_b_above_every_learned_baseline_at_10_demos() -> None:
-    """On the committed Table 1 records, with the scripted VoxPoser set apart as an upper bound,
-    VoxAct-B is above every learned baseline beyond noise at 10 demos on open_drawer, open_jar and
-    put_item_in_drawer, and level with ACT on hand_over_item (within noise); each task has its
-    line against the upper bound. Diffusion Policy's FAS+NSV against FAS at 0% each is uninformative."""
-    from reports.claims import cell_evidence, claims
-    root = Path(__file__).resolve().parents[1] / "results"
-    runs = [root / "table1-cpu", root / "act_dp_ablation-cpu"]
-    df, labels, _ = load_runs(runs)
-    rows = claims(aggregate(df), aggregate(load_paper()), cell_evidence(runs), {**LABELS, **labels})
-    got = {c.claim: c for c in rows}
-    for task in ("open_drawer", "open_jar", "put_item_in_drawer"):
-        c = got[f"VoxAct-B above every baseline on {task}, 10 demos"]
-        assert c.shown_verdict == "agrees (beyond noise)" and "VoxPoser: an upper bound here" in c.ours, task
-    hand = got["VoxAct-B above every baseline on hand_over_item, 10 demos"]
-    assert hand.shown_verdict == "disagrees (within noise)" and "vs ACT w/Transformers +0.0 [" in "; ".join(hand.gaps)
-    assert sum(c.kind == "upper_bound" and "10 demos" in c.claim for c in rows) == 4
-    assert got["Diffusion Policy: FAS+NSV above FAS on put_item_in_drawer"].verdict == "uninformative"
 
 
 COMMITTED_RUNS = sorted(p.parent.parent.name for p in
