@@ -1,5 +1,5 @@
 """``python -m harness tune FILE``: an Optuna study of one method's hyperparameters, its trials run
-as Ray stages through the sweep machinery (harness/execute.py's ``Sweep``).
+as Ray stages through the sweep machinery (harness/sweep/execute.py's ``Sweep``).
 
 The modules, in the order a study uses them (each reads top to bottom):
 
@@ -18,7 +18,7 @@ The modules, in the order a study uses them (each reads top to bottom):
   (``trials.parquet``, ``best.yaml``, the figures, ``summary.json``).
 - ``preview.py``: ``--dry-run``, the study, its space, budget and cost, nothing written.
 
-The names below are what the command line (harness/commands.py) and the tests use.
+The names below are what the command line (harness/cli/runs.py) and the tests use.
 """
 from harness.tune.driver import run_study
 from harness.tune.outputs import study_status, study_status_text, summary_text

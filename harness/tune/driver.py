@@ -2,7 +2,7 @@
 
 1. The study (harness/tune/study.py): a storage holding another tune file's study is refused
    before anything is written; then the run folder is locked, a trial a killed driver left running
-   is marked failed, and Ray starts (harness/cluster.py's ``driving``).
+   is marked failed, and Ray starts (harness/sweep/cluster.py's ``driving``).
 2. Ask / run / tell, ``parallel`` slots in flight: slot ``s`` is asked once slots
    ``0..s-parallel`` are finished; each runs in a thread of its own (harness/tune/trials.py). Ctrl-C
    or SIGTERM stops the sweep's stages (``Sweep.stoppable``, the same stop a sweep has); a stopped
@@ -20,7 +20,7 @@ from typing import Any
 
 import yaml
 
-from harness.inputs import writable_dir
+from harness.cli.inputs import writable_dir
 from harness.tune.outputs import print_progress, progress_status, write_figures, write_outputs
 from harness.tune.space import first_value, space_of, tune_options
 from harness.tune.spec import TuneSpec, checked_trial_spec
@@ -33,10 +33,10 @@ def run_study(tune: TuneSpec, run_dir: str, *, tune_file: str = "", storage: str
               address: str | None = None, num_cpus: int | None = None, progress: bool = True) -> dict:
     from optuna.trial import TrialState
 
-    from harness.cluster import driving, start_ray
-    from harness.execute import Sweep
-    from harness.plan import Plan
-    from harness.store import Store
+    from harness.sweep.cluster import driving, start_ray
+    from harness.sweep.execute import Sweep
+    from harness.sweep.plan import Plan
+    from harness.sweep.store import Store
 
     # 1. the study (a storage holding another tune file's study is refused before anything is written)
     kind, where = storage_of(tune, run_dir, storage)

@@ -18,8 +18,8 @@ import time
 import yaml
 from pydantic import ValidationError
 
-from harness.errors import InputError
-from harness.text import fmt_duration
+from harness.cli.errors import InputError
+from harness.cli.text import fmt_duration
 from harness.tune.spec import TuneSpec
 from harness.tune.study import JOURNAL, STORAGE_FILE, best_trial, open_storage, repair_journal, storage_of, \
     study_counts
@@ -59,7 +59,7 @@ def study_status(run_dir: str, storage: str | None = None) -> dict:
     so far, and what a live driver is running (read from the storage; nothing is written)."""
     import optuna
 
-    from harness.store import Store
+    from harness.sweep.store import Store
     store = Store(run_dir)
     try:
         with open(store.path("tune.yaml")) as f:

@@ -17,13 +17,13 @@ def dry_run(tune: TuneSpec, run_dir: str, storage: str | None) -> dict:
     finished = check_existing(tune, kind, where)
     space = space_of(tune)
     base = checked_trial_spec(tune, {k: first_value(d) for k, d in space.items()}, "search_space")
-    from harness.plan import build_plan
+    from harness.sweep.plan import build_plan
     cells = build_plan(base).runnable
     c0 = cells[0]
     ck = c0.config.get("checkpoint_every")
     steps = c0.config.get("steps")
     n_ck = (steps // ck + (steps % ck != 0)) if isinstance(steps, int) and isinstance(ck, int) and ck > 0 else None
-    from harness.cost import measured_rates, record_dirs, trial_seconds
+    from harness.sweep.cost import measured_rates, record_dirs, trial_seconds
     per_trial_s, unmeasured = trial_seconds(cells, tune.evaluation.val_episodes, measured_rates(record_dirs(run_dir)))
     left = max(tune.trials - finished, 0)
     cost = {"per_trial_cpu_hours": None if per_trial_s is None else per_trial_s * tune.resources.train.cpus / 3600.0,

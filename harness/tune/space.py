@@ -12,8 +12,8 @@ from __future__ import annotations
 import json
 from typing import TYPE_CHECKING
 
-from harness.errors import InputError
-from harness.spec import method_status
+from harness.cli.errors import InputError
+from harness.sweep.spec import method_status
 
 if TYPE_CHECKING:
     from harness.tune.spec import TuneSpec

@@ -6,7 +6,7 @@ the number of trials and how many run at once (``parallel``), the sampler (TPE o
 the pruner (median by default), the per-trial budget (the ``profile`` and ``budget.options``:
 method options every trial trains with) and, optionally, a search space narrower than the
 runner's (harness/tune/space.py). Its ``evaluation`` and ``resources`` are the sweep spec's own
-models (harness/spec.py's ``Evaluation`` and ``Resources``, through :func:`narrowed`) less what a
+models (harness/sweep/spec.py's ``Evaluation`` and ``Resources``, through :func:`narrowed`) less what a
 study never runs, with a study's defaults. A bad key, an unknown parameter or a range outside the
 runner's names its path and exits 2, before anything is written.
 """
@@ -18,8 +18,8 @@ from typing import Any, Literal
 
 from pydantic import Field, ValidationError, create_model
 
-from harness.errors import InputError
-from harness.spec import (NAME_RE, Evaluation, Resource, Resources, Strict, Variation, origin_of, method_status,
+from harness.cli.errors import InputError
+from harness.sweep.spec import (NAME_RE, Evaluation, Resource, Resources, Strict, Variation, origin_of, method_status,
                           read_yaml, resolve_doc, validate_doc, validation_message)
 from harness.tune.space import dist_json, dist_values, first_value, options_for, space_of
 
@@ -55,7 +55,7 @@ def narrowed(base: type[Strict], name: str, *, drop: tuple[str, ...] = (), **fie
                         **kept, **fields)
 
 
-# A study evaluates the validation split only: the sweep spec's evaluation (harness/spec.py) less
+# A study evaluates the validation split only: the sweep spec's evaluation (harness/sweep/spec.py) less
 # the test split and its videos, and 10 validation episodes by default (at least one: the objective)
 TuneEvaluation = narrowed(Evaluation, "TuneEvaluation", drop=("test_episodes", "test_seed", "videos", "video_every"),
                           val_episodes=Field(10, ge=1))
@@ -161,7 +161,7 @@ def checked_trial_spec(tune: TuneSpec, params: dict, where: str):
 
 def trial_spec(tune: TuneSpec, options: dict):
     """A trial as a one-method sweep: its cells (one per task entry and seed) and stage ids are the
-    ones a sweep of these options would have (harness/plan.py), so records are shared with it."""
+    ones a sweep of these options would have (harness/sweep/plan.py), so records are shared with it."""
     ev = tune.evaluation
     res = tune.resources
     doc = {"name": tune.name, "profile": tune.profile,

@@ -23,7 +23,7 @@ import math
 import os
 from typing import TYPE_CHECKING
 
-from harness.errors import InputError
+from harness.cli.errors import InputError
 
 if TYPE_CHECKING:
     from harness.tune.spec import TuneSpec

@@ -1,4 +1,4 @@
-"""The trials, run on the sweep's stages (harness/execute.py's ``Sweep`` and its public API).
+"""The trials, run on the sweep's stages (harness/sweep/execute.py's ``Sweep`` and its public API).
 
 A trial is the cells of a one-method sweep (``trial_spec``, harness/tune/spec.py) run through the
 same stages a sweep runs: the demos (one dataset shared by every trial), one train stage per
@@ -18,7 +18,7 @@ from concurrent.futures import FIRST_COMPLETED, Future
 from concurrent.futures import wait as fwait
 from typing import TYPE_CHECKING
 
-from harness.errors import InputError
+from harness.cli.errors import InputError
 from harness.tune.spec import trial_spec
 
 if TYPE_CHECKING:
@@ -38,7 +38,7 @@ class Trials:
     # -------------------------------------------- demos and training
     def start_training(self, cells, slot: int) -> dict:
         """(cell id, policy) -> (train stage id, future); the demos first (shared by all trials)."""
-        from harness.execute import Stopped
+        from harness.sweep.execute import Stopped
         sweep, store = self.sweep, self.store
         trains = {}
         for cell in cells:
@@ -87,8 +87,8 @@ class Trials:
     # -------------------------------------------- the trial
     def run(self, trial, slot: int, options: dict) -> tuple:
         """("complete", value) | ("pruned", step) | ("failed", error) | ("stopped",)"""
-        from harness.execute import StageFailed, Stopped
-        from harness.plan import build_plan, eval_id
+        from harness.sweep.execute import StageFailed, Stopped
+        from harness.sweep.plan import build_plan, eval_id
         t0 = time.time()
         trains: dict = {}
         try:
