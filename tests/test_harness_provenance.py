@@ -56,14 +56,21 @@ def test_atomic_write_leaves_nothing_behind_on_error(tmp_path):
 
 # ------------------------------------------------------------------ module structure
 def _graph():
-    """Module -> the project modules it imports (top level and inside functions)."""
+    """Module -> the project modules it imports at run time (top level and inside functions; not
+    an ``if TYPE_CHECKING:`` block's, which only annotations read)."""
     mods = {p[:-3].replace("/", "."): text for p, text in _sources("harness", "reports")}
     mods = {m[:-len(".__init__")] if m.endswith(".__init__") else m: t for m, t in mods.items()}
     graph, private = {}, []
     for m, text in mods.items():
         pkg = m if m in ("harness", "reports") else m.rsplit(".", 1)[0]
         deps = set()
-        for n in ast.walk(ast.parse(text)):
+        tree = ast.parse(text)
+        typing_only = {id(x) for n in ast.walk(tree) if isinstance(n, ast.If)
+                       and getattr(n.test, "id", getattr(n.test, "attr", None)) == "TYPE_CHECKING"
+                       for x in ast.walk(n)}
+        for n in ast.walk(tree):
+            if id(n) in typing_only:
+                continue
             if isinstance(n, ast.ImportFrom):
                 base = n.module or ""
                 if n.level:
