@@ -294,6 +294,42 @@ def test_the_median_pruner_stops_trials_below_the_median(tmp_path):
     assert any(q not in trained for q in pruned["params_quality"])   # a pruned trial's training was cancelled
 
 
+@pytest.mark.integration
+@pytest.mark.slow
+def test_ctrl_c_stops_a_study_and_the_same_command_ends_it_as_an_uninterrupted_one(tmp_path):
+    """SIGINT half-way through a study (the stop ``harness sweep`` has, ``Sweep.stoppable``): exit
+    130 saying how to go on, the trials in flight told failed by the stopping driver itself (the
+    rerun finds none left running), and the same command ends with the uninterrupted study's trials."""
+    ref, out = str(tmp_path / "ref"), str(tmp_path / "run")
+    for d in (ref, out):             # 3 s a checkpoint: a trial is in flight when the signal comes
+        doc = toy_tune(d, budget={"options": {"step_s": 3.0}})
+        (tmp_path / f"{os.path.basename(d)}.yaml").write_text(yaml.safe_dump(doc))
+    r = run(str(tmp_path / "ref.yaml"), "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    proc = subprocess.Popen(tune_cmd(str(tmp_path / "run.yaml")), cwd=ROOT, env=env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline, seen = time.time() + SUBPROCESS_WAIT_S, None
+    while time.time() < deadline and proc.poll() is None:
+        try:
+            seen = json.load(open(os.path.join(out, "tune_status.json")))
+        except (OSError, ValueError):
+            seen = None
+        if seen and seen["finished"] >= 1 and seen["running"]:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    so, se = proc.communicate(timeout=SUBPROCESS_WAIT_S)
+    assert proc.returncode == 130, (seen, se[-3000:])
+    assert "stopped: rerun the same command to resume" in so
+    stopped = trials(out)
+    assert stopped["interrupted"].any() and (~stopped["interrupted"]).sum() < 5, stopped
+    r = run(str(tmp_path / "run.yaml"), "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads(r.stdout)
+    assert s["finished"] == 5 and s["interrupted_marked"] == 0, s
+    pd.testing.assert_frame_equal(finished_by_slot(out), finished_by_slot(ref))
+
+
 # ------------------------------------------------------------------ the search spaces and bad input
 @pytest.mark.parametrize("name", TUNE_FILES)
 def test_the_search_spaces_ranges_match_the_tune_file(name):
