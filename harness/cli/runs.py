@@ -148,7 +148,7 @@ def summary_text(s: dict) -> str:
 
 # ------------------------------------------------------------------ tune
 def cmd_tune(args) -> int:
-    """An Optuna study of a tune file (harness/tune.py)."""
+    """An Optuna study of a tune file (harness/tune/)."""
     from harness import tune
     if args.trials is not None and args.trials < 1:
         raise InputError(f"--trials must be positive, got {args.trials}")

@@ -341,7 +341,7 @@ def resolve_options_from(spec: Spec) -> None:
 
 
 def read_best(path: str, where: str, method: str) -> dict:
-    """A tune study's best.yaml (harness/tune.py writes it): {study, method, value, options, ...}."""
+    """A tune study's best.yaml (harness/tune/ writes it): {study, method, value, options, ...}."""
     if not os.path.isfile(path):
         raise InputError(f"{where}: no such file {path!r} (python -m harness tune writes it)")
     try:
