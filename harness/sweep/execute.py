@@ -1,13 +1,13 @@
 """Running a sweep's plan on Ray, top to bottom.
 
 ``run_sweep`` locks the run folder, writes the resolved spec and the plan, starts Ray
-(harness/cluster.py) and hands the plan to a ``Sweep``. ``Sweep.run`` gives each cell a thread
+(harness/sweep/cluster.py) and hands the plan to a ``Sweep``. ``Sweep.run`` gives each cell a thread
 running ``Sweep.run_cell``: record the demos, train the policies, select their checkpoints on
-validation episodes (harness/select.py), test the chosen ones, each stage its record when one
-exists. Then the results tables are rebuilt from the records (harness/store.py). Ctrl-C or SIGTERM
+validation episodes (harness/evaluation/select.py), test the chosen ones, each stage its record when one
+exists. Then the results tables are rebuilt from the records (harness/sweep/store.py). Ctrl-C or SIGTERM
 stops cleanly, a rerun resumes, a dead worker is retried. What the sweep shows while it runs (the
-progress line, ``status.json``, the ETA) is harness/progress.py's; publishing a run's records
-without running anything is harness/collect.py's.
+progress line, ``status.json``, the ETA) is harness/sweep/progress.py's; publishing a run's records
+without running anything is harness/sweep/collect.py's.
 
 Mechanics. The driver keeps one thread per cell in flight (at most ``max_cells``) and one per stage
 in flight; these block in ``ray.get`` (no polling). ``run_cell`` builds each stage as a ``Stage``
@@ -17,7 +17,15 @@ table of in-flight futures by stage id, behind a lock). ``_run`` executes it, on
 (``_on_worker``: Ray, a dead worker retried) or on the driver, then writes its record
 (``_record``) or its failure (``_failure``). Workers compute and return; only the driver writes
 records, so nothing a killed driver's workers do afterwards can add to or change the store. A
-sharded evaluation (harness/plan.py) is a driver-side merge stage that waits on its shard stages.
+sharded evaluation (harness/sweep/plan.py) is a driver-side merge stage that waits on its shard stages.
+
+What another driver asks of a ``Sweep`` (harness/tune/ runs its trials on one) is public: the
+stage submitters (``demos``, ``train``, ``evaluation``, ``selection``) and ``wait``;
+``submitted``, ``cancel`` and ``forget`` of a stage id; ``snapshot``; and the stop both drivers
+share, ``stoppable`` (Ctrl-C, SIGTERM, an exception) with ``request_stop`` / ``stop_requested``.
+The tables behind the lock and the stage pools are the class's own (underscored). The file is
+longer than ~500 lines because those tables are shared by every part of the class under one
+lock: split across modules, the lock's users would be too.
 """
 from __future__ import annotations
 
@@ -29,17 +37,18 @@ import time
 import traceback
 import uuid
 from collections.abc import Callable
+from contextlib import contextmanager
 from concurrent.futures import Future, ThreadPoolExecutor
 from concurrent.futures import wait as fwait
 import dataclasses
 from dataclasses import dataclass
 
-from harness import select as selection
-from harness.cluster import start_ray, stage_task, stop_ray, worker_death_errors
-from harness.plan import Cell, Plan, eval_id, shards, skipped_reasons
-from harness.progress import Progress, Snapshot
-from harness.schema import failure_counts
-from harness.store import Store, selection_cost, stages_to_redo
+from harness.evaluation import select as selection
+from harness.sweep.cluster import driving, start_ray, stage_task, worker_death_errors
+from harness.sweep.plan import Cell, Plan, eval_id, shards, skipped_reasons
+from harness.sweep.progress import Progress, Snapshot
+from harness.sweep.schema import failure_counts
+from harness.sweep.store import Store, selection_cost, stages_to_redo
 from tasks.atomic import atomic_write
 
 
@@ -57,7 +66,7 @@ class StageFailed(Exception):
 class Stage:
     """One planned stage to run: where it runs, and how its output becomes its record.
 
-    A worker stage names its task (harness/stages.py: demos, train, eval) and the task's
+    A worker stage names its task (harness/sweep/stages.py: demos, train, eval) and the task's
     arguments; a driver-side stage (a selection, a sharded evaluation's merge) names a function
     instead, and a merge runs in its own thread pool so it never holds the threads its shards need.
     """
@@ -76,17 +85,15 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
               progress: bool = True, stop_after: int | None = None, time_limit_s: float | None = None) -> dict:
     """Locks the run folder, writes the resolved spec and plan, runs, rebuilds the results tables.
     ``time_limit_s``: stop as Ctrl-C does once the sweep has run that long."""
-    from harness.plan import plan_json
-    from harness.spec import spec_to_yaml
+    from harness.sweep.plan import plan_json
+    from harness.sweep.spec import spec_to_yaml
     store = Store(run_dir)
-    store.lock()
-    started = False
-    try:
+    with driving(store):
         store.clean_partials()
         atomic_write(store.path("spec.yaml"), spec_to_yaml(plan.spec))
         atomic_write(store.path("plan.json"), json.dumps(plan_json(plan, store.done_ids(), set(store.failed())),
                                                           indent=1, default=str))
-        started = start_ray(store, address, num_cpus)
+        start_ray(store, address, num_cpus)
         sweep = Sweep(plan, store, progress=progress, stop_after=stop_after, time_limit_s=time_limit_s)
         try:
             summary = sweep.run()
@@ -95,8 +102,6 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
         summary["results"] = store.path("results", "results.parquet")
         store.write_summary(summary)
         return summary
-    finally:
-        stop_ray(store, started)
 
 
 class Sweep:
@@ -105,13 +110,13 @@ class Sweep:
         self.plan, self.store, self.spec = plan, store, plan.spec
         self.max_cells = max_cells
         self.session = uuid.uuid4().hex[:10]
-        self.lock = threading.Lock()          # guards the tables below
-        self.futures: dict[str, Future] = {}   # sid -> its one execution, shared by the cells naming it
+        self._lock = threading.Lock()          # guards the tables below
+        self._futures: dict[str, Future] = {}   # sid -> its one execution, shared by the cells naming it
         # a stage that several cells name (a shared demo set) is recorded as the plan's first such
         # cell's, whichever cell's thread asks first: the records do not depend on thread timing
         by_id = {c.id: c for c in plan.runnable}
         self.owner: dict[str, Cell] = {sid: by_id[m["cells"][0]] for sid, m in plan.stages().items()}
-        self.running: dict[str, dict] = {}     # sid -> {"kind", "cell", "since", "attempt", "ref", "cpus"}
+        self._running: dict[str, dict] = {}     # sid -> {"kind", "cell", "since", "attempt", "ref", "cpus"}
         # recorded stages that run again for want of their files (stages_to_redo): decided once, for
         # every cell alike, so the first cell to ask runs the stage and the others share that run
         self.redo: set[str] = set()
@@ -128,8 +133,8 @@ class Sweep:
         self.cell_errors: dict[str, str] = {}
         self.stop = threading.Event()
         self.t0 = time.time()
-        self.stage_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="stage")
-        self.merge_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="merge")
+        self._stage_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="stage")
+        self._merge_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="merge")
         self.progress = Progress(plan, store, session=self.session, t0=self.t0, show=progress, done=self.done)
         self.stop_after = stop_after   # tests: stop after this many stages executed
         self.time_limit_s = time_limit_s
@@ -142,11 +147,7 @@ class Sweep:
         cells = self.plan.runnable
         pool = ThreadPoolExecutor(max_workers=max(1, min(self.max_cells, len(cells))), thread_name_prefix="cell")
         futs = [pool.submit(self._cell_guard, c) for c in cells]
-        old = {}
-        if threading.current_thread() is threading.main_thread():
-            for s in (signal.SIGINT, signal.SIGTERM):
-                old[s] = signal.signal(s, self.request_stop)
-        try:
+        with self.stoppable(pool):
             while True:
                 pending = [f for f in futs if not f.done()]
                 if not pending:
@@ -158,12 +159,6 @@ class Sweep:
                     self.time_limit_reached = True
                     self.request_stop()
                 self.render()
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h)
-        pool.shutdown(wait=True)
-        self.merge_pool.shutdown(wait=True)
-        self.stage_pool.shutdown(wait=True)
         self.render(final=True)
         return self.summary()
 
@@ -173,18 +168,80 @@ class Sweep:
             return
         self.run_cell(cell)
 
+    # -------------------- the driver's side: stopping, and what harness/tune/ asks of a sweep
+    @contextmanager
+    def stoppable(self, *pools: ThreadPoolExecutor):
+        """A driver's loop over this sweep (``run``'s over cells; harness/tune/driver.py's over
+        trials): while it runs, Ctrl-C and SIGTERM stop the sweep cleanly (``request_stop``; a
+        rerun resumes), where a signal can be caught (the main thread), and an exception leaving
+        the loop stops it too. On the way out the previous handlers come back, then ``pools`` (the
+        driver's own threads) and the sweep's stage threads are waited for."""
+        old = {}
+        if threading.current_thread() is threading.main_thread():
+            for s in (signal.SIGINT, signal.SIGTERM):
+                old[s] = signal.signal(s, self.request_stop)
+        try:
+            yield
+        except BaseException:
+            self.request_stop()              # the threads end before their pools are shut
+            raise
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+            for pool in (*pools, self._merge_pool, self._stage_pool):
+                pool.shutdown(wait=True)
+
     def request_stop(self, *_a) -> None:
+        """Stops the sweep: no stage starts any more, and those on Ray are cancelled (their
+        futures hold Stopped)."""
         if self.stop.is_set():
             return
         self.stop.set()
         import ray
-        with self.lock:
-            refs = [r["ref"] for r in self.running.values() if r.get("ref") is not None]
+        with self._lock:
+            refs = [r["ref"] for r in self._running.values() if r.get("ref") is not None]
         for ref in refs:
             try:
                 ray.cancel(ref, force=True)
             except Exception:   # noqa: BLE001 - already finished or gone
                 pass
+
+    def stop_requested(self) -> bool:
+        return self.stop.is_set()
+
+    def submitted(self, sid: str) -> bool:
+        """Whether stage ``sid`` has an execution (or its record) this session, which a later
+        ``submit`` of the same id shares."""
+        with self._lock:
+            return sid in self._futures
+
+    def cancel(self, sid: str, wait_s: float = 10.0) -> bool:
+        """Cancels stage ``sid``'s Ray task, its future then settled with Stopped; False when it
+        finished first. A stage is on Ray a moment after its thread starts: this waits up to
+        ``wait_s`` for it to get there."""
+        import ray
+        with self._lock:
+            fut = self._futures.get(sid)
+        deadline = time.time() + wait_s
+        while fut is not None and not fut.done() and time.time() < deadline:
+            with self._lock:
+                ref = (self._running.get(sid) or {}).get("ref")
+            if ref is not None:
+                try:
+                    ray.cancel(ref, force=True)
+                    return True
+                except Exception:   # noqa: BLE001 - finished meanwhile
+                    return False
+            time.sleep(0.05)
+        return False
+
+    def forget(self, sid: str) -> None:
+        """Drops stage ``sid``'s execution if it ended without a record (cancelled or failed), so
+        the next ``submit`` of that id runs it afresh; a running or recorded one stays."""
+        with self._lock:
+            fut = self._futures.get(sid)
+            if fut is not None and fut.done() and fut.exception() is not None:
+                del self._futures[sid]
 
     def summary(self) -> dict:
         failures = self.store.failed()
@@ -253,7 +310,7 @@ class Sweep:
         return self.submit(Stage(t["id"], "train", cell, "train", to_record, task="train", kwargs=kwargs))
 
     def selection(self, cell: Cell, checkpoints: dict[str, list[dict]]) -> Future:
-        """The cell's selection stage: its strategy (harness/select.py) searched on the driver, each
+        """The cell's selection stage: its strategy (harness/evaluation/select.py) searched on the driver, each
         candidate scored by validation evaluations on workers."""
         return self.submit(Stage(cell.select_stage["id"], "select", cell, "select", lambda out: out,
                                  compute=lambda: self._select(cell, checkpoints)))
@@ -313,7 +370,7 @@ class Sweep:
             if recs:                                  # the digests the shards' workers loaded
                 out["checkpoint_sha256"] = {p: c["sha256"] for p, c in recs[0]["checkpoints"].items() if "sha256" in c}
             if any("videos" in r for r in recs):      # K of all the shards' videos, failures first
-                from harness.video import remove_video, select_videos
+                from harness.evaluation.video import remove_video, select_videos
                 kept, dropped = select_videos([v for r in recs for v in r.get("videos", [])], self.spec.evaluation.videos)
                 for v in dropped:
                     remove_video(v, self.store.root)
@@ -332,7 +389,7 @@ class Sweep:
                   variation=cell.variation, split=split, episodes=episodes, seed=seed, image_size=cell.image_size,
                   max_steps=self.spec.evaluation.max_steps, episode_range=episode_range,
                   checkpoint_sha256=digests or None)
-        if split == "test" and self.spec.evaluation.videos:     # the test stage's videos (harness/video.py)
+        if split == "test" and self.spec.evaluation.videos:     # the test stage's videos (harness/evaluation/video.py)
             kw.update(videos=self.spec.evaluation.videos, video_dir=self.store.path("videos", *cell.id.split("/"), task),
                       video_root=self.store.root, video_every=self.spec.evaluation.video_every)
         return kw
@@ -369,12 +426,12 @@ class Sweep:
     def submit(self, stage: Stage) -> Future:
         """The future of ``stage``'s record: the record itself where one exists (and the stage is
         not to be redone), else one execution that every cell naming the stage id shares."""
-        with self.lock:
-            f = self.futures.get(stage.sid)
+        with self._lock:
+            f = self._futures.get(stage.sid)
             if f is not None:
                 return f
             f = Future()
-            self.futures[stage.sid] = f
+            self._futures[stage.sid] = f
         rec = None if stage.sid in self.redo else self.store.get(stage.sid)
         if rec is not None:
             f.set_result(rec)
@@ -382,7 +439,7 @@ class Sweep:
         owner = self.owner.get(stage.sid, stage.cell)
         if owner is not stage.cell:
             stage = dataclasses.replace(stage, cell=owner)
-        (self.merge_pool if stage.merge else self.stage_pool).submit(self._run, stage, f)
+        (self._merge_pool if stage.merge else self._stage_pool).submit(self._run, stage, f)
         return f
 
     def _run(self, stage: Stage, f: Future) -> None:
@@ -393,8 +450,8 @@ class Sweep:
             if self.stop.is_set():
                 raise Stopped()
             t = time.time()
-            with self.lock:
-                self.running[sid] = {"kind": stage.kind, "cell": stage.cell.id, "since": t, "attempt": 1,
+            with self._lock:
+                self._running[sid] = {"kind": stage.kind, "cell": stage.cell.id, "since": t, "attempt": 1,
                                      "ref": None, "cpus": 0.0 if stage.compute else self._res(stage.resource).cpus}
             if stage.compute is not None:
                 out, attempts = stage.compute(), 1
@@ -402,7 +459,7 @@ class Sweep:
                 out, attempts = self._on_worker(stage)
             rec = self._record(stage, out, attempts, t)
             self.progress.stage_finished(sid, stage.kind, stage.cell.id, rec)
-            with self.lock:
+            with self._lock:
                 self.done.add(sid)
                 self.failed.pop(sid, None)
                 self.ran[sid] = time.time() - t
@@ -412,8 +469,8 @@ class Sweep:
         except BaseException as e:   # noqa: BLE001 - handed to the waiting cells
             f.set_exception(self._failure(stage, e))
         finally:
-            with self.lock:
-                self.running.pop(sid, None)
+            with self._lock:
+                self._running.pop(sid, None)
 
     def _record(self, stage: Stage, out: dict, attempts: int, t: float) -> dict:
         """Writes the finished stage's record: its own body and what every record says (the cell,
@@ -439,14 +496,14 @@ class Sweep:
             if e.sid != sid:   # a driver-side stage (select) failed through one of its evaluations
                 e = StageFailed(sid, f"{e.sid}: {e.error}")
                 self._write_failure(stage, e.error, attempts=1)
-            with self.lock:
+            with self._lock:
                 self.failed[sid] = e.error
             return e
         if isinstance(e, Stopped) or self.stop.is_set():
             return Stopped()
         err = _one_line(f"{type(e).__name__}: {e}")
         self._write_failure(stage, err, attempts=1, traceback="".join(traceback.format_exception(e)))
-        with self.lock:
+        with self._lock:
             self.failed[sid] = err
         return StageFailed(sid, err)
 
@@ -466,9 +523,9 @@ class Sweep:
             if self.stop.is_set():
                 raise Stopped()
             ref = stage_task().options(**opts).remote(stage.task, {**stage.kwargs, "cpus": res.cpus})
-            with self.lock:
-                if sid in self.running:
-                    self.running[sid].update(attempt=attempt, ref=ref)
+            with self._lock:
+                if sid in self._running:
+                    self._running[sid].update(attempt=attempt, ref=ref)
             try:
                 return ray.get(ref), attempt
             except TaskCancelledError:
@@ -515,10 +572,10 @@ class Sweep:
     def _res(self, kind: str):
         return getattr(self.spec.resources, kind)
 
-    # -------------------- progress (harness/progress.py)
+    # -------------------- progress (harness/sweep/progress.py)
     def snapshot(self) -> Snapshot:
-        with self.lock:
-            return Snapshot(running={sid: dict(r) for sid, r in self.running.items()}, done=set(self.done),
+        with self._lock:
+            return Snapshot(running={sid: dict(r) for sid, r in self._running.items()}, done=set(self.done),
                             failed=dict(self.failed), cell_state=dict(self.cell_state), ran=set(self.ran))
 
     def render(self, final: bool = False) -> None:

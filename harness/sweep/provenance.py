@@ -4,7 +4,7 @@ commit and whether the tree had uncommitted changes, package versions.
 Code versions: each task class has ``version`` (its layout, physics, expert, success check),
 the demo files have ``tasks.demos.SCHEMA_VERSION`` and each runner has ``version`` (its training
 and rollout). A stage's versions are those its result depends on (:func:`stage_versions`); they go
-into its id (harness/plan.py) and its record, so that bumping one makes a sweep redo what it
+into its id (harness/sweep/plan.py) and its record, so that bumping one makes a sweep redo what it
 affects and ``harness status`` lists the records that the current code would not reuse.
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ import platform
 import subprocess
 from collections.abc import Sequence
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 PACKAGES = ("numpy", "torch", "pybullet", "ompl", "sapien", "ray", "pydantic", "h5py", "gymnasium", "voxactb-bench")
 
 
@@ -93,20 +93,6 @@ def stale_reason(versions: dict | None, kind: str | None = None) -> str | None:
             if now != r["version"]:
                 diffs.append(f"runner {r['name']} v{r['version']} -> v{now}")
     return "; ".join(diffs) or None
-
-
-def version_components(versions: dict | None) -> dict[str, int]:
-    """A record's ``code_versions`` flattened to component -> version: ``task <name>``,
-    ``runner <name>``, ``demo schema`` (empty for a record made before versions were)."""
-    out: dict[str, int] = {}
-    for t, v in ((versions or {}).get("tasks") or {}).items():
-        out[f"task {t}"] = int(v)
-    r = (versions or {}).get("runner")
-    if r:
-        out[f"runner {r['name']}"] = int(r["version"])
-    if (versions or {}).get("demo_schema") is not None:
-        out["demo schema"] = int(versions["demo_schema"])
-    return out
 
 
 # ------------------------------------------------------------------ git

@@ -1,23 +1,24 @@
 """Ray for the sweeps: the remote stage task, which errors mean a dead worker, and a local
 cluster's life (its temp dir inside the run folder, the orphans a killed driver left, start and
-stop). harness/execute.py schedules stages on it; nothing here knows a plan."""
+stop). harness/sweep/execute.py schedules stages on it; nothing here knows a plan."""
 from __future__ import annotations
 
 import os
 import signal
 import tempfile
+from contextlib import contextmanager
 
-from harness.store import Store
+from harness.sweep.store import Store
 from tasks.atomic import atomic_write
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 _REMOTE = None
 
 
 def stage_task():
-    """The Ray remote function that runs one stage on a worker (harness/stages.py's FUNCTIONS);
+    """The Ray remote function that runs one stage on a worker (harness/sweep/stages.py's FUNCTIONS);
     made once per process, after Ray is imported."""
     global _REMOTE
     if _REMOTE is None:
@@ -27,7 +28,7 @@ def stage_task():
         def stage_task(kind: str, kwargs: dict) -> dict:
             import socket
 
-            from harness.stages import FUNCTIONS
+            from harness.sweep.stages import FUNCTIONS
             out = FUNCTIONS[kind](**kwargs)
             out["pid"] = os.getpid()
             out["host"] = socket.gethostname()
@@ -90,10 +91,23 @@ def reap_orphans(ray_dir: str) -> list[int]:
     return killed
 
 
-def stop_ray(store: Store, started: bool) -> None:
+@contextmanager
+def driving(store: Store):
+    """A driver's session on a run folder (``harness sweep``'s, ``harness tune``'s): the folder
+    locked for the block (one driver per folder; an InputError names the live one), and at its
+    end, however it ends, Ray shut down if the block started or joined it (``start_ray``) and the
+    folder unlocked."""
+    store.lock()
+    try:
+        yield
+    finally:
+        stop_ray(store)
+
+
+def stop_ray(store: Store) -> None:
     """The end of a driver's session: Ray shut down (best effort) and the run folder unlocked."""
     import ray
-    if started or ray.is_initialized():
+    if ray.is_initialized():
         try:
             ray.shutdown()
         except Exception:   # noqa: BLE001
