@@ -9,7 +9,7 @@ numbers, strings, booleans, null and lists for the rest.
 
 Cases, for each method of ``methods.runner.known_methods()`` and each profile:
 ``runner`` (``Runner(profile=p).config``, with the runner's preset), ``resolved`` (the config a
-sweep cell hashes, ``harness.resolve.resolve_config``, with a seed and a variation's cameras) and,
+sweep cell hashes, ``harness.sweep.resolve.resolve_config``, with a seed and a variation's cameras) and,
 for some methods, ``overrides`` (options given as a sweep file or a study would give them: ints
 for float fields, lists for tuple fields, a dict in another key order). ``tests/data/method_configs.json``
 holds them.
@@ -62,7 +62,7 @@ def _entry(cls, config: dict) -> dict:
 
 def snapshot() -> dict:
     """case -> {"class", "to_dict", "identity"}, cases named ``method/profile/kind``."""
-    from harness.resolve import resolve_config
+    from harness.sweep.resolve import resolve_config
     from methods.runner import get_runner, known_methods
     out = {}
     for name in known_methods():
