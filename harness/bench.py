@@ -227,7 +227,8 @@ def bench_harness(quick: bool = False) -> dict:
     from harness.sweep.cluster import start_ray
     from harness.sweep.execute import Sweep
     from harness.sweep.plan import build_plan
-    from harness.sweep.spec import Evaluation, validate_doc
+    from harness.sweep.spec import Evaluation
+    from harness.sweep.load import validate_doc
     from harness.sweep.store import Store
 
     cells, episodes = (4, 4) if quick else (8, 6)

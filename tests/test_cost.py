@@ -12,7 +12,7 @@ import yaml
 from harness import bench
 from harness.sweep import cost
 from harness.sweep.plan import build_plan
-from harness.sweep.spec import load_spec
+from harness.sweep.load import load_spec
 from tests.test_harness_spec import ROOT
 
 

@@ -352,7 +352,7 @@ def test_progress_takes_the_training_whose_log_moves_as_the_running_one(tmp_path
 
     from harness.sweep.plan import build_plan
     from harness.sweep.progress import Progress, Snapshot
-    from harness.sweep.spec import load_spec
+    from harness.sweep.load import load_spec
     from harness.sweep.store import Store
     doc = {"name": "p", "grid": {"tasks": ["open_drawer"], "demos": [2], "seeds": [0],
                                  "methods": [{"name": "voxact_b"}]},

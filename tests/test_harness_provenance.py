@@ -157,7 +157,7 @@ def test_failure_counts_tolerate_old_episodes():
 # ------------------------------------------------------------------ versions in the cache keys
 def _plan():
     from harness.sweep.plan import build_plan
-    from harness.sweep.spec import validate_doc
+    from harness.sweep.load import validate_doc
     doc = {"name": "v", "grid": {"tasks": ["open_drawer"], "methods": [{"name": "expert"}, {"name": TOY, "label": "toy2"}],
                                  "demos": [1], "seeds": [0], "variations": [{"cameras": ["front"]}]},
            "evaluation": {"val_episodes": 2, "test_episodes": 2, "image_size": 16}}

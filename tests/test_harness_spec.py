@@ -13,7 +13,7 @@ import yaml
 
 from harness.cli.errors import InputError
 from harness.sweep.plan import build_plan
-from harness.sweep.spec import load_spec
+from harness.sweep.load import load_spec
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BASE = {
@@ -77,6 +77,37 @@ def test_errors_name_the_yaml_path(tmp_path, path, value, expect):
     msg = err(tmp_path, with_(path, value))
     assert msg.startswith(expect), msg
     assert "\n" not in msg
+
+
+def test_the_checks_of_a_whole_spec_name_the_path_they_concern(tmp_path):
+    """The validators that look past one value (a method's options as its config, its sweep axes,
+    its selection, its tuned options, the exclusions) still name the YAML path of what is wrong."""
+    two = {"name": "tests.harness_helpers:ToyTwoPolicyRunner", "label": "toy2"}
+    cases = [
+        ({"grid.methods": [{**two, "sweep": {"steps": [2, "many"]}}]}, "grid.methods[0].sweep.steps: expected an integer"),
+        ({"grid.methods": [{**two, "sweep": {"steps": []}}]}, "grid.methods[0].sweep.steps: at least one value"),
+        ({"grid.methods": [{**two, "options": {"steps": 2}, "sweep": {"steps": [3]}}]},
+         "grid.methods[0].sweep.steps: also set in options; pick one"),
+        ({"grid.methods": [{**two, "selection": "best"}]}, "grid.methods[0].selection: 'best' is for single-policy"),
+        ({"grid.methods": [two], "evaluation.val_episodes": 0},
+         "evaluation.val_episodes: checkpoint selection 'auto' needs validation episodes"),
+        ({"grid.methods": [{"name": "expert", "options_from": str(tmp_path / "none.yaml")}]},
+         "grid.methods[0].options_from: no such file"),
+        ({"grid.variations": [{"name": "a"}, {"name": "a"}]}, "grid.variations[1].name: variation 'a' is listed twice"),
+        ({"grid.demos": [10, 10]}, "grid.demos: repeated values [10, 10]"),
+        ({"grid.methods": [{"name": "expert", "demos": [5, -1]}]}, "grid.methods[0].demos[1]: demo counts are positive"),
+        ({"grid.tasks": [["open_drawer", "open_drawr"]]}, "grid.tasks[0][1]: unknown task 'open_drawr'"),
+        ({"exclude": [{"variation": "b"}]}, "exclude[0].variation: 'b' is not a variation of this grid"),
+        ({"name": "a b"}, "name: 'a b' may hold only letters"),
+    ]
+    for change, expect in cases:
+        doc = json.loads(json.dumps(BASE))
+        for path, value in change.items():
+            head, _, last = path.rpartition(".")
+            (doc[head] if head else doc)[last] = value
+        msg = err(tmp_path, doc)
+        assert msg.startswith(expect), (change, msg)
+        assert "\n" not in msg
 
 
 def test_missing_and_wrong_top_level(tmp_path):

@@ -329,7 +329,7 @@ def test_tags_do_not_enter_stage_ids():
     """The stand-ins were added to the tags of runners whose results are committed: the plan's ids
     and config hashes are made of the config's identity, never the tags."""
     from harness.sweep.plan import build_plan
-    from harness.sweep.spec import validate_doc
+    from harness.sweep.load import validate_doc
     spec = validate_doc({"name": "t", "profile": "cpu",
                          "grid": {"tasks": ["open_drawer"], "demos": [10], "seeds": [0],
                                   "methods": [{"name": "voxact_b"}, {"name": "act"}, {"name": "voxposer"}]}})

@@ -18,7 +18,7 @@ import pytest
 from matplotlib.container import ErrorbarContainer
 
 from harness.sweep.plan import build_plan
-from harness.sweep.spec import validate_doc
+from harness.sweep.load import validate_doc
 from harness.sweep.store import Store
 from reports.build import TABLE_ORDER, build_report
 from harness.hparams import method_labels

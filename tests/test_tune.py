@@ -169,7 +169,8 @@ def test_a_killed_study_resumes_to_the_uninterrupted_trials(reference, tmp_path)
 @pytest.mark.slow
 def test_options_from_reaches_the_trained_config(reference, tmp_path):
     from harness.sweep.plan import build_plan
-    from harness.sweep.spec import load_spec, spec_to_yaml, validate_doc
+    from harness.sweep.spec import spec_to_yaml
+    from harness.sweep.load import load_spec, validate_doc
     from harness.sweep.stages import run_train
     best_path = str(tmp_path / "best.yaml")
     with open(os.path.join(reference["dir"], "best.yaml")) as f:

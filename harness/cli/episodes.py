@@ -127,7 +127,7 @@ def cmd_eval(args) -> int:
 
 # ------------------------------------------------------------------ train
 def cmd_train(args) -> int:
-    from harness.sweep.spec import parse_override
+    from harness.sweep.load import parse_override
     from methods.checkpoint import CheckpointError
     from methods.config import ConfigError
     from tasks.demos import DemoSpec, record_demos
@@ -183,7 +183,7 @@ def cmd_train(args) -> int:
 
 # ------------------------------------------------------------------ keyframe-error
 def cmd_keyframe_error(args) -> int:
-    from harness.sweep.spec import parse_override
+    from harness.sweep.load import parse_override
     from methods.checkpoint import CheckpointError
     from methods.config import ConfigError
     cls = method_class(args.method)

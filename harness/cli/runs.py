@@ -13,7 +13,7 @@ from harness.cli.text import fmt_duration, parse_duration
 # ------------------------------------------------------------------ sweep
 def _load(args):
     from harness.sweep.plan import build_plan
-    from harness.sweep.spec import load_spec
+    from harness.sweep.load import load_spec
     spec = load_spec(args.file, args.profile, args.overrides)
     run_dir = args.out or spec.out_dir(os.getcwd())
     return spec, build_plan(spec), run_dir
@@ -247,7 +247,7 @@ def cmd_status(args) -> int:
         import yaml
 
         from harness.sweep.plan import build_plan
-        from harness.sweep.spec import validate_doc
+        from harness.sweep.load import validate_doc
         with open(store.path("spec.yaml")) as f:
             out["rebuilt"] = store.rebuild(build_plan(validate_doc(yaml.safe_load(f))))
     if args.tensorboard:

@@ -1,15 +1,11 @@
-"""Sweep specifications: YAML -> typed, validated models.
+"""Sweep specifications: the typed, validated models of a sweep file (harness/sweep/load.py reads
+one, applies its profile and overrides, and turns a validation error into one line).
 
 A sweep file holds a grid (tasks x methods x demo counts x seeds x variations, with per-method
 options and option sweeps such as alpha), exclusions, the evaluation protocol, the checkpoint
-selection strategy, resources per stage and per-profile overrides. Everything is validated
-before anything runs; an error names the YAML path of what is wrong::
-
-    grid.methods[2].name: unknown method 'vox_act'; known: act, bimanual_peracts, ...
-
-Order of application: the file, then its ``profiles.<profile>`` overrides, then ``key=value``
-overrides from the command line (dotted paths, list items by index: ``grid.methods.0.options.x=1``;
-values are parsed as YAML, so ``grid.seeds=[0,1]`` is a list).
+selection strategy, resources per stage and per-profile overrides. The models check a value's
+type (pydantic) and what it means (their validators: a known task, camera, simulator or method;
+options that make the method's config), so everything is validated before anything runs.
 
 Methods: a registered runner name or ``package.module:ClassName`` (a runner outside this project).
 Anything else is an error.
@@ -22,15 +18,14 @@ says which study the values came from and stays the same when the file later cha
 """
 from __future__ import annotations
 
-import copy
 import os
 import re
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic_core import PydanticCustomError
 
-from harness.cli.errors import InputError
 from reports.schema import TABLE_IDS  # noqa: F401  (the report tables a results row may feed)
 
 PROFILES = ("smoke", "cpu", "paper")
@@ -42,16 +37,77 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+# ------------------------------------------------------------------ checks of meaning
+# The models' validators check what a value means (a task, a camera, a method that exists; a
+# method's options that make a config) where pydantic has checked its type. Each failure is one
+# ``meaning`` error: :func:`validation_message` writes its path as pydantic's location of the
+# model or field plus the error's own ``at`` (an item of a list, or a path from the spec's top
+# for a check of the whole spec).
+def meaning(msg: str, at: str = "") -> PydanticCustomError:
+    return PydanticCustomError("meaning", "{msg}", {"msg": msg, "at": at})
+
+
+def _known_name(value: str | None, known, what: str, at: str = "") -> None:
+    if value is not None and value not in known:
+        raise meaning(f"unknown {what} {value!r}; known: {', '.join(known)}", at)
+
+
+def _backends():
+    from tasks.sim import BACKENDS
+    return BACKENDS
+
+
+def _check_tasks(tasks: list) -> None:
+    """A task list: at least one entry, each a known task or a non-empty group of known tasks."""
+    from tasks.registry import TASK_NAMES
+    if not tasks:
+        raise meaning("at least one task is needed")
+    for i, t in enumerate(tasks):
+        group = [t] if isinstance(t, str) else t
+        if not group:
+            raise meaning("an empty task group", f"[{i}]")
+        for j, name in enumerate(group):
+            _known_name(name, TASK_NAMES, "task", f"[{i}]" if isinstance(t, str) else f"[{i}][{j}]")
+
+
+def _check_demo_counts(demos: list[int] | None) -> None:
+    for i, d in enumerate(demos or ()):
+        if d <= 0:
+            raise meaning(f"demo counts are positive, got {d}", f"[{i}]")
+
+
 class Variation(Strict):
     """Variation knobs of a cell's data and evaluation (the report's ``variant`` is ``name``)."""
     name: str = ""
     fas: bool = False                 # fixed roles: right acting, left stabilizing
     nsv: bool = False                 # no size variation
-    appearance: str | None = None     # a task appearance, or "random"
+    appearance: str | None = None     # a task appearance, or "random" (checked against the grid's tasks)
     cameras: list[str] = Field(default_factory=lambda: ["front", "left_wrist", "right_wrist"])
     sim: str | None = None            # train and validate on this simulator only (default: each of grid.sims)
     test_sim: str | None = None       # test on this simulator (default: the one the cell trains on)
     table: str | None = None          # report table override for this variation
+
+    @field_validator("cameras")
+    @classmethod
+    def _cameras(cls, cameras):
+        from tasks.scene import CAMERA_NAMES
+        if not cameras:
+            raise meaning("at least one camera is needed")
+        for j, c in enumerate(cameras):
+            _known_name(c, CAMERA_NAMES, "camera", f"[{j}]")
+        return cameras
+
+    @field_validator("sim", "test_sim")
+    @classmethod
+    def _sim(cls, sim):
+        _known_name(sim, _backends(), "simulator")
+        return sim
+
+    @field_validator("table")
+    @classmethod
+    def _table(cls, table):
+        _known_name(table, TABLE_IDS, "table")
+        return table
 
 
 class MethodEntry(Strict):
@@ -66,6 +122,51 @@ class MethodEntry(Strict):
     selection: Literal["auto", "coordinate", "latest", "full_grid", "best"] | None = None
     table: str | None = None
 
+    @field_validator("name")
+    @classmethod
+    def _name(cls, name):
+        status, _, msg = method_status(name)
+        if status == "unknown":
+            raise meaning(msg)
+        return name
+
+    @field_validator("tasks")
+    @classmethod
+    def _tasks(cls, tasks):
+        if tasks is not None:
+            _check_tasks(tasks)
+        return tasks
+
+    @field_validator("demos")
+    @classmethod
+    def _demos(cls, demos):
+        _check_demo_counts(demos)
+        return demos
+
+    @field_validator("table")
+    @classmethod
+    def _table(cls, table):
+        _known_name(table, TABLE_IDS, "table")
+        return table
+
+    @model_validator(mode="after")
+    def _sweep_and_tuned_options(self):
+        for k, vals in self.sweep.items():
+            if not vals:
+                raise meaning("at least one value is needed", f".sweep.{k}")
+            if k in self.options:
+                raise meaning("also set in options; pick one", f".sweep.{k}")
+        # options_from read into tuned once (an entry that has tuned keeps it: a run folder's
+        # resolved spec says which study its values came from), merged under options; a sweep axis wins
+        if self.tuned is None and self.options_from is not None:
+            self.tuned = read_best(self.options_from, self.name)
+        if self.tuned is not None:
+            tuned = self.tuned.get("options")
+            if not isinstance(tuned, dict):
+                raise meaning("expected a mapping of the method's options", ".tuned.options")
+            self.options = {**{k: v for k, v in tuned.items() if k not in self.sweep}, **self.options}
+        return self
+
 
 class Grid(Strict):
     tasks: list[str | list[str]]      # a list item is a task group: one policy for all, tested per task
@@ -75,13 +176,87 @@ class Grid(Strict):
     variations: list[Variation] = Field(default_factory=lambda: [Variation()])
     sims: list[str] | None = None     # simulator axis: demos, training and validation on each (default: [spec.sim])
 
+    @field_validator("tasks")
+    @classmethod
+    def _tasks(cls, tasks):
+        _check_tasks(tasks)
+        return tasks
+
+    @field_validator("demos", "seeds")
+    @classmethod
+    def _values(cls, vals):
+        if not vals:
+            raise meaning("at least one value is needed")
+        if len(set(vals)) != len(vals):
+            raise meaning(f"repeated values {vals}")
+        return vals
+
+    @field_validator("demos")
+    @classmethod
+    def _demos(cls, demos):
+        _check_demo_counts(demos)
+        return demos
+
+    @field_validator("methods")
+    @classmethod
+    def _methods(cls, methods):
+        if not methods:
+            raise meaning("at least one method is needed")
+        return methods
+
+    @field_validator("variations")
+    @classmethod
+    def _variation_names(cls, variations):
+        names = []
+        for i, v in enumerate(variations):
+            if v.name in names:
+                raise meaning(f"variation {v.name!r} is listed twice", f"[{i}].name")
+            names.append(v.name)
+        return variations
+
+    @field_validator("sims")
+    @classmethod
+    def _sims(cls, sims):
+        if sims is not None:
+            if not sims or len(set(sims)) != len(sims):
+                raise meaning(f"at least one simulator, none repeated; got {sims}")
+            for i, s in enumerate(sims):
+                _known_name(s, _backends(), "simulator", f"[{i}]")
+        return sims
+
+    @model_validator(mode="after")
+    def _appearances(self):
+        """A variation's appearance is one every task of the grid has (or "random"); a task whose
+        appearances are its object's colour takes none (sweeps run the official colours)."""
+        from tasks.registry import get_task
+        for i, v in enumerate(self.variations):
+            at = f".variations[{i}].appearance"
+            if v.appearance not in (None, "random"):
+                for t in _all_tasks(self.tasks):
+                    apps = get_task(t).appearances
+                    if v.appearance not in apps:
+                        raise meaning(f"{v.appearance!r} is not an appearance of {t}; known: {', '.join(apps)}, random", at)
+            if v.appearance is not None:
+                for t in _all_tasks(self.tasks):
+                    if get_task(t).appearance_is_colour:
+                        raise meaning(f"{t}'s appearances are its object's colour, which the official colours "
+                                      f"draw per episode", at)
+        return self
+
 
 class Exclusion(Strict):
-    method: str | None = None         # a method label or name
+    method: str | None = None         # a method label or name (checked against the grid's)
     task: str | None = None
     demos: int | None = None
     seed: int | None = None
-    variation: str | None = None
+    variation: str | None = None      # a variation name (checked against the grid's)
+
+    @field_validator("task")
+    @classmethod
+    def _task(cls, task):
+        from tasks.registry import TASK_NAMES
+        _known_name(task, TASK_NAMES, "task")
+        return task
 
 
 class Evaluation(Strict):
@@ -132,227 +307,94 @@ class Spec(Strict):
     retries: int = Field(2, ge=0)     # re-runs of a stage whose worker died
     output: str | None = None         # default runs/<name>
 
+    @field_validator("name")
+    @classmethod
+    def _name(cls, name):
+        if not NAME_RE.match(name):
+            raise meaning(f"{name!r} may hold only letters, digits, '_', '-', '.'")
+        return name
+
+    @field_validator("sim")
+    @classmethod
+    def _sim(cls, sim):
+        _known_name(sim, _backends(), "simulator")
+        return sim
+
+    @field_validator("table")
+    @classmethod
+    def _table(cls, table):
+        _known_name(table, TABLE_IDS, "table")
+        return table
+
+    @model_validator(mode="after")
+    def _methods_make_configs(self):
+        """Every method's options, with each combination of its sweep axes and each variation,
+        make a config of its runner; its selection strategy suits the policies it trains."""
+        from harness.sweep.resolve import resolve_config
+        from methods.config import ConfigError
+        from methods.runner import get_runner
+        g = self.grid
+        for i, m in enumerate(g.methods):
+            where = f"grid.methods[{i}]"
+            cls = get_runner(m.name)
+            policies: tuple = ()
+            for combo in option_combos(m):
+                for v in g.variations:
+                    var = variation_dict(v, v.sim or sim_axis(self)[0])
+                    try:
+                        _, policies, _, _ = resolve_config(cls, self.profile, {**m.options, **combo}, g.seeds[0], var,
+                                                           self.evaluation.image_size)
+                    except ConfigError as e:
+                        field, _, msg = str(e).partition(":")
+                        sect = "sweep" if field in combo or (field == "auto_alpha" and "alpha" in combo) else "options"
+                        raise meaning(msg.lstrip(), f"{where}.{sect}.{field}") from None
+                    except (TypeError, ValueError) as e:
+                        raise meaning(str(e), f"{where}.options") from None
+            strategy = m.selection or self.selection.strategy
+            if strategy == "best" and len(policies) > 1:
+                raise meaning(f"'best' is for single-policy methods; {m.name} trains {', '.join(policies)}: use "
+                              f"coordinate, full_grid or latest", f"{where}.selection" if m.selection else "selection.strategy")
+            if policies and strategy not in ("latest",) and self.evaluation.val_episodes == 0:
+                raise meaning(f"checkpoint selection {strategy!r} needs validation episodes (or selection.strategy: "
+                              f"latest)", "evaluation.val_episodes")
+        return self
+
+    @model_validator(mode="after")
+    def _exclusions_name_the_grid(self):
+        """An exclusion's method is one of the grid's (a method the grid does not run excludes
+        nothing, as when an override narrowed grid.methods; a name that is no method is a typo);
+        its variation is one of the grid's."""
+        labels = {x for m in self.grid.methods for x in (m.label or m.name, m.name)}
+        names = [v.name for v in self.grid.variations]
+        for i, x in enumerate(self.exclude):
+            where = f"exclude[{i}]"
+            if x.method is not None and x.method not in labels and method_status(x.method)[0] == "unknown":
+                raise meaning(f"{x.method!r} is not a method of this grid; known: {', '.join(sorted(labels))}",
+                              f"{where}.method")
+            if x.variation is not None and x.variation not in names:
+                raise meaning(f"{x.variation!r} is not a variation of this grid; known: "
+                              f"{', '.join(repr(n) for n in names)}", f"{where}.variation")
+        return self
+
     def out_dir(self, root: str = ".") -> str:
         return os.path.join(root, self.output) if self.output and not os.path.isabs(self.output) else \
             (self.output or os.path.join(root, "runs", self.name))
 
 
-# ------------------------------------------------------------------ paths and merging
-def fmt_path(loc) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + str(part)
-    return out or "(top level)"
-
-
-def _known_keys(loc, root: type[BaseModel] | None = None) -> list[str] | None:
-    """The keys allowed at ``loc`` of model ``root`` (default :class:`Spec`), for 'unknown key' messages."""
-    import typing
-    cls: Any = root or Spec
-    for part in loc:
-        if isinstance(part, int):
-            continue
-        if not (isinstance(cls, type) and issubclass(cls, BaseModel)) or part not in cls.model_fields:
-            return None
-        ann = cls.model_fields[part].annotation
-        while typing.get_origin(ann) in (list, typing.Union, type(int | None)):
-            args = [a for a in typing.get_args(ann) if a is not type(None)]
-            ann = args[0] if args else None
-        cls = ann
-    if isinstance(cls, type) and issubclass(cls, BaseModel):
-        return list(cls.model_fields)
-    return None
-
-
-def _expand_dotted(d: dict) -> dict:
-    out: dict = {}
-    for k, v in d.items():
-        v = _expand_dotted(v) if isinstance(v, dict) else v
-        if isinstance(k, str) and "." in k:
-            head, _, rest = k.partition(".")
-            out = deep_merge(out, {head: _expand_dotted({rest: v})})
-        else:
-            out = deep_merge(out, {k: v})
-    return out
-
-
-def deep_merge(base: Any, over: Any) -> Any:
-    """Dicts merge key by key; anything else (lists included) is replaced."""
-    if isinstance(base, dict) and isinstance(over, dict):
-        out = dict(base)
-        for k, v in over.items():
-            out[k] = deep_merge(base[k], v) if k in base else copy.deepcopy(v)
-        return out
-    return copy.deepcopy(over)
-
-
-def set_path(doc: dict, dotted: str, value: Any, where: str) -> None:
-    """Sets ``a.b.0.c`` in ``doc``; list items by index; missing dict keys are created."""
-    parts = dotted.split(".")
-    if not all(parts):
-        raise InputError(f"{where}: {dotted!r} is not a dotted path")
-    cur: Any = doc
-    for i, p in enumerate(parts):
-        last = i == len(parts) - 1
-        if isinstance(cur, list):
-            if not p.isdigit() or int(p) >= len(cur):
-                raise InputError(f"{where}: {'.'.join(parts[:i]) or '(top)'} has no item {p!r} "
-                                 f"(a list of {len(cur)})")
-            if last:
-                cur[int(p)] = value
-            else:
-                cur = cur[int(p)]
-        elif isinstance(cur, dict):
-            if last:
-                cur[p] = value
-            else:
-                if not isinstance(cur.get(p), (dict, list)):
-                    cur[p] = {}
-                cur = cur[p]
-        else:
-            raise InputError(f"{where}: {'.'.join(parts[:i])} is a value, not a mapping")
-
-
-def parse_override(text: str) -> tuple[str, Any]:
-    if "=" not in text:
-        raise InputError(f"override {text!r}: expected key=value (e.g. evaluation.test_episodes=5)")
-    key, _, raw = text.partition("=")
-    try:
-        value = yaml.safe_load(raw) if raw.strip() else ""
-    except yaml.YAMLError:
-        value = raw
-    return key.strip(), value
-
-
-# ------------------------------------------------------------------ loading
-def read_yaml(path: str, kind: str = "sweep") -> dict:
+def read_best(path: str, method: str) -> dict:
+    """A tune study's best.yaml (harness/tune/ writes it): {study, method, value, options, ...};
+    what is wrong with it is a :func:`meaning` error at ``.options_from``."""
     if not os.path.isfile(path):
-        raise InputError(f"{path}: {kind} file not found")
-    try:
-        with open(path) as f:
-            doc = yaml.safe_load(f)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        where = f" line {mark.line + 1}" if mark else ""
-        raise InputError(f"{path}:{where} not valid YAML ({getattr(e, 'problem', None) or e})") from None
-    if not isinstance(doc, dict):
-        raise InputError(f"{path}: a {kind} file is a mapping (name, ...), got {type(doc).__name__}")
-    return doc
-
-
-def resolve_doc(doc: dict, profile: str | None = None, overrides: list[str] = ()) -> tuple[dict, dict]:
-    """The document after profile and command-line overrides, and where each override came from
-    (``{"grid.demos": "profiles.smoke"}``) so errors can point at the line the user wrote."""
-    doc = copy.deepcopy(doc)
-    profiles = doc.pop("profiles", {}) or {}
-    if not isinstance(profiles, dict):
-        raise InputError("profiles: expected a mapping of profile name -> overrides")
-    for p in profiles:
-        if p not in PROFILES:
-            raise InputError(f"profiles.{p}: unknown profile {p!r}; known: {', '.join(PROFILES)}")
-        if not isinstance(profiles[p] or {}, dict):
-            raise InputError(f"profiles.{p}: expected a mapping of overrides")
-    prof = profile or doc.get("profile") or "smoke"
-    if prof not in PROFILES:
-        raise InputError(f"profile: unknown profile {prof!r}; known: {', '.join(PROFILES)}")
-    doc["profile"] = prof
-    origin: dict[str, str] = {}
-    over = _expand_dotted(profiles.get(prof) or {})
-    _origins(over, "", f"profiles.{prof}.", origin)
-    doc = deep_merge(doc, over)
-    for text in overrides:
-        key, value = parse_override(text)
-        set_path(doc, key, value, f"override {text!r}")
-        origin[key] = "command line: "
-    return doc, origin
-
-
-def _origins(d: dict, prefix: str, src: str, out: dict) -> None:
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        out[key] = src
-        if isinstance(v, dict):
-            _origins(v, key + ".", src, out)
-
-
-def origin_of(path: str, origin: dict) -> str:
-    dotted = re.sub(r"\[(\d+)\]", r".\1", path)
-    best = ""
-    for k, src in origin.items():
-        if (dotted == k or dotted.startswith(k + ".")) and len(k) > len(best):
-            best = k
-    return origin[best] if best else ""
-
-
-def load_spec(path: str, profile: str | None = None, overrides: list[str] = ()) -> Spec:
-    """Reads, overrides, validates (structure and meaning). Raises InputError with one line."""
-    doc, origin = resolve_doc(read_yaml(path), profile, overrides)
-    return validate_doc(doc, origin)
-
-
-def validate_doc(doc: dict, origin: dict | None = None) -> Spec:
-    origin = origin or {}
-    try:
-        spec = Spec.model_validate(doc)
-    except ValidationError as e:
-        raise InputError(validation_message(e, origin)) from None
-    try:
-        resolve_options_from(spec)
-        check_meaning(spec)
-    except InputError as e:
-        path = str(e).split(":", 1)[0]
-        src = origin_of(path, origin)
-        raise InputError(f"{src}{e}") from None
-    return spec
-
-
-def validation_message(e: ValidationError, origin: dict, root: type[BaseModel] | None = None) -> str:
-    """A pydantic error of model ``root`` (default :class:`Spec`) as one line naming the path."""
-    err = e.errors()[0]
-    loc = [p for p in err["loc"] if isinstance(p, int) or re.fullmatch(r"[A-Za-z_][A-Za-z0-9_-]*", str(p))
-           and not (str(p) in ("str", "int", "list", "dict", "float", "bool", "literal_error"))]
-    path = fmt_path(loc)
-    if err["type"] == "extra_forbidden":
-        known = _known_keys(loc[:-1], root)
-        msg = f"unknown key {loc[-1]!r}" + (f"; known: {', '.join(known)}" if known else "")
-    elif err["type"] == "missing":
-        msg = "required key is missing"
-    else:
-        msg = f"{err['msg']}, got {err.get('input')!r}"
-    return f"{origin_of(path, origin)}{path}: {msg}"
-
-
-def resolve_options_from(spec: Spec) -> None:
-    """Each method entry's ``options_from`` (a tune study's best.yaml) read into ``tuned`` (once:
-    an entry that has ``tuned`` keeps it) and merged under its ``options``; a ``sweep`` axis wins."""
-    for i, m in enumerate(spec.grid.methods):
-        where = f"grid.methods[{i}]"
-        if m.tuned is None and m.options_from is None:
-            continue
-        if m.tuned is None:
-            m.tuned = read_best(m.options_from, f"{where}.options_from", m.name)
-        tuned = m.tuned.get("options")
-        if not isinstance(tuned, dict):
-            raise InputError(f"{where}.tuned.options: expected a mapping of the method's options")
-        m.options = {**{k: v for k, v in tuned.items() if k not in m.sweep}, **m.options}
-
-
-def read_best(path: str, where: str, method: str) -> dict:
-    """A tune study's best.yaml (harness/tune/ writes it): {study, method, value, options, ...}."""
-    if not os.path.isfile(path):
-        raise InputError(f"{where}: no such file {path!r} (python -m harness tune writes it)")
+        raise meaning(f"no such file {path!r} (python -m harness tune writes it)", ".options_from")
     try:
         with open(path) as f:
             doc = yaml.safe_load(f)
     except (OSError, yaml.YAMLError) as e:
-        raise InputError(f"{where}: {path!r} is not readable YAML ({' '.join(str(e).split())})") from None
+        raise meaning(f"{path!r} is not readable YAML ({' '.join(str(e).split())})", ".options_from") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("options"), dict) or "method" not in doc:
-        raise InputError(f"{where}: {path!r} is not a tune study's best.yaml (no method and options)")
+        raise meaning(f"{path!r} is not a tune study's best.yaml (no method and options)", ".options_from")
     if doc["method"] != method:
-        raise InputError(f"{where}: {path!r} holds options tuned for {doc['method']!r}, not {method!r}")
+        raise meaning(f"{path!r} holds options tuned for {doc['method']!r}, not {method!r}", ".options_from")
     return {"file": path, **{k: doc[k] for k in ("study", "tune_file", "profile", "value", "trial", "trials")
                              if k in doc}, "options": doc["options"]}
 
@@ -384,137 +426,6 @@ def variation_dict(v: Variation, sim: str) -> dict:
     """What a cell's stages need of its variation: the data knobs and the simulators."""
     return {"fas": v.fas, "nsv": v.nsv, "appearance": v.appearance, "cameras": list(v.cameras),
             "sim": sim, "test_sim": v.test_sim or sim}
-
-
-def check_meaning(spec: Spec) -> None:
-    from methods.config import ConfigError
-    from tasks.registry import TASK_NAMES, get_task
-    from tasks.scene import CAMERA_NAMES
-    from tasks.sim import BACKENDS
-
-    if not NAME_RE.match(spec.name):
-        raise InputError(f"name: {spec.name!r} may hold only letters, digits, '_', '-', '.'")
-    if spec.sim not in BACKENDS:
-        raise InputError(f"sim: unknown simulator {spec.sim!r}; known: {', '.join(BACKENDS)}")
-    if spec.grid.sims is not None:
-        if not spec.grid.sims or len(set(spec.grid.sims)) != len(spec.grid.sims):
-            raise InputError(f"grid.sims: at least one simulator, none repeated; got {spec.grid.sims}")
-        for i, s in enumerate(spec.grid.sims):
-            if s not in BACKENDS:
-                raise InputError(f"grid.sims[{i}]: unknown simulator {s!r}; known: {', '.join(BACKENDS)}")
-    if spec.table not in TABLE_IDS:
-        raise InputError(f"table: unknown table {spec.table!r}; known: {', '.join(TABLE_IDS)}")
-
-    def check_tasks(tasks, where):
-        if not tasks:
-            raise InputError(f"{where}: at least one task is needed")
-        for i, t in enumerate(tasks):
-            group = [t] if isinstance(t, str) else t
-            if not group:
-                raise InputError(f"{where}[{i}]: an empty task group")
-            for j, name in enumerate(group):
-                if name not in TASK_NAMES:
-                    sub = f"[{i}]" if isinstance(t, str) else f"[{i}][{j}]"
-                    raise InputError(f"{where}{sub}: unknown task {name!r}; known: {', '.join(TASK_NAMES)}")
-
-    g = spec.grid
-    check_tasks(g.tasks, "grid.tasks")
-    for field in ("demos", "seeds"):
-        vals = getattr(g, field)
-        if not vals:
-            raise InputError(f"grid.{field}: at least one value is needed")
-        if len(set(vals)) != len(vals):
-            raise InputError(f"grid.{field}: repeated values {vals}")
-    for i, d in enumerate(g.demos):
-        if d <= 0:
-            raise InputError(f"grid.demos[{i}]: demo counts are positive, got {d}")
-    if not g.methods:
-        raise InputError("grid.methods: at least one method is needed")
-    names = []
-    for i, v in enumerate(g.variations):
-        where = f"grid.variations[{i}]"
-        if v.name in names:
-            raise InputError(f"{where}.name: variation {v.name!r} is listed twice")
-        names.append(v.name)
-        if not v.cameras:
-            raise InputError(f"{where}.cameras: at least one camera is needed")
-        for j, c in enumerate(v.cameras):
-            if c not in CAMERA_NAMES:
-                raise InputError(f"{where}.cameras[{j}]: unknown camera {c!r}; known: {', '.join(CAMERA_NAMES)}")
-        if v.table is not None and v.table not in TABLE_IDS:
-            raise InputError(f"{where}.table: unknown table {v.table!r}; known: {', '.join(TABLE_IDS)}")
-        if v.sim is not None and v.sim not in BACKENDS:
-            raise InputError(f"{where}.sim: unknown simulator {v.sim!r}; known: {', '.join(BACKENDS)}")
-        if v.test_sim is not None and v.test_sim not in BACKENDS:
-            raise InputError(f"{where}.test_sim: unknown simulator {v.test_sim!r}; known: {', '.join(BACKENDS)}")
-        if v.appearance not in (None, "random"):
-            for t in _all_tasks(g.tasks):
-                apps = get_task(t).appearances
-                if v.appearance not in apps:
-                    raise InputError(f"{where}.appearance: {v.appearance!r} is not an appearance of {t}; "
-                                     f"known: {', '.join(apps)}, random")
-        if v.appearance is not None:
-            for t in _all_tasks(g.tasks):
-                if get_task(t).appearance_is_colour:     # sweeps run the official colours
-                    raise InputError(f"{where}.appearance: {t}'s appearances are its object's colour, which the "
-                                     f"official colours draw per episode")
-    labels = set()
-    for i, m in enumerate(g.methods):
-        where = f"grid.methods[{i}]"
-        status, cls, msg = method_status(m.name)
-        if status == "unknown":
-            raise InputError(f"{where}.name: {msg}")
-        labels.add(m.label or m.name)
-        labels.add(m.name)
-        if m.tasks is not None:
-            check_tasks(m.tasks, f"{where}.tasks")
-        if m.demos is not None:
-            for j, d in enumerate(m.demos):
-                if d <= 0:
-                    raise InputError(f"{where}.demos[{j}]: demo counts are positive, got {d}")
-        if m.table is not None and m.table not in TABLE_IDS:
-            raise InputError(f"{where}.table: unknown table {m.table!r}; known: {', '.join(TABLE_IDS)}")
-        for k, vals in m.sweep.items():
-            if not vals:
-                raise InputError(f"{where}.sweep.{k}: at least one value is needed")
-            if k in m.options:
-                raise InputError(f"{where}.sweep.{k}: also set in options; pick one")
-        if cls is None:
-            continue
-        from harness.sweep.resolve import resolve_config
-        policies: tuple = ()
-        for combo in option_combos(m):
-            for v in g.variations:
-                var = variation_dict(v, v.sim or sim_axis(spec)[0])
-                try:
-                    _, policies, _, _ = resolve_config(cls, spec.profile, {**m.options, **combo}, g.seeds[0], var,
-                                                       spec.evaluation.image_size)
-                except ConfigError as e:
-                    field = str(e).split(":", 1)[0]
-                    sect = "sweep" if field in combo or (field == "auto_alpha" and "alpha" in combo) else "options"
-                    raise InputError(f"{where}.{sect}.{e}") from None
-                except (TypeError, ValueError) as e:
-                    raise InputError(f"{where}.options: {e}") from None
-        strategy = m.selection or spec.selection.strategy
-        if strategy == "best" and len(policies) > 1:
-            path = f"{where}.selection" if m.selection else "selection.strategy"
-            raise InputError(f"{path}: 'best' is for single-policy methods; {m.name} trains "
-                             f"{', '.join(policies)}: use coordinate, full_grid or latest")
-        if policies and strategy not in ("latest",) and spec.evaluation.val_episodes == 0:
-            raise InputError(f"evaluation.val_episodes: checkpoint selection {strategy!r} needs validation "
-                             f"episodes (or selection.strategy: latest)")
-    for i, x in enumerate(spec.exclude):
-        where = f"exclude[{i}]"
-        # a method the grid does not run excludes nothing (an override narrowed grid.methods);
-        # a name that is no method at all is a typo
-        if x.method is not None and x.method not in labels and method_status(x.method)[0] == "unknown":
-            raise InputError(f"{where}.method: {x.method!r} is not a method of this grid; "
-                             f"known: {', '.join(sorted(labels))}")
-        if x.task is not None and x.task not in TASK_NAMES:
-            raise InputError(f"{where}.task: unknown task {x.task!r}; known: {', '.join(TASK_NAMES)}")
-        if x.variation is not None and x.variation not in names:
-            raise InputError(f"{where}.variation: {x.variation!r} is not a variation of this grid; "
-                             f"known: {', '.join(repr(n) for n in names)}")
 
 
 def _all_tasks(tasks) -> list[str]:

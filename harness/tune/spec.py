@@ -19,8 +19,8 @@ from typing import Any, Literal
 from pydantic import Field, ValidationError, create_model
 
 from harness.cli.errors import InputError
-from harness.sweep.spec import (NAME_RE, Evaluation, Resource, Resources, Strict, Variation, origin_of, method_status,
-                          read_yaml, resolve_doc, validate_doc, validation_message)
+from harness.sweep.spec import NAME_RE, Evaluation, Resource, Resources, Strict, Variation, method_status
+from harness.sweep.load import origin_of, read_yaml, resolve_doc, validate_doc, validation_message
 from harness.tune.space import dist_json, dist_values, first_value, options_for, space_of
 
 
