@@ -14,6 +14,13 @@ from .pointcloud import (
     project,
     valid_depth_mask,
 )
+from .actions import (
+    canonical_rotation_bins,
+    discrete_euler_to_quaternion,
+    gripper_pose_to_voxel_action,
+    quaternion_to_discrete_euler,
+    voxel_action_to_gripper_pose,
+)
 from .voxel import (
     AUTO_ALPHA_PADDING,
     INDEX,
@@ -32,16 +39,11 @@ from .voxel import (
     as_bounds,
     auto_alpha,
     bounds_for,
-    canonical_rotation_bins,
     crop_contains,
-    discrete_euler_to_quaternion,
-    gripper_pose_to_voxel_action,
     object_extent,
     point_to_voxel_index,
-    quaternion_to_discrete_euler,
     required_alpha,
     scene_bounds,
-    voxel_action_to_gripper_pose,
     voxel_index_to_point,
     voxelize,
     voxelize_cloud,

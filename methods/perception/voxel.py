@@ -1,4 +1,5 @@
-"""Voxel grids, crop bounds and the discretised action space of VoxAct-B / PerAct.
+"""Voxel grids and crop bounds of VoxAct-B / PerAct (the discretised action space built on them:
+``methods/perception/actions.py``).
 
 Paper recap (VoxAct-B, Sec. "Voxel Representations and PerAct for Bimanual Manipulation" and
 appendix "Additional Implementation Details"):
@@ -38,7 +39,6 @@ PerAct's ``point_to_voxel_index``; the way back returns the voxel *centre* ``lo 
 """
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -46,7 +46,6 @@ from typing import Union
 
 import numpy as np
 import torch
-from scipy.spatial.transform import Rotation
 
 from .pointcloud import PointCloud
 
@@ -94,8 +93,6 @@ __all__ = [
     "SceneBounds", "BoundsLike", "as_bounds", "scene_bounds", "bounds_for",
     "voxelize", "voxelize_cloud", "bounds_arrays", "voxel_index_grid",
     "point_to_voxel_index", "voxel_index_to_point",
-    "quaternion_to_discrete_euler", "discrete_euler_to_quaternion", "canonical_rotation_bins",
-    "gripper_pose_to_voxel_action", "voxel_action_to_gripper_pose",
     "object_extent", "auto_alpha", "required_alpha", "crop_contains",
 ]
 
@@ -124,14 +121,14 @@ class SceneBounds:
     @classmethod
     def cube(cls, centre: ArrayLike | Sequence[float], side: float) -> "SceneBounds":
         """A cube of edge ``side`` centred on ``centre``."""
-        c = np.asarray(_np64(centre), np.float64).reshape(3)
+        c = np.asarray(as_float64(centre), np.float64).reshape(3)
         h = 0.5 * float(side)
         return cls(tuple(c - h), tuple(c + h))
 
     @classmethod
     def from_array(cls, coord_bounds: ArrayLike | Sequence[float]) -> "SceneBounds":
         """From PerAct's ``coord_bounds`` layout ``[x0, y0, z0, x1, y1, z1]``."""
-        a = np.asarray(_np64(coord_bounds), np.float64).reshape(6)
+        a = np.asarray(as_float64(coord_bounds), np.float64).reshape(6)
         return cls(tuple(a[:3]), tuple(a[3:]))
 
     def as_array(self) -> np.ndarray:
@@ -152,14 +149,15 @@ class SceneBounds:
 
     def contains(self, points: ArrayLike) -> np.ndarray:
         """Boolean mask (...,) of points inside ``[lo, hi)`` on every axis."""
-        p = _np64(points)
+        p = as_float64(points)
         return np.all((p >= np.array(self.lo)) & (p < np.array(self.hi)), axis=-1)
 
 
 BoundsLike = Union[SceneBounds, Sequence[float], np.ndarray, torch.Tensor]
 
 
-def _np64(x: ArrayLike | Sequence[float]) -> np.ndarray:
+def as_float64(x: ArrayLike | Sequence[float]) -> np.ndarray:
+    """``x`` (an array, a tensor on any device, a sequence) as a float64 numpy array."""
     if isinstance(x, torch.Tensor):
         x = x.detach().cpu().numpy()
     return np.asarray(x, np.float64)
@@ -203,8 +201,8 @@ def bounds_arrays(
     """
     if isinstance(bounds, SceneBounds):
         items = [bounds]
-    elif isinstance(bounds, (np.ndarray, torch.Tensor)) and _np64(bounds).ndim == 2:
-        items = [SceneBounds.from_array(b) for b in _np64(bounds)]
+    elif isinstance(bounds, (np.ndarray, torch.Tensor)) and as_float64(bounds).ndim == 2:
+        items = [SceneBounds.from_array(b) for b in as_float64(bounds)]
     elif isinstance(bounds, Sequence) and len(bounds) > 0 and not np.isscalar(bounds[0]):
         items = [as_bounds(b) for b in bounds]
     else:
@@ -423,96 +421,14 @@ def point_to_voxel_index(
     """
     b = as_bounds(bounds)
     lo, res = np.array(b.lo), b.resolution(V)
-    idx = np.floor((_np64(points) - lo) / res).astype(np.int64)
+    idx = np.floor((as_float64(points) - lo) / res).astype(np.int64)
     return np.clip(idx, 0, V - 1) if clip else idx
 
 
 def voxel_index_to_point(index: ArrayLike, bounds: BoundsLike, V: int = VOXEL_SIZE) -> np.ndarray:
     """World position (float64, (..., 3)) of the centre of voxel ``(i, j, k)``."""
     b = as_bounds(bounds)
-    return np.array(b.lo) + (_np64(index) + 0.5) * b.resolution(V)
-
-
-# --------------------------------------------------------------------------------------------
-# Rotation: quaternion (xyzw) <-> discrete Euler bins (PerAct helpers/utils.py)
-# --------------------------------------------------------------------------------------------
-
-
-def quaternion_to_discrete_euler(quaternion: ArrayLike, resolution: int = ROTATION_RESOLUTION) -> np.ndarray:
-    """Euler bins (int64, (..., 3)) of quaternion(s) ``(x, y, z, w)``, exactly as PerAct.
-
-    ``euler = Rotation.as_euler('xyz', degrees=True) + 180`` (in [0, 360]),
-    ``bin = round(euler / resolution)`` with ``360 / resolution`` wrapped to 0. So bin ``b``
-    means the angle ``b * resolution - 180`` degrees (bin 36 is 0 degrees for R = 5).
-    scipy's 'xyz' is the extrinsic x-y-z sequence; the middle angle lies in [-90, 90].
-    """
-    q = _np64(quaternion)
-    with warnings.catch_warnings():  # gimbal lock (middle angle +-90) is expected: scipy sets
-        warnings.filterwarnings("ignore", message="Gimbal lock detected")  # the third angle to 0
-        euler = Rotation.from_quat(q.reshape(-1, 4)).as_euler("xyz", degrees=True) + 180.0
-    disc = np.around(euler / resolution).astype(np.int64)
-    disc[disc == int(360 // resolution)] = 0
-    return disc.reshape(q.shape[:-1] + (3,))
-
-
-def discrete_euler_to_quaternion(discrete_euler: ArrayLike, resolution: int = ROTATION_RESOLUTION) -> np.ndarray:
-    """Quaternion(s) ``(x, y, z, w)`` (float64, (..., 4)) of Euler bins, exactly as PerAct."""
-    d = _np64(discrete_euler)
-    euler = d.reshape(-1, 3) * resolution - 180.0
-    return Rotation.from_euler("xyz", euler, degrees=True).as_quat().reshape(d.shape[:-1] + (4,))
-
-
-def canonical_rotation_bins(discrete_euler: ArrayLike, resolution: int = ROTATION_RESOLUTION) -> np.ndarray:
-    """The bins that :func:`quaternion_to_discrete_euler` yields for the rotation of these bins.
-
-    Euler angles are not unique: bins whose middle (y) angle lies outside (-90, 90) degrees
-    (for R = 5: y bin outside 19..53) describe the same rotation as another triple with y inside
-    it, and that canonical triple is what demonstrations produce. At gimbal lock (y bin 18 or
-    54, i.e. -90 / +90 degrees) only a sum/difference of the outer angles is determined and
-    scipy (hence PerAct) puts it all in the first angle, the third bin becoming 36 (0 degrees).
-    Bins with y bin in 19..53 are returned unchanged (bins -> quaternion -> bins is the identity
-    on them); the map is idempotent everywhere.
-    """
-    return quaternion_to_discrete_euler(discrete_euler_to_quaternion(discrete_euler, resolution), resolution)
-
-
-# --------------------------------------------------------------------------------------------
-# Gripper pose <-> discrete voxel action
-# --------------------------------------------------------------------------------------------
-
-
-def gripper_pose_to_voxel_action(
-    pose: ArrayLike,
-    bounds: BoundsLike,
-    V: int = VOXEL_SIZE,
-    resolution: int = ROTATION_RESOLUTION,
-    *,
-    clip: bool = True,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Gripper pose(s) ``(..., 7)`` = position xyz + quaternion xyzw -> (voxel index, Euler bins).
-
-    This is the label of the translation value map ``Q_trans`` (the "next best voxel") and the
-    rotation value map ``Q_rot`` (``(psi, theta, phi)`` bins) of each arm.
-    """
-    p = _np64(pose)
-    return (
-        point_to_voxel_index(p[..., :3], bounds, V, clip=clip),
-        quaternion_to_discrete_euler(p[..., 3:7], resolution),
-    )
-
-
-def voxel_action_to_gripper_pose(
-    voxel_index: ArrayLike,
-    rotation_bins: ArrayLike,
-    bounds: BoundsLike,
-    V: int = VOXEL_SIZE,
-    resolution: int = ROTATION_RESOLUTION,
-) -> np.ndarray:
-    """(voxel index, Euler bins) -> gripper pose(s) ``(..., 7)``: voxel centre + quaternion xyzw."""
-    pos = voxel_index_to_point(voxel_index, bounds, V)
-    quat = discrete_euler_to_quaternion(rotation_bins, resolution)
-    lead = np.broadcast_shapes(pos.shape[:-1], quat.shape[:-1])
-    return np.concatenate([np.broadcast_to(pos, lead + (3,)), np.broadcast_to(quat, lead + (4,))], -1)
+    return np.array(b.lo) + (as_float64(index) + 0.5) * b.resolution(V)
 
 
 # --------------------------------------------------------------------------------------------
@@ -522,7 +438,7 @@ def voxel_action_to_gripper_pose(
 
 def object_extent(object_points: ArrayLike) -> float:
     """The object's largest dimension: ``max`` over x, y, z of ``max(p) - min(p)`` (m)."""
-    p = _np64(object_points).reshape(-1, 3)
+    p = as_float64(object_points).reshape(-1, 3)
     p = p[np.isfinite(p).all(1)]
     if p.shape[0] == 0:
         raise ValueError("no (finite) object points")
@@ -545,13 +461,13 @@ def required_alpha(points: ArrayLike, centre: ArrayLike | Sequence[float], x: fl
 
     (Containment is half-open, so choose anything strictly larger to keep the farthest point.)
     """
-    p = _np64(points).reshape(-1, 3)
-    return float(2.0 * np.abs(p - _np64(centre).reshape(3)).max() / x)
+    p = as_float64(points).reshape(-1, 3)
+    return float(2.0 * np.abs(p - as_float64(centre).reshape(3)).max() / x)
 
 
 def crop_contains(bounds: BoundsLike, points: ArrayLike) -> bool:
     """True if every (finite) point lies inside the bounds ``[lo, hi)`` - the paper's check that
     "the object remains entirely contained in the voxel grid after cropping"."""
-    p = _np64(points).reshape(-1, 3)
+    p = as_float64(points).reshape(-1, 3)
     p = p[np.isfinite(p).all(1)]
     return bool(as_bounds(bounds).contains(p).all())

@@ -50,6 +50,11 @@ task code runs unchanged on either:
   runs, without render bodies, and ``render`` raises ``RendererUnavailable``.
 - IK/FK are not this backend's: ``tasks.robot.Kinematics`` uses the same kinematic model on every
   backend (``tasks.sim.KINEMATICS``), so a seed draws the same layouts and plans on each.
+
+The file is longer than ~500 lines because it is one class: ``SapienSim`` implements every method
+of ``tasks.sim.base.Sim`` over state they all share (the body table, the probe cache, the
+constraint table, the cameras), and its helpers above it read the URDFs it loads. Split by
+method group, each part would reach into the others' state; the notes above are its map.
 """
 from __future__ import annotations
 
