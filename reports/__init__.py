@@ -14,10 +14,12 @@ article with one table per page; ``tables.pdf`` and ``tables-p<N>.png`` when pdf
 are installed; figures under ``figures/`` (success vs demos, success vs alpha, checkpoint
 search) when their data is present.
 
-Data flow: both sources become one long-form frame (``reports.data``: ``load_paper`` for
-``reports/paper/published_results.yaml``, the paper's numbers kept in the repository, ``load_results`` for ``RUN_DIR/results/results.parquet``, whose
-columns the module docstring of ``reports.data`` specifies), ``aggregate`` reduces it to
-one row per cell (mean, std, bootstrap CI, seed count), and ``reports.tables`` lays the cells out
+Data flow: both sources become one long-form frame (its columns: the module docstring of
+``reports.data``): ``reports.published.load_paper`` reads ``reports/paper/published_results.yaml``,
+the paper's numbers kept in the repository, and ``reports.results.load_results``
+``RUN_DIR/results/results.parquet``, whose columns its module docstring specifies. ``aggregate``
+(``reports.data``) reduces the frame to one row per cell (mean, std, bootstrap CI, seed count),
+and ``reports.tables`` lays the cells out
 as in the paper: booktabs rules, the best value per column in bold and the VoxAct-B row shaded
 where the paper does so, "-" for a cell not run. The captions state what the cells stand on
 (``reports.captions``, from the records, never the spec): the training seeds and test episodes
@@ -36,8 +38,8 @@ import importlib
 
 #: the package's names -> the module defining them, imported when a name is first read, so that
 #: ``import reports`` (and the harness's ``import reports.schema``) loads no pandas or matplotlib
-_LAZY = {"build_report": "build", "REPORT_SCHEMA_VERSION": "data", "ReportInputError": "data",
-         "aggregate": "data", "load_paper": "data", "load_results": "data"}
+_LAZY = {"build_report": "build", "REPORT_SCHEMA_VERSION": "results", "ReportInputError": "data",
+         "aggregate": "data", "load_paper": "published", "load_results": "results"}
 
 
 def __getattr__(name: str):

@@ -29,9 +29,11 @@ import pandas as pd
 
 from tasks.atomic import atomic_write
 
-from .data import ReportInputError, aggregate, load_paper, provenance_warnings, run_folders
+from .data import ReportInputError, aggregate, provenance_warnings
 from .figures import (plot_checkpoint_curves, plot_failure_breakdown, plot_success_vs_alpha, plot_success_vs_demos,
                       plot_training_curves)
+from .published import load_paper
+from .results import run_folders
 from .tables import (
     HPARAM_TABLE_ID,
     TABLE_SPECS,
@@ -164,7 +166,7 @@ def build_report(
 ) -> dict[str, Any]:
     """Render every table that has data in ``df`` (the long-form frame of :mod:`reports.data`).
 
-    ``paper_df`` (default: :func:`reports.data.load_paper`) feeds ``compare_paper``; ``hparams``
+    ``paper_df`` (default: :func:`reports.published.load_paper`) feeds ``compare_paper``; ``hparams``
     (method -> config) adds the ``hparam_combined`` table; ``checkpoints`` the checkpoint-search
     figure; ``labels`` (method -> label: the runners' ``label``, and a run's ``method_label``
     column) names the rows and curves. A method with results that a paper table does not name

@@ -46,8 +46,9 @@ from pathlib import Path
 
 import pandas as pd
 
-from .data import fill_training_free, run_folders
+from .data import fill_training_free
 from .records import RunRecords
+from .results import run_folders
 from .standins import upper_bound
 from .stats import BOOT_SEED, LEVEL, N_BOOT, CellOutcomes, Gap, cell_outcomes, holm, paired_gap
 from .tables import escape_latex

@@ -22,7 +22,9 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from .build import ReportBuildError, build_report
-from .data import ReportInputError, load_paper, load_runs, paper_hyperparameters, read_paper_yaml, run_folders
+from .data import ReportInputError
+from .published import load_paper, paper_hyperparameters, read_paper_yaml
+from .results import load_runs, run_folders
 
 PAPER_OUT_DIR = Path("reports_out") / "paper"
 

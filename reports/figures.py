@@ -39,7 +39,8 @@ from matplotlib.ticker import MaxNLocator
 
 from tasks.atomic import atomic_path
 
-from .data import CHECKPOINT_COLUMNS, REFERENCE_METHODS
+from .data import REFERENCE_METHODS
+from .schema import CHECKPOINT_COLUMNS
 from .standins import describe
 from .tables import TASK_NAMES
 
@@ -340,7 +341,7 @@ def checkpoint_curves_figure(ckpt: pd.DataFrame) -> Figure | None:
     (acting and stabilizing, left and right, or the one ``policy``).
 
     ``ckpt`` has the columns ``cell, policy, checkpoint_step, success`` and optionally ``chosen``
-    (:func:`reports.data.load_checkpoints`); repeated (cell, policy, step) rows are averaged.
+    (:func:`reports.results.load_checkpoints`); repeated (cell, policy, step) rows are averaged.
     A star marks the checkpoint the cell's test used, or, in a cell without ``chosen`` ones (its
     test not recorded), each line's best validation checkpoint. Lines of a panel differ in
     marker and line style, so equal curves stay visible.

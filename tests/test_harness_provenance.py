@@ -109,13 +109,13 @@ def test_one_results_schema_for_the_store_and_the_reports():
     """The reports own the results schema and the records' read side; the store writes with them."""
     import harness.sweep.spec
     import harness.sweep.store
-    import reports.data
     import reports.records
+    import reports.results
     import reports.schema as schema
-    assert reports.data.TABLE_IDS is schema.TABLE_IDS and harness.sweep.spec.TABLE_IDS is schema.TABLE_IDS
-    assert reports.data.RESULTS_COLUMNS is schema.RESULTS_COLUMNS is harness.sweep.store.RESULTS_COLUMNS
-    assert reports.data.CHECKPOINT_COLUMNS is schema.CHECKPOINT_COLUMNS is harness.sweep.store.CHECKPOINT_COLUMNS
-    assert reports.data.REPORT_SCHEMA_VERSION == harness.sweep.store.SCHEMA_VERSION == schema.SCHEMA_VERSION
+    assert harness.sweep.spec.TABLE_IDS is schema.TABLE_IDS
+    assert reports.results.RESULTS_COLUMNS is schema.RESULTS_COLUMNS is harness.sweep.store.RESULTS_COLUMNS
+    assert reports.results.CHECKPOINT_COLUMNS is schema.CHECKPOINT_COLUMNS is harness.sweep.store.CHECKPOINT_COLUMNS
+    assert reports.results.REPORT_SCHEMA_VERSION == harness.sweep.store.SCHEMA_VERSION == schema.SCHEMA_VERSION
     assert issubclass(harness.sweep.store.Store, reports.records.RunRecords)
     assert harness.sweep.store.Store.get is reports.records.RunRecords.get
     assert harness.sweep.store.Store.records_provenance is reports.records.RunRecords.records_provenance

@@ -90,7 +90,7 @@ def test_expected_success_rates_and_the_coordinate_search(reference):
     assert df.groupby("method")["seed"].apply(sorted).to_dict() == {"expert": [0], "noop": [0], "toy2": [0, 1],
                                                                     "slow": [0, 1]}
     # the reports read this file as it is
-    from reports.data import load_results
+    from reports.results import load_results
     long = load_results(reference["dir"])
     # the 6 rows, plus each training-free method's (its runner says it trains nothing: expert,
     # noop, slow) copied into Table 1's 10- and 100-demo columns; the trained toy2 is not copied

@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from harness.hparams import paper_hyperparameters
-from reports.data import paper_hyperparameters as yaml_hyperparameters
+from reports.published import paper_hyperparameters as yaml_hyperparameters
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -54,7 +54,7 @@ def test_the_table_of_a_cpu_run_shows_the_cpu_profile_beside_the_paper_s_and_no_
     import json
     from harness.hparams import hyperparameter_fields
     from reports.build import build_report
-    from reports.data import load_runs
+    from reports.results import load_runs
     from reports.tables import HPARAM_LABELS, format_hparam
     out = tmp_path / "out"
     df, _, _ = load_runs([os.path.join(ROOT, "results", "table1-cpu")])   # what `harness report` passes:

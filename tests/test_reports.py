@@ -23,18 +23,7 @@ from harness.sweep.store import Store
 from reports.build import TABLE_ORDER, build_report
 from harness.hparams import method_labels
 from reports.cli import main as report_main
-from reports.data import (
-    REPORT_SCHEMA_VERSION,
-    ReportInputError,
-    aggregate,
-    default_paper_path,
-    default_paper_tables_path,
-    load_checkpoints,
-    load_paper,
-    load_results,
-    paper_hyperparameters,
-    read_paper_yaml,
-)
+from reports.data import ReportInputError, aggregate
 from reports.figures import (
     checkpoint_curves_figure,
     plot_checkpoint_curves,
@@ -42,6 +31,14 @@ from reports.figures import (
     plot_success_vs_demos,
     success_vs_demos_figure,
 )
+from reports.published import (
+    default_paper_path,
+    default_paper_tables_path,
+    load_paper,
+    paper_hyperparameters,
+    read_paper_yaml,
+)
+from reports.results import REPORT_SCHEMA_VERSION, load_checkpoints, load_results
 
 PAPER_TABLES = ("sim-results", "abl-results", "multi-task-results", "hparam_combined",
                 "ablation_act_diffusion")
@@ -1106,7 +1103,7 @@ def test_one_report_of_several_committed_runs(tmp_path: Path, capsys) -> None:
 
 
 def test_a_checkpoint_cell_evaluated_differently_in_two_runs_is_kept_for_each(tmp_path: Path) -> None:
-    from reports.data import _merge_checkpoints
+    from reports.results import _merge_checkpoints
     a = pd.DataFrame({"cell": ["c", "c", "d"], "policy": ["acting"] * 3, "checkpoint_step": [1, 2, 1],
                       "success": [10.0, 20.0, 5.0], "chosen": [False, True, True]})
     b = a.assign(success=[10.0, 30.0, 5.0])             # cell c's second checkpoint scored otherwise
@@ -1254,7 +1251,7 @@ def test_a_clone_with_nothing_beside_it_builds_the_paper_report(tmp_path: Path) 
     assert sorted(p.name for p in tmp_path.iterdir()) == ["clone"]
     import sys
     env = {**os.environ, "PYTHONPATH": str(clone), "OMP_NUM_THREADS": "1"}
-    where = subprocess.run([sys.executable, "-c", "import reports.data as d; print(d.default_paper_path())"],
+    where = subprocess.run([sys.executable, "-c", "import reports.published as p; print(p.default_paper_path())"],
                            cwd=clone, env=env, capture_output=True, text=True, timeout=120)
     assert where.returncode == 0 and Path(where.stdout.strip()) == clone / "reports" / "paper" / "published_results.yaml"
     out = tmp_path / "paper-report"
@@ -1275,7 +1272,7 @@ def test_a_clone_with_nothing_beside_it_builds_the_paper_report(tmp_path: Path) 
 @pytest.fixture(scope="module")
 def table1_cells() -> dict[str, Any]:
     """The committed Table 1 results (cpu profile) and the paper's, aggregated as the report does."""
-    from reports.data import load_runs
+    from reports.results import load_runs
     df, labels, _ = load_runs([Path(__file__).resolve().parents[1] / "results" / "table1-cpu"])
     return {"agg": aggregate(df), "paper": aggregate(load_paper()), "labels": {**LABELS, **labels}}
 

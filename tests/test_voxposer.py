@@ -165,7 +165,7 @@ def test_report_shows_the_single_run_in_both_demo_columns(tmp_path):
     import pandas as pd
 
     from reports.build import build_report
-    from reports.data import REPORT_SCHEMA_VERSION, load_results
+    from reports.results import REPORT_SCHEMA_VERSION, load_results
     rows = [dict(schema_version=REPORT_SCHEMA_VERSION, table="sim-results", method=m, task="open_drawer",
                  demos=10, variant="", seed=0, success=s, detector="sim_mask", n_seeds_asked=1, split="test",
                  trains=get_runner(m).trains())        # the store writes Runner.trains() with every row
