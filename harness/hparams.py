@@ -16,7 +16,7 @@ def table_methods() -> list[str]:
 
 
 def row_key(label: str) -> str | None:
-    from reports.tables import HPARAM_LABELS
+    from reports.hparam_table import HPARAM_LABELS
     plain = {v.replace("\\#", "#"): k for k, v in HPARAM_LABELS.items()}
     return plain.get(label)
 

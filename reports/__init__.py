@@ -19,16 +19,17 @@ Data flow: both sources become one long-form frame (its columns: the module docs
 the paper's numbers kept in the repository, and ``reports.results.load_results``
 ``RUN_DIR/results/results.parquet``, whose columns its module docstring specifies. ``aggregate``
 (``reports.data``) reduces the frame to one row per cell (mean, std, bootstrap CI, seed count),
-and ``reports.tables`` lays the cells out
-as in the paper: booktabs rules, the best value per column in bold and the VoxAct-B row shaded
-where the paper does so, "-" for a cell not run. The captions state what the cells stand on
+and ``reports.tables`` lays the cells out in the layouts of ``reports.layouts`` as in the paper:
+booktabs rules, the best value per column in bold and the VoxAct-B row shaded where the paper
+does so, "-" for a cell not run. The captions state what the cells stand on
 (``reports.captions``, from the records, never the spec): the training seeds and test episodes
 (a cell with another seed count shows its own as a subscript), each row's profile with its
 training steps, and the stand-ins, a letter each with a legend naming what it replaces
 (``reports.standins``). An upper bound (VoxPoser with scripted programs) keeps its row, in
 italics, marked "(upper bound)", never bold. The reference methods (``expert``, ``noop``: the
 bounds, not in the paper) are italic rows below the paper's rows and grey lines in the figures.
-The hyperparameter table of a run sets the paper's values beside those its results ran with.
+The hyperparameter table of a run (``reports.hparam_table``) sets the paper's values beside those
+its results ran with.
 
 LaTeX needs (Debian)::
 

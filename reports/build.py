@@ -32,19 +32,12 @@ from tasks.atomic import atomic_write
 from .data import ReportInputError, aggregate, provenance_warnings
 from .figures import (plot_checkpoint_curves, plot_failure_breakdown, plot_success_vs_alpha, plot_success_vs_demos,
                       plot_training_curves)
+from .hparam_table import HPARAM_TABLE_ID, render_hparams, run_hyperparameters
+from .latex import RenderedTable
+from .layouts import TABLE_SPECS, unplaced_cells, with_other_methods
 from .published import load_paper
 from .results import run_folders
-from .tables import (
-    HPARAM_TABLE_ID,
-    TABLE_SPECS,
-    RenderedTable,
-    RenderOptions,
-    render_hparams,
-    render_table,
-    run_hyperparameters,
-    unplaced_cells,
-    with_other_methods,
-)
+from .tables import RenderOptions, render_table
 
 # The order the tables come in the paper (the appendix-text ones where the text gives them).
 TABLE_ORDER: tuple[str, ...] = (

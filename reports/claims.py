@@ -47,11 +47,11 @@ from pathlib import Path
 import pandas as pd
 
 from .data import fill_training_free
+from .latex import escape_latex
 from .records import RunRecords
 from .results import run_folders
 from .standins import upper_bound
 from .stats import BOOT_SEED, LEVEL, N_BOOT, CellOutcomes, Gap, cell_outcomes, holm, paired_gap
-from .tables import escape_latex
 
 
 CLAIMS_ID = "ordering"

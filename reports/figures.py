@@ -40,9 +40,9 @@ from matplotlib.ticker import MaxNLocator
 from tasks.atomic import atomic_path
 
 from .data import REFERENCE_METHODS
+from .layouts import TASK_NAMES
 from .schema import CHECKPOINT_COLUMNS
 from .standins import describe
-from .tables import TASK_NAMES
 
 _ALPHA_VARIANT = re.compile(r"^alpha=([0-9]*\.?[0-9]+)$")
 MARKERS: tuple[str, ...] = ("o", "s", "^", "D", "v", "P", "X", "<", ">", "h")

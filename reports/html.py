@@ -28,7 +28,7 @@ from tasks.atomic import atomic_write
 from .captions import caption_facts
 from .data import REFERENCE_METHODS
 from .figures import is_upper_bound, method_name
-from .tables import TABLE_SPECS, TASK_NAMES
+from .layouts import TABLE_SPECS, TASK_NAMES
 
 STYLE = """
 body { font-family: sans-serif; margin: 1.5em; color: #222; max-width: 1500px; }
@@ -87,7 +87,7 @@ def _cell(rec: pd.Series, paper: pd.Series | None, compare: bool) -> str:
 
 
 def _row_label(table_id: str, method: str, variant: str, labels: Mapping[str, str] | None) -> tuple[str, bool]:
-    """A row's label: the table layout's own for that row (reports/tables.py, its LaTeX made
+    """A row's label: the table layout's own for that row (reports/layouts.py, its LaTeX made
     text: "Latest checkpoints", "VoxAct-B, estimated α"), else the method's; and whether the
     label names the row's setting (else the variant follows it in brackets)."""
     spec = TABLE_SPECS.get(table_id)

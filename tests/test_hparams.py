@@ -55,7 +55,7 @@ def test_the_table_of_a_cpu_run_shows_the_cpu_profile_beside_the_paper_s_and_no_
     from harness.hparams import hyperparameter_fields
     from reports.build import build_report
     from reports.results import load_runs
-    from reports.tables import HPARAM_LABELS, format_hparam
+    from reports.hparam_table import HPARAM_LABELS, format_hparam
     out = tmp_path / "out"
     df, _, _ = load_runs([os.path.join(ROOT, "results", "table1-cpu")])   # what `harness report` passes:
     build_report(df, out, hparams=paper_hyperparameters(), hparam_fields=hyperparameter_fields(), compile_latex=False)
@@ -90,7 +90,7 @@ def test_tuned_values_only_for_the_results_that_ran_with_them(tmp_path):
     header, rows = _hparam_table(tex)
     assert header[-1] == ["Hyperparameter", "paper", "cpu", "cpu, tuned"]      # no Diffusion Policy results here
     best = yaml.safe_load(open(os.path.join(ROOT, "results", "tune_act-cpu", "best.yaml")))
-    from reports.tables import format_hparam
+    from reports.hparam_table import format_hparam
     assert rows["learning rate"] == ["3e-5", "1e-4", format_hparam(best["options"]["lr"])]
     assert rows["beta"] == ["10", "10", format_hparam(best["options"]["kl_weight"])]
     assert "tune\\_act.cpu" in tex and "act\\_tuned" in tex
