@@ -43,9 +43,11 @@ def digests(out_dir: Path) -> dict[str, str]:
 
 
 def build(run: str, out_dir: Path) -> int:
-    """What ``python -m harness report results/RUN --compare-paper --out DIR`` writes."""
-    from reports.cli import main
-    return main([str(ROOT / "results" / run), "--compare-paper", "--out", str(out_dir)]
+    """What ``python -m harness report results/RUN --compare-paper --out DIR`` writes: through the
+    harness's command, which gives the report the methods' labels and paper profiles (a run whose
+    results carry no labels is named by them)."""
+    from harness.cli import main
+    return main(["report", str(ROOT / "results" / run), "--compare-paper", "--out", str(out_dir)]
                 + ([] if shutil.which("pdflatex") else ["--no-pdf"]))
 
 

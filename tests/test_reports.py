@@ -1034,9 +1034,8 @@ def test_the_report_builds_from_each_committed_run(run: str, tmp_path: Path, cap
     table with data, the ordering page where the run has cells of the paper's claims, compiled to
     a PDF of one page a table (the ordering's long table: as many landscape pages as it needs),
     nothing unplaced."""
-    rc = main([str(Path(__file__).resolve().parents[1] / "results" / run), "--compare-paper",
-               "--out", str(tmp_path / "out")] + ([] if shutil.which("pdflatex") else ["--no-pdf"]))
-    assert rc == 0
+    from tests import report_digests
+    assert report_digests.build(run, tmp_path / "out") == 0
     out = capsys.readouterr().out
     assert "fit no table cell" not in out
     tables = [p.stem for p in (tmp_path / "out").glob("*.tex") if p.stem != "tables"]
@@ -1047,7 +1046,6 @@ def test_the_report_builds_from_each_committed_run(run: str, tmp_path: Path, cap
         _assert_one_page_a_table(tmp_path / "out", tables, out)
     # byte for byte the report the committed digests describe: a change that moves no result
     # moves no report (a deliberate one records them again: python -m tests.report_digests --write)
-    from tests import report_digests
     recorded = json.loads(report_digests.DIGESTS.read_text())
     diff = report_digests.differences(run, report_digests.digests(tmp_path / "out"), recorded,
                                       pdf=shutil.which("pdflatex") is not None)
