@@ -65,14 +65,14 @@ def test_estimate_scales_measured_rates_and_names_what_was_never_measured(tmp_pa
     assert abs(est.cpu_h["select"] - 2 * n_ckpt * 3 * 2.0 / 3600) < 1e-9        # best: every checkpoint, 3 episodes
     assert abs(est.cpu_h["test"] - 2 * 5 * 2.0 / 3600) < 1e-9
     assert est.unmeasured == ["evaluation noop cpu"]
-    done = {s["id"] for s in act.train_stages}
+    done = {s.id for s in act.train_stages}
     assert cost.estimate(plan, done, rates).cpu_h["train"] < est.cpu_h["train"]   # done stages cost nothing
     # per stage (the sweep's ETA priors): a train stage's seconds, a test's, and the unmeasured noop's
     per = cost.stage_seconds(plan, set(), rates)
-    assert all(per[s["id"]] == cost.StageCost("train", steps * 0.1, "train act cpu") for s in act.train_stages)
-    assert all((per[t["id"]].kind, per[t["id"]].seconds) == ("test", 5 * 2.0) for t in act.test_stages)
+    assert all(per[s.id] == cost.StageCost("train", steps * 0.1, "train act cpu") for s in act.train_stages)
+    assert all((per[t.id].kind, per[t.id].seconds) == ("test", 5 * 2.0) for t in act.test_stages)
     noop = next(c for c in plan.runnable if c.method == "noop")
-    assert all(per[t["id"]].seconds is None for t in noop.test_stages)
+    assert all(per[t.id].seconds is None for t in noop.test_stages)
 
 
 def test_a_stopped_training_is_costed_at_the_steps_it_has_left(tmp_path):
@@ -86,14 +86,14 @@ def test_a_stopped_training_is_costed_at_the_steps_it_has_left(tmp_path):
         {"stage": "train", "method": "act", "profile": "cpu", "config": {"steps": 1000}, "wall_s": 100.0}])
     rates = cost.measured_rates([str(tmp_path / "records")])
     run = tmp_path / "run"
-    resuming.save(str(run / "checkpoints" / first["id"]), "policy", steps // 4, config={}, states={}, generators={},
+    resuming.save(str(run / "checkpoints" / first.id), "policy", steps // 4, config={}, states={}, generators={},
                   checkpoints=[], resumed_at=[])
     resumed = cost.resumed_steps(plan, set(), str(run))
-    assert resumed == {first["id"]: steps // 4}
+    assert resumed == {first.id: steps // 4}
     per = cost.stage_seconds(plan, set(), rates, resumed)
-    assert per[first["id"]].seconds == (steps - steps // 4) * 0.1
-    assert per[second["id"]].seconds == steps * 0.1                    # the other seed's: nothing to resume
-    assert cost.resumed_steps(plan, {first["id"]}, str(run)) == {}       # a done stage is not resumed
+    assert per[first.id].seconds == (steps - steps // 4) * 0.1
+    assert per[second.id].seconds == steps * 0.1                    # the other seed's: nothing to resume
+    assert cost.resumed_steps(plan, {first.id}, str(run)) == {}       # a done stage is not resumed
 
 
 def test_a_rate_is_the_median_record_and_a_record_shared_by_runs_counts_once(tmp_path):

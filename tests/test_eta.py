@@ -361,8 +361,8 @@ def test_progress_takes_the_training_whose_log_moves_as_the_running_one(tmp_path
     plan = build_plan(load_spec(str(tmp_path / "s.yaml"), profile="smoke"))
     store = Store(str(tmp_path / "run"))
     (cell,) = plan.runnable
-    first, second = (t["id"] for t in cell.train_stages)
-    policy = next(t["policy"] for t in cell.train_stages if t["id"] == second)
+    first, second = (t.id for t in cell.train_stages)
+    policy = next(t.policy for t in cell.train_stages if t.id == second)
     since = time.time() - 5
     running = {sid: {"kind": "train", "cell": cell.id, "since": since, "attempt": 1, "cpus": 1.0}
                for sid in (first, second)}

@@ -166,9 +166,9 @@ def _plan():
 
 
 def _ids(cells):
-    return {lab: {"demos": [s["id"] for s in c.demo_stages], "train": [s["id"] for s in c.train_stages],
-                  "select": [c.select_stage["id"]] if c.select_stage else [],
-                  "test": [s["id"] for s in c.test_stages], "key": [c.key]} for lab, c in cells.items()}
+    return {lab: {"demos": [s.id for s in c.demo_stages], "train": [s.id for s in c.train_stages],
+                  "select": [c.select_stage.id] if c.select_stage else [],
+                  "test": [s.id for s in c.test_stages], "key": [c.key]} for lab, c in cells.items()}
 
 
 def _changed(a, b):
@@ -208,7 +208,7 @@ def test_a_new_task_version_records_its_demos_in_another_folder(monkeypatch):
     d0 = _plan()["toy2"].demo_stages[0]
     monkeypatch.setattr(get_task("open_drawer"), "version", get_task("open_drawer").version + 1)
     d1 = _plan()["toy2"].demo_stages[0]
-    assert d0["dir"] != d1["dir"]     # record_demos reuses a file by name: the old one is never found
+    assert d0.dir != d1.dir     # record_demos reuses a file by name: the old one is never found
 
 
 def test_stale_reason_names_what_changed(monkeypatch):

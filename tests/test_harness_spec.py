@@ -157,17 +157,17 @@ def test_simulator_axis_and_cross_simulator_cells_share_training(tmp_path):
     plan = build_plan(load_spec(write(tmp_path, doc)))
     assert [c.id for c in plan.cells] == ["toy2/open_drawer/d1/s0", "toy2/open_drawer/d1/s0/sim=sapien"]
     a, b = plan.cells
-    assert a.demo_stages[0]["spec"]["sim"] == "pybullet" and b.demo_stages[0]["spec"]["sim"] == "sapien"
-    assert a.demo_stages[0]["id"] != b.demo_stages[0]["id"]
-    assert {s["id"] for s in a.train_stages}.isdisjoint(s["id"] for s in b.train_stages)
+    assert a.demo_stages[0].spec["sim"] == "pybullet" and b.demo_stages[0].spec["sim"] == "sapien"
+    assert a.demo_stages[0].id != b.demo_stages[0].id
+    assert {s.id for s in a.train_stages}.isdisjoint(s.id for s in b.train_stages)
     doc["grid"] = {**doc["grid"], "sims": None,
                    "variations": [{"name": "same"}, {"name": "cross", "test_sim": "sapien"}]}
     same, cross = build_plan(load_spec(write(tmp_path, doc))).cells
     assert cross.variation["sim"] == "pybullet" and cross.variation["test_sim"] == "sapien"
-    assert [s["id"] for s in same.demo_stages] == [s["id"] for s in cross.demo_stages]
-    assert [s["id"] for s in same.train_stages] == [s["id"] for s in cross.train_stages]
-    assert same.select_stage["id"] == cross.select_stage["id"]
-    assert same.test_stages[0]["id"] != cross.test_stages[0]["id"]
+    assert [s.id for s in same.demo_stages] == [s.id for s in cross.demo_stages]
+    assert [s.id for s in same.train_stages] == [s.id for s in cross.train_stages]
+    assert same.select_stage.id == cross.select_stage.id
+    assert same.test_stages[0].id != cross.test_stages[0].id
 
 
 def harness(*args, cwd=ROOT):
@@ -201,13 +201,13 @@ def test_shards_slice_the_episodes_and_leave_evaluation_ids_alone(tmp_path):
     one = build_plan(load_spec(write(tmp_path, doc), None, ["evaluation.shard_episodes=0"]))
     three = build_plan(load_spec(write(tmp_path, doc), None, ["evaluation.shard_episodes=2"]))
     for a, b, c in zip(default.cells, one.cells, three.cells):
-        assert a.key == b.key == c.key and [t["id"] for t in a.test_stages] == [t["id"] for t in b.test_stages] == \
-            [t["id"] for t in c.test_stages]                       # the merged record is the evaluation's own
-        assert [[s["episodes"] for s in t["shards"]] for t in a.test_stages] == [[[0, 3], [3, 6]]]
-        assert [t["shards"] for t in b.test_stages] == [[]] and b.stage_ids() == [b.test_stages[0]["id"]]
+        assert a.key == b.key == c.key and [t.id for t in a.test_stages] == [t.id for t in b.test_stages] == \
+            [t.id for t in c.test_stages]                       # the merged record is the evaluation's own
+        assert [[s.episodes for s in t.shards] for t in a.test_stages] == [[(0, 3), (3, 6)]]
+        assert [t.shards for t in b.test_stages] == [()] and b.stage_ids() == [b.test_stages[0].id]
         t = c.test_stages[0]
-        assert [s["id"] for s in t["shards"]] == [f"shard-{t['id']}-{i}-{i + 2}" for i in (0, 2, 4)]
-        assert c.stage_ids() == [s["id"] for s in t["shards"]] + [t["id"]]
+        assert [s.id for s in t.shards] == [f"shard-{t.id}-{i}-{i + 2}" for i in (0, 2, 4)]
+        assert c.stage_ids() == [s.id for s in t.shards] + [t.id]
     kinds = {k: v["kind"] for k, v in three.stages().items()}
     assert list(kinds.values()).count("shard") == 3 * len(three.cells) and list(kinds.values()).count("test") == 2
     # --dry-run counts them, and says how evaluations are sharded
@@ -241,7 +241,7 @@ def test_every_sweep_file_plans_at_every_profile():
     assert {c.seed for c in voxposer} == {0} and {c.n_seeds_asked for c in voxposer} == {1}
     assert {c.n_seeds_asked for c in paper if c.label != "voxposer"} == {5}
     # its 10- and 100-demo cells are one evaluation: the same test stage
-    assert len({t["id"] for c in voxposer for t in c.test_stages}) == 4
+    assert len({t.id for c in voxposer for t in c.test_stages}) == 4
 
 
 @pytest.mark.integration

@@ -328,6 +328,8 @@ def test_every_runner_names_its_stand_ins_with_the_reports_codes(tiny_weights):
 def test_tags_do_not_enter_stage_ids():
     """The stand-ins were added to the tags of runners whose results are committed: the plan's ids
     and config hashes are made of the config's identity, never the tags."""
+    import dataclasses
+
     from harness.sweep.plan import build_plan
     from harness.sweep.spec import validate_doc
     spec = validate_doc({"name": "t", "profile": "cpu",
@@ -337,7 +339,7 @@ def test_tags_do_not_enter_stage_ids():
     for c in plan.cells:
         assert "stand_ins" in c.tags
         before = (c.config_hash, c.stage_ids())
-        c.tags = {}
+        c = dataclasses.replace(c, tags={})
         assert (c.config_hash, c.stage_ids()) == before
 
 

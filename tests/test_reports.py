@@ -612,14 +612,14 @@ def recorded_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
             chosen_steps[cell.id] = chosen
             candidate = {p: {"policy": p, "step": s, "train": f"train-{i}", "path": f"ckpt/{p}_{s}"}
                          for p, s in chosen.items()}
-            store.put(cell.select_stage["id"], {
+            store.put(cell.select_stage.id, {
                 "stage": "select", "cell": cell.id, "strategy": cell.strategy, "chosen": candidate,
                 "checkpoints": {p: [{"policy": p, "step": s, "train": f"train-{i}", "path": f"ckpt/{p}_{s}"}
                                     for s in CKPT_STEPS] for p in cell.policies},
                 "evaluations": evaluations, "evaluations_requested": len(evaluations), "wall_s": 1.0})
         for t in cell.test_stages:
             wins = test_success.get(cell.label, [True, False, False, (i % 2) == 0])
-            store.put(t["id"], {"stage": "test", "cell": cell.id, "split": "test", "task": t["task"],
+            store.put(t.id, {"stage": "test", "cell": cell.id, "split": "test", "task": t.task,
                                 "checkpoints": candidate, "tags": {"detector": "sim_mask"}, "wall_s": 1.0,
                                 "episodes": [{"seed": k, "success": w} for k, w in enumerate(wins)]})
     store.rebuild(plan)

@@ -449,6 +449,6 @@ def test_a_tune_file_s_variation_picks_the_simulator_of_every_trial():
     spec = checked_trial_spec(tune, {k: first_value(d) for k, d in space.items()}, "search_space")
     cell = build_plan(spec).runnable[0]
     assert cell.variation["sim"] == cell.variation["test_sim"] == "sapien"
-    assert {d["spec"]["sim"] for d in cell.demo_stages} == {"sapien"}
+    assert {d.spec["sim"] for d in cell.demo_stages} == {"sapien"}
     assert tune.definition()["variation"]["sim"] == "sapien"     # another study than PyBullet's
     assert load_tune(os.path.join(ROOT, "sweeps", "tune_act.yaml"), "smoke").definition() != tune.definition()

@@ -80,7 +80,7 @@ def _wanted(plan: Plan, stores: list[Store]) -> set[str]:
     wanted: set[str] = set()
     for c in plan.runnable:
         wanted.update(c.stage_ids())
-        for e in find(c.select_stage["id"]).get("evaluations", []) if c.select_stage else []:
+        for e in find(c.select_stage.id).get("evaluations", []) if c.select_stage else []:
             for rid in e.get("records", []):
                 wanted.add(rid)
                 wanted.update(find(rid).get("shards", []))

@@ -171,10 +171,10 @@ def resumed_steps(plan, done: set[str], run_dir: str | None) -> dict[str, int]:
     out = {}
     for c in plan.runnable:
         for t in c.train_stages:
-            if t["id"] not in done and t["id"] not in out:
-                step = stopped_step(os.path.join(run_dir, "checkpoints", t["id"]), t["policy"])
+            if t.id not in done and t.id not in out:
+                step = stopped_step(os.path.join(run_dir, "checkpoints", t.id), t.policy)
                 if step:
-                    out[t["id"]] = step
+                    out[t.id] = step
     return out
 
 
@@ -192,36 +192,36 @@ def stage_seconds(plan, done: set[str], rates: Rates, resumed: dict[str, int] | 
 
     for c in plan.runnable:
         for d in c.demo_stages:
-            if d["id"] in done or d["id"] in out:
+            if d.id in done or d.id in out:
                 continue
-            sim = d["spec"]["sim"]
+            sim = d.spec["sim"]
             r = rates.per_unit(("demos", c.image_size, sim))
-            out[d["id"]] = StageCost("demos", times(r, d["spec"]["num"]), f"demos at {c.image_size} px on {sim}")
+            out[d.id] = StageCost("demos", times(r, d.spec["num"]), f"demos at {c.image_size} px on {sim}")
         train, train_from = rate(rates, "train", c.method, c.profile)
         for t in c.train_stages:
-            if t["id"] not in done and t["id"] not in out:
-                left = c.config.get("steps", 0) - (resumed or {}).get(t["id"], 0)
-                out[t["id"]] = StageCost("train", times(train, max(0, left)), f"train {c.method} {c.profile}", train_from)
+            if t.id not in done and t.id not in out:
+                left = c.config.get("steps", 0) - (resumed or {}).get(t.id, 0)
+                out[t.id] = StageCost("train", times(train, max(0, left)), f"train {c.method} {c.profile}", train_from)
         episode, episode_from = rate(rates, "episode", c.method, c.profile)
         what = f"evaluation {c.method} {c.profile}"
-        if c.select_stage and c.select_stage["id"] not in done and c.select_stage["id"] not in out:
+        if c.select_stage and c.select_stage.id not in done and c.select_stage.id not in out:
             n = validation_evaluations(c.strategy, c.config, c.policies)
             if n is None:
-                out[c.select_stage["id"]] = StageCost("select", None, f"checkpoints of {c.method} (its config has no steps)")
+                out[c.select_stage.id] = StageCost("select", None, f"checkpoints of {c.method} (its config has no steps)")
             else:
-                out[c.select_stage["id"]] = StageCost("select", 0.0 if n == 0 else
+                out[c.select_stage.id] = StageCost("select", 0.0 if n == 0 else
                                                       times(episode, n * ev.val_episodes * len(c.tasks)), what, episode_from)
         for t in c.test_stages:
-            if t["id"] in done or t["id"] in out:
+            if t.id in done or t.id in out:
                 continue
-            if t["shards"]:
-                out[t["id"]] = StageCost("test", 0.0, what, episode_from)
-                for sh in t["shards"]:
-                    if sh["id"] not in done and sh["id"] not in out:
-                        a, b = sh["episodes"]
-                        out[sh["id"]] = StageCost("shard", times(episode, b - a), what, episode_from)
+            if t.shards:
+                out[t.id] = StageCost("test", 0.0, what, episode_from)
+                for sh in t.shards:
+                    if sh.id not in done and sh.id not in out:
+                        a, b = sh.episodes
+                        out[sh.id] = StageCost("shard", times(episode, b - a), what, episode_from)
             else:
-                out[t["id"]] = StageCost("test", times(episode, ev.test_episodes), what, episode_from)
+                out[t.id] = StageCost("test", times(episode, ev.test_episodes), what, episode_from)
     return out
 
 

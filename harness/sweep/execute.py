@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 from harness.evaluation import select as selection
 from harness.sweep.cluster import driving, start_ray, stage_task, worker_death_errors
-from harness.sweep.plan import Cell, Plan, eval_id, shards, skipped_reasons
+from harness.sweep.plan import Cell, DemoStage, Plan, TrainStage, eval_id, shards, skipped_reasons
 from harness.sweep.progress import Progress, Snapshot
 from harness.sweep.schema import failure_counts
 from harness.sweep.store import Store, selection_cost, stages_to_redo
@@ -271,9 +271,9 @@ class Sweep:
                 datasets = self.wait([self.demos(cell, d) for d in cell.demo_stages])
                 paths = [self.store.path(r["dataset"]) for r in datasets]
                 trained = self.wait([self.train(cell, t, paths) for t in cell.train_stages])
-                checkpoints = {t["policy"]: r["checkpoints"] for t, r in zip(cell.train_stages, trained)}
+                checkpoints = {t.policy: r["checkpoints"] for t, r in zip(cell.train_stages, trained)}
                 chosen = self.wait([self.selection(cell, checkpoints)])[0]["chosen"]
-            self.wait([self.evaluation(t["id"], "test", cell, t["task"], "test", chosen, "test")
+            self.wait([self.evaluation(t.id, "test", cell, t.task, "test", chosen, "test")
                        for t in cell.test_stages])
             self.cell_state[cell.id] = "done"
         except Stopped:
@@ -285,20 +285,20 @@ class Sweep:
             self.cell_state[cell.id] = "failed"
             self.cell_errors[cell.id] = f"{type(e).__name__}: {e}"
 
-    def demos(self, cell: Cell, d: dict) -> Future:
+    def demos(self, cell: Cell, d: DemoStage) -> Future:
         """Demo stage ``d``: the expert's recorded demonstrations, one HDF5 file."""
         def to_record(out: dict) -> dict:
-            return {"dataset": self.store.rel(out["path"]), "spec": d["spec"], "demos_recorded": out["episodes"],
-                    "expert_retries": out["retries"], "seeds": {"demo_seed": d["spec"]["seed"]}}
-        return self.submit(Stage(d["id"], "demos", cell, "demos", to_record, task="demos",
-                                 kwargs={"spec": d["spec"], "out_dir": self.store.path(d["dir"])}))
+            return {"dataset": self.store.rel(out["path"]), "spec": d.spec, "demos_recorded": out["episodes"],
+                    "expert_retries": out["retries"], "seeds": {"demo_seed": d.spec["seed"]}}
+        return self.submit(Stage(d.id, "demos", cell, "demos", to_record, task="demos",
+                                 kwargs={"spec": d.spec, "out_dir": self.store.path(d.dir)}))
 
-    def train(self, cell: Cell, t: dict, paths: list[str]) -> Future:
+    def train(self, cell: Cell, t: TrainStage, paths: list[str]) -> Future:
         """Train stage ``t``: one policy trained on the datasets at ``paths``, its checkpoints."""
         def to_record(out: dict) -> dict:
-            return {"policy": t["policy"], "datasets": [self.store.rel(p) for p in paths],
+            return {"policy": t.policy, "datasets": [self.store.rel(p) for p in paths],
                     "checkpoints": [{"policy": c["policy"], "step": c["step"], "path": self.store.rel(c["path"]),
-                                     "train": t["id"], "sha256": c["sha256"]} for c in out["checkpoints"]],
+                                     "train": t.id, "sha256": c["sha256"]} for c in out["checkpoints"]],
                     "seeds": {"train_seed": cell.config.get("seed")}, "training": out.get("training", {}),
                     # what the training produced: a rerun that trained the same policy has the same
                     # digests and the same last logged losses (the runner's CSV log, every column)
@@ -306,13 +306,13 @@ class Sweep:
                     "last_losses": out.get("last_losses"),
                     "pid": out.get("pid"), "host": out.get("host")}
         kwargs = dict(method=cell.method, profile=cell.profile, config=cell.config, datasets=paths,
-                      policy=t["policy"], out_dir=self.store.path("checkpoints", t["id"]))
-        return self.submit(Stage(t["id"], "train", cell, "train", to_record, task="train", kwargs=kwargs))
+                      policy=t.policy, out_dir=self.store.path("checkpoints", t.id))
+        return self.submit(Stage(t.id, "train", cell, "train", to_record, task="train", kwargs=kwargs))
 
     def selection(self, cell: Cell, checkpoints: dict[str, list[dict]]) -> Future:
         """The cell's selection stage: its strategy (harness/evaluation/select.py) searched on the driver, each
         candidate scored by validation evaluations on workers."""
-        return self.submit(Stage(cell.select_stage["id"], "select", cell, "select", lambda out: out,
+        return self.submit(Stage(cell.select_stage.id, "select", cell, "select", lambda out: out,
                                  compute=lambda: self._select(cell, checkpoints)))
 
     def _select(self, cell: Cell, ckpts: dict[str, list[dict]]) -> dict:
@@ -357,11 +357,11 @@ class Sweep:
                                      kwargs=self._kw_eval(cell, task, split, candidate)))
 
         def merge() -> dict:
-            recs = self.wait([self.submit(Stage(p["id"], "shard", cell, resource,
+            recs = self.wait([self.submit(Stage(p.id, "shard", cell, resource,
                                                 self._eval_record(split, candidate, task, seed,
-                                                                  {"of": sid, "episode_range": p["episodes"]}),
+                                                                  {"of": sid, "episode_range": list(p.episodes)}),
                                                 task="eval",
-                                                kwargs=self._kw_eval(cell, task, split, candidate, p["episodes"])))
+                                                kwargs=self._kw_eval(cell, task, split, candidate, list(p.episodes))))
                               for p in parts])
             out = {"episodes": [e for r in recs for e in r["episodes"]], "shards": [r["id"] for r in recs],
                    "wall_s": sum(r["wall_s"] for r in recs)}

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from harness.sweep.provenance import stage_versions
@@ -49,8 +49,50 @@ def variant_name(variation: Variation, combo: dict) -> str:
     return ",".join(parts)
 
 
-@dataclass
+@dataclass(frozen=True)
+class DemoStage:
+    """A demos stage: one dataset, recorded by ``tasks.demos.record_demos``."""
+    id: str
+    spec: dict                # DemoSpec kwargs, as the record gives them
+    filename: str             # DemoSpec(**spec).filename()
+    dir: str                  # the run-folder-relative folder the file is recorded in
+
+
+@dataclass(frozen=True)
+class TrainStage:
+    """A train stage: one policy of the cell's runner."""
+    id: str
+    policy: str
+
+
+@dataclass(frozen=True)
+class SelectStage:
+    """The cell's checkpoint selection (its validation evaluations are recorded under eval ids)."""
+    id: str
+
+
+@dataclass(frozen=True)
+class Shard:
+    """A shard stage of an evaluation: the episodes ``range(*episodes)`` of it."""
+    id: str
+    episodes: tuple[int, int]
+
+
+@dataclass(frozen=True)
+class TestStage:
+    """A test stage: the chosen checkpoints on one task's test episodes, as one stage or as
+    ``shards`` merged into its record."""
+    __test__ = False          # not a pytest test class
+    id: str
+    task: str
+    shards: tuple[Shard, ...] = ()
+
+
+@dataclass(frozen=True)
 class Cell:
+    # frozen: build_plan makes it whole (``_with_stages``), nothing changes it after; its dict
+    # fields (variation, options, config, tags, versions, eval_context, identity) stay dicts (they
+    # are recorded and hashed as they are): read them, never write into them
     id: str                   # readable: label/tasks/d10/s0[/variant]
     key: str                  # content hash
     method: str               # runner name (or import path)
@@ -70,10 +112,10 @@ class Cell:
     available: bool
     reason: str = ""
     n_seeds_asked: int = 1
-    demo_stages: list[dict] = field(default_factory=list)    # [{"id", "spec": DemoSpec kwargs}]
-    train_stages: list[dict] = field(default_factory=list)   # [{"id", "policy"}]
-    select_stage: dict | None = None                         # {"id"}
-    test_stages: list[dict] = field(default_factory=list)    # [{"id", "task", "shards": [{"id", "episodes"}]}]
+    demo_stages: tuple[DemoStage, ...] = ()
+    train_stages: tuple[TrainStage, ...] = ()
+    select_stage: SelectStage | None = None
+    test_stages: tuple[TestStage, ...] = ()
     eval_context: dict = field(default_factory=dict)
     image_size: int = 128
     tags: dict = field(default_factory=dict)   # the runner's tags() (detector, ...)
@@ -97,10 +139,10 @@ class Cell:
         return digest({"method": self.method, "config": self.config_identity, "variation": self.variation}, 16)
 
     def stage_ids(self) -> list[str]:
-        ids = [s["id"] for s in self.demo_stages] + [s["id"] for s in self.train_stages]
+        ids = [s.id for s in self.demo_stages] + [s.id for s in self.train_stages]
         if self.select_stage:
-            ids.append(self.select_stage["id"])
-        return ids + [i for s in self.test_stages for i in [sh["id"] for sh in s["shards"]] + [s["id"]]]
+            ids.append(self.select_stage.id)
+        return ids + [i for s in self.test_stages for i in [sh.id for sh in s.shards] + [s.id]]
 
 
 @dataclass
@@ -123,9 +165,9 @@ class Plan:
             for c in self.runnable:
                 lst = {"demos": c.demo_stages, "train": c.train_stages,
                        "select": [c.select_stage] if c.select_stage else [],
-                       "shard": [sh for t in c.test_stages for sh in t["shards"]], "test": c.test_stages}[kind]
+                       "shard": [sh for t in c.test_stages for sh in t.shards], "test": c.test_stages}[kind]
                 for s in lst:
-                    out.setdefault(s["id"], {"kind": kind, "cells": []})["cells"].append(c.id)
+                    out.setdefault(s.id, {"kind": kind, "cells": []})["cells"].append(c.id)
         return out
 
 
@@ -187,7 +229,7 @@ def build_plan(spec: Spec) -> Plan:
                                 n_seeds_asked=asked, image_size=image_size, tags=tags,
                                 identity=cls.config_cls.identity(config) if cls is not None else None,
                                 versions=_versions(m.name if cls is not None else None, tasks, bool(policies)))
-                            _stages(cell, ev)
+                            cell = _with_stages(cell, ev)
                             if cell.id in seen:
                                 continue
                             seen.add(cell.id)
@@ -203,18 +245,22 @@ def _versions(method: str | None, tasks: tuple[str, ...], trains: bool) -> dict:
             "run": stage_versions("test", tasks, method, trains=trains)}
 
 
-def _stages(c: Cell, ev) -> None:
+def _with_stages(c: Cell, ev) -> Cell:
+    """``c`` with its key, evaluation context and stages (a Cell is frozen: a new one)."""
     # the code versions are part of every key: a bumped task, demo schema or runner version
     # gives new stage ids, so a sweep redoes what it affects instead of reusing old records
     # the test simulator keys the test stages only: a cross-simulator cell shares its training and
     # validation (checkpoint selection) with the cell that tests where it trains
-    c.eval_context = {"method": c.method, "config": c.config_identity,
-                      "variation": {k: v for k, v in c.variation.items() if k != "test_sim"},
-                      "image_size": c.image_size, "versions": c.versions["run"]}
+    eval_context = {"method": c.method, "config": c.config_identity,
+                    "variation": {k: v for k, v in c.variation.items() if k != "test_sim"},
+                    "image_size": c.image_size, "versions": c.versions["run"]}
     trains = bool(c.policies)
-    c.key = digest({"ctx": c.eval_context, "tasks": c.tasks, "demos": c.demos if trains else None,
-                    "strategy": c.strategy if trains else None,
-                    "eval": [ev.val_episodes, ev.val_seed, ev.test_episodes, ev.test_seed, ev.demo_seed, ev.max_steps]})
+    key = digest({"ctx": eval_context, "tasks": c.tasks, "demos": c.demos if trains else None,
+                  "strategy": c.strategy if trains else None,
+                  "eval": [ev.val_episodes, ev.val_seed, ev.test_episodes, ev.test_seed, ev.demo_seed, ev.max_steps]})
+    demo_stages: list[DemoStage] = []
+    train_stages: list[TrainStage] = []
+    select_stage = None
     if trains:
         ds_ids = []
         for t in c.tasks:
@@ -227,24 +273,26 @@ def _stages(c: Cell, ev) -> None:
             # the file's name holds the schema; the task's version names its folder, so that a new
             # version records new demos instead of finding the old file
             sid = f"demos-{fname[:-3]}-t{dv['tasks'][t]}s{dv['demo_schema']}"
-            c.demo_stages.append({"id": sid, "spec": spec, "filename": fname,
-                                  "dir": f"datasets/{t}-v{dv['tasks'][t]}"})
+            demo_stages.append(DemoStage(id=sid, spec=spec, filename=fname, dir=f"datasets/{t}-v{dv['tasks'][t]}"))
             ds_ids.append(sid)
         for p in c.policies:
-            c.train_stages.append({"id": "train-" + digest({"method": c.method, "config": c.config_identity,
-                                                           "datasets": ds_ids, "policy": p,
-                                                           "versions": c.versions["train"]}),
-                                   "policy": p})
-        c.select_stage = {"id": "select-" + digest({"ctx": c.eval_context, "train": [s["id"] for s in c.train_stages],
-                                                   "tasks": c.tasks, "strategy": c.strategy,
-                                                   "val": [ev.val_episodes, ev.val_seed]})}
-        base = c.select_stage["id"]
+            train_stages.append(TrainStage(id="train-" + digest({"method": c.method, "config": c.config_identity,
+                                                                "datasets": ds_ids, "policy": p,
+                                                                "versions": c.versions["train"]}),
+                                           policy=p))
+        select_stage = SelectStage(id="select-" + digest({"ctx": eval_context, "train": [s.id for s in train_stages],
+                                                          "tasks": c.tasks, "strategy": c.strategy,
+                                                          "val": [ev.val_episodes, ev.val_seed]}))
+        base = select_stage.id
     else:
-        base = digest(c.eval_context)
+        base = digest(eval_context)
+    test_stages = []
     for t in c.tasks:
         sid = "test-" + digest({"base": base, "task": t, "test": [ev.test_episodes, ev.test_seed],
                                 "sim": c.variation["test_sim"]})
-        c.test_stages.append({"id": sid, "task": t, "shards": shards(sid, ev.test_episodes, ev.shard_episodes)})
+        test_stages.append(TestStage(id=sid, task=t, shards=shards(sid, ev.test_episodes, ev.shard_episodes)))
+    return replace(c, key=key, eval_context=eval_context, demo_stages=tuple(demo_stages),
+                   train_stages=tuple(train_stages), select_stage=select_stage, test_stages=tuple(test_stages))
 
 
 def shard_slices(episodes: int, per_shard: int) -> list[tuple[int, int]]:
@@ -258,10 +306,10 @@ def shard_slices(episodes: int, per_shard: int) -> list[tuple[int, int]]:
     return list(zip(bounds, bounds[1:]))
 
 
-def shards(sid: str, episodes: int, per_shard: int) -> list[dict]:
+def shards(sid: str, episodes: int, per_shard: int) -> tuple[Shard, ...]:
     """The shard stages of evaluation ``sid`` (none when it runs as one stage)."""
     slices = shard_slices(episodes, per_shard)
-    return [] if len(slices) == 1 else [{"id": f"shard-{sid}-{a}-{b}", "episodes": [a, b]} for a, b in slices]
+    return () if len(slices) == 1 else tuple(Shard(id=f"shard-{sid}-{a}-{b}", episodes=(a, b)) for a, b in slices)
 
 
 def eval_id(cell: Cell, candidate: dict, task: str, split: str, episodes: int, seed) -> str:
@@ -301,7 +349,7 @@ def cell_status(c: Cell, done: set[str], failed: set[str], running: set[str] = f
     if not c.available:
         return "skipped"
     ids = c.stage_ids()
-    if all(s in done for s in ids) or all(s["id"] in done for s in c.test_stages):
+    if all(s in done for s in ids) or all(s.id in done for s in c.test_stages):
         return "done"
     if any(s in failed and s not in done for s in ids):
         return "failed"

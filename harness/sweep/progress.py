@@ -58,12 +58,12 @@ class Progress:
         self.lock = threading.Lock()
         self.stage_meta = plan.stages()
         # sharded test stages: driver-side merges, whose work is their shards' (not counted in the ETA)
-        self.merges = {t["id"] for c in plan.runnable for t in c.test_stages if t["shards"]}
+        self.merges = {t.id for c in plan.runnable for t in c.test_stages if t.shards}
         # a planned stage's method for the ETA: its first cell's (a shared demos stage has several)
         labels = {c.id: c.label for c in plan.runnable}
         self.stage_method = {sid: labels[m["cells"][0]] for sid, m in self.stage_meta.items()}
         # a train stage's policy and step count, for "at step 870/2000"
-        self.train_of = {t["id"]: (t["policy"], int(c.config.get("steps") or 0))
+        self.train_of = {t.id: (t.policy, int(c.config.get("steps") or 0))
                          for c in plan.runnable for t in c.train_stages}
         # each stage's prior: the work earlier runs' records predict for it (harness/sweep/cost.py)
         from harness.sweep.cost import measured_rates, record_dirs, resumed_steps, stage_seconds

@@ -166,7 +166,7 @@ class Store(RunRecords):
     def cell_record_ids(self, cell) -> list[str]:
         """Every record a cell's results come from: its stages, its shards, its selection's
         validation evaluations (and their shards)."""
-        return self.record_ids(cell.stage_ids(), cell.select_stage["id"] if cell.select_stage else None)
+        return self.record_ids(cell.stage_ids(), cell.select_stage.id if cell.select_stage else None)
 
     def cell_provenance(self, cell) -> dict:
         """:meth:`records_provenance` of a cell's records (:meth:`cell_record_ids`)."""
@@ -181,21 +181,21 @@ class Store(RunRecords):
         for c in plan.runnable:
             prov = None
             for t in c.test_stages:
-                r = self.get(t["id"])
+                r = self.get(t.id)
                 if r is None:
                     continue
                 per = r["episodes"]
-                sel = self.get(c.select_stage["id"]) if c.select_stage else None
+                sel = self.get(c.select_stage.id) if c.select_stage else None
                 prov = prov or self.cell_provenance(c)
                 tags = r.get("tags", c.tags) or {}
                 rows.append({
-                    "schema_version": SCHEMA_VERSION, "table": c.table, "method": c.label, "task": t["task"],
+                    "schema_version": SCHEMA_VERSION, "table": c.table, "method": c.label, "task": t.task,
                     "demos": int(c.demos), "variant": c.variant, "seed": int(c.seed),
                     "success": 100.0 * sum(p["success"] for p in per) / len(per),
                     "detector": str(tags.get("detector", "") or ""), "n_seeds_asked": int(c.n_seeds_asked),
                     "split": "test", "cell": c.id, "runner": c.method, "episodes": len(per),
                     "tasks_trained": "+".join(c.tasks), "profile": c.profile, "config_hash": c.config_hash,
-                    "strategy": c.strategy if c.policies else "", "record": t["id"],
+                    "strategy": c.strategy if c.policies else "", "record": t.id,
                     "checkpoints": json.dumps(r.get("checkpoints") or {}, sort_keys=True),
                     "selection_evaluations": int(sel["evaluations_requested"]) if sel else 0,
                     "git_commit": str(r.get("git_commit", "") or ""), **prov,
@@ -205,7 +205,7 @@ class Store(RunRecords):
                     "method_label": c.method_label, "trains": bool(c.policies),
                 })
             if c.select_stage:
-                sel = self.get(c.select_stage["id"])
+                sel = self.get(c.select_stage.id)
                 if sel is None:
                     continue
                 latest = {p: max(s["step"] for s in sel["checkpoints"][p]) for p in c.policies}
@@ -268,11 +268,11 @@ def stages_to_redo(cell, store: Store) -> set[str]:
         paths = [rec["dataset"]] if "dataset" in rec else [c["path"] for c in rec.get("checkpoints", [])]
         return not all(os.path.exists(store.path(p)) for p in paths)
 
-    if store.has(cell.select_stage["id"]) and all(store.has(t["id"]) for t in cell.test_stages):
+    if store.has(cell.select_stage.id) and all(store.has(t.id) for t in cell.test_stages):
         return set()
-    redo = {t["id"] for t in cell.train_stages if files_missing(t["id"])}
-    if redo or not all(store.has(t["id"]) for t in cell.train_stages):     # some training will run
-        redo |= {d["id"] for d in cell.demo_stages if files_missing(d["id"])}
+    redo = {t.id for t in cell.train_stages if files_missing(t.id)}
+    if redo or not all(store.has(t.id) for t in cell.train_stages):     # some training will run
+        redo |= {d.id for d in cell.demo_stages if files_missing(d.id)}
     return redo
 
 
@@ -281,7 +281,7 @@ def selection_cost(plan, store: Store) -> dict[str, dict]:
     those selections asked for."""
     cost: dict[str, dict] = {}
     for c in plan.runnable:
-        r = store.get(c.select_stage["id"]) if c.select_stage else None
+        r = store.get(c.select_stage.id) if c.select_stage else None
         if r:
             k = cost.setdefault(c.strategy, {"cells": 0, "evaluations": 0})
             k["cells"] += 1

@@ -42,7 +42,7 @@ def dry_run(tune: TuneSpec, run_dir: str, storage: str | None) -> dict:
             "per_trial": {"cells": len(cells), "train_stages": sum(len(c.train_stages) for c in cells),
                           "checkpoints_per_train": n_ck,
                           "validation_evaluations_at_most": (n_ck * sum(len(c.tasks) for c in cells)) if n_ck else None,
-                          "demo_stages_shared": sorted({d["id"] for c in cells for d in c.demo_stages})},
+                          "demo_stages_shared": sorted({d.id for c in cells for d in c.demo_stages})},
             "cost": cost}
 
 

@@ -47,13 +47,13 @@ class Trials:
             for t in cell.train_stages:
                 if sweep.stop_requested():
                     raise Stopped()
-                sid = t["id"]
+                sid = t.id
                 with self.lock:
                     self.train_users.setdefault(sid, set()).add(slot)
                     if not sweep.submitted(sid) and not store.has(sid):   # a fresh run: no checkpoints of a killed one
                         shutil.rmtree(store.path("checkpoints", sid), ignore_errors=True)
                     fut = sweep.train(cell, t, paths)
-                trains[(cell.id, t["policy"])] = (sid, fut)
+                trains[(cell.id, t.policy)] = (sid, fut)
         return trains
 
     def saved(self, sid: str, policy: str, fut: Future) -> dict[int, str]:
