@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import os
 import re
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
 from pydantic_core import PydanticCustomError
 
 from reports.schema import TABLE_IDS  # noqa: F401  (the report tables a results row may feed)
@@ -57,6 +57,21 @@ def _backends():
     return BACKENDS
 
 
+def _a_simulator(sim: str) -> str:
+    _known_name(sim, _backends(), "simulator")
+    return sim
+
+
+def _a_table(table: str) -> str:
+    _known_name(table, TABLE_IDS, "table")
+    return table
+
+
+#: a simulator backend's name (tasks.sim.BACKENDS) and a report table's (reports.schema.TABLE_IDS)
+SimName = Annotated[str, AfterValidator(_a_simulator)]
+TableName = Annotated[str, AfterValidator(_a_table)]
+
+
 def _check_tasks(tasks: list) -> None:
     """A task list: at least one entry, each a known task or a non-empty group of known tasks."""
     from tasks.registry import TASK_NAMES
@@ -83,9 +98,9 @@ class Variation(Strict):
     nsv: bool = False                 # no size variation
     appearance: str | None = None     # a task appearance, or "random" (checked against the grid's tasks)
     cameras: list[str] = Field(default_factory=lambda: ["front", "left_wrist", "right_wrist"])
-    sim: str | None = None            # train and validate on this simulator only (default: each of grid.sims)
-    test_sim: str | None = None       # test on this simulator (default: the one the cell trains on)
-    table: str | None = None          # report table override for this variation
+    sim: SimName | None = None        # train and validate on this simulator only (default: each of grid.sims)
+    test_sim: SimName | None = None   # test on this simulator (default: the one the cell trains on)
+    table: TableName | None = None    # report table override for this variation
 
     @field_validator("cameras")
     @classmethod
@@ -97,17 +112,6 @@ class Variation(Strict):
             _known_name(c, CAMERA_NAMES, "camera", f"[{j}]")
         return cameras
 
-    @field_validator("sim", "test_sim")
-    @classmethod
-    def _sim(cls, sim):
-        _known_name(sim, _backends(), "simulator")
-        return sim
-
-    @field_validator("table")
-    @classmethod
-    def _table(cls, table):
-        _known_name(table, TABLE_IDS, "table")
-        return table
 
 
 class MethodEntry(Strict):
@@ -120,7 +124,7 @@ class MethodEntry(Strict):
     demos: list[int] | None = None    # restrict this method to these demo counts
     tasks: list[str | list[str]] | None = None   # restrict / replace the task list
     selection: Literal["auto", "coordinate", "latest", "full_grid", "best"] | None = None
-    table: str | None = None
+    table: TableName | None = None
 
     @field_validator("name")
     @classmethod
@@ -142,12 +146,6 @@ class MethodEntry(Strict):
     def _demos(cls, demos):
         _check_demo_counts(demos)
         return demos
-
-    @field_validator("table")
-    @classmethod
-    def _table(cls, table):
-        _known_name(table, TABLE_IDS, "table")
-        return table
 
     @model_validator(mode="after")
     def _sweep_and_tuned_options(self):
@@ -174,7 +172,7 @@ class Grid(Strict):
     demos: list[int] = Field(default_factory=lambda: [10])
     seeds: list[int] = Field(default_factory=lambda: [0])
     variations: list[Variation] = Field(default_factory=lambda: [Variation()])
-    sims: list[str] | None = None     # simulator axis: demos, training and validation on each (default: [spec.sim])
+    sims: list[SimName] | None = None   # simulator axis: demos, training and validation on each (default: [spec.sim])
 
     @field_validator("tasks")
     @classmethod
@@ -220,8 +218,6 @@ class Grid(Strict):
         if sims is not None:
             if not sims or len(set(sims)) != len(sims):
                 raise meaning(f"at least one simulator, none repeated; got {sims}")
-            for i, s in enumerate(sims):
-                _known_name(s, _backends(), "simulator", f"[{i}]")
         return sims
 
     @model_validator(mode="after")
@@ -297,8 +293,8 @@ class Spec(Strict):
     name: str
     description: str = ""
     profile: Literal["smoke", "cpu", "paper"] = "smoke"
-    sim: str = "pybullet"             # the simulator backend (grid.sims makes it an axis)
-    table: str = "sim-results"
+    sim: SimName = "pybullet"         # the simulator backend (grid.sims makes it an axis)
+    table: TableName = "sim-results"
     grid: Grid
     exclude: list[Exclusion] = Field(default_factory=list)
     evaluation: Evaluation = Field(default_factory=Evaluation)
@@ -313,18 +309,6 @@ class Spec(Strict):
         if not NAME_RE.match(name):
             raise meaning(f"{name!r} may hold only letters, digits, '_', '-', '.'")
         return name
-
-    @field_validator("sim")
-    @classmethod
-    def _sim(cls, sim):
-        _known_name(sim, _backends(), "simulator")
-        return sim
-
-    @field_validator("table")
-    @classmethod
-    def _table(cls, table):
-        _known_name(table, TABLE_IDS, "table")
-        return table
 
     @model_validator(mode="after")
     def _methods_make_configs(self):
