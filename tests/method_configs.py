@@ -7,7 +7,8 @@ ids (or the records' configs) and orphan committed results, so the store keeps e
 Python type: ``{"tuple": [...]}`` for a tuple, ``{"dict": {...}}`` for a dict, JSON's own
 numbers, strings, booleans, null and lists for the rest.
 
-Cases, for each method of ``methods.runner.known_methods()`` and each profile:
+Cases, for each method of ``methods.runner.known_methods()`` defined under ``methods/`` (not one a
+test or a docs example registered in the same process) and each profile:
 ``runner`` (``Runner(profile=p).config``, with the runner's preset), ``resolved`` (the config a
 sweep cell hashes, ``harness.sweep.resolve.resolve_config``, with a seed and a variation's cameras) and,
 for some methods, ``overrides`` (options given as a sweep file or a study would give them: ints
@@ -67,6 +68,8 @@ def snapshot() -> dict:
     out = {}
     for name in known_methods():
         cls = get_runner(name)
+        if not cls.__module__.startswith("methods."):   # a runner a test or a docs example registered
+            continue
         for p in PROFILES:
             out[f"{name}/{p}/runner"] = _entry(cls, cls(profile=p).config.to_dict())
             config = resolve_config(cls, p, {}, 1, VARIATION, None)[0]
