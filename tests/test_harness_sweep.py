@@ -512,3 +512,28 @@ def test_a_checkpoint_has_the_same_bytes_in_every_process(tmp_path):
     state, meta = load_checkpoint(paths[0], method="m", policy="acting")
     assert state["w"].tolist() == [[0, 1, 2], [3, 4, 5]] and state["b"].dtype.is_floating_point
     assert meta["step"] == 3 and meta["config"] == {"lr": 0.1, "seed": 0, "size": 8} and meta["training"] == {"alpha": [1.0]}
+
+
+@pytest.mark.integration
+def test_a_resource_no_node_has_is_refused_before_anything_runs(tmp_path):
+    """resources.train.gpus=1 on a cluster without a GPU (this machine's local Ray): exit 2 with
+    one line naming the stage kind, what it asks and what the cluster's nodes have, and nothing
+    recorded (Ray alone would queue the training forever). A kind the plan has no stage left of
+    is not checked: a run whose trainings are all done may ask for a GPU it no longer needs."""
+    out = str(tmp_path / "run")
+    doc = spec(out)
+    doc["resources"] = {"train": {"gpus": 1}}
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    r = run(str(p))
+    assert r.returncode == 2, r.stderr[-3000:]
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: resources.train: the train stages ask 1 CPUs, 1 GPUs; no node of the cluster "
+                           "has that (1 node: 2 CPUs, 0 GPUs"), last
+    assert not os.path.isdir(os.path.join(out, "records")) or not os.listdir(os.path.join(out, "records"))
+    assert not os.path.exists(os.path.join(out, "spec.yaml")) and not os.path.exists(os.path.join(out, "plan.json"))
+    # only methods that train nothing: no train stage is left, so the GPU ask does not matter
+    doc["grid"]["methods"] = [{"name": "expert"}]
+    p.write_text(yaml.safe_dump(doc))
+    r = run(str(p))
+    assert r.returncode == 0, r.stderr[-3000:]

@@ -7,9 +7,13 @@ import os
 import signal
 import tempfile
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 from harness.sweep.store import Store
 from tasks.atomic import atomic_write
+
+if TYPE_CHECKING:
+    from harness.sweep.plan import Plan
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -133,3 +137,37 @@ def start_ray(store: Store, address: str | None = None, num_cpus: int | None = N
     ray.init(num_cpus=num_cpus or os.cpu_count(), include_dashboard=False, _temp_dir=tmp,
              log_to_driver=False, logging_level="ERROR")
     return True
+
+
+# ------------------------------------------------------------------ resources the cluster must offer
+def resource_kinds_to_run(plan: "Plan", done: set[str]) -> list[str]:
+    """The ``spec.resources`` entries that stages still to run take: demos, train, select (the
+    selection's validation episodes), test."""
+    stages = {"demos": lambda c: [s.id for s in c.demo_stages], "train": lambda c: [s.id for s in c.train_stages],
+              "select": lambda c: [c.select_stage.id] if c.select_stage else [],
+              "test": lambda c: [t.id for t in c.test_stages]}
+    return [kind for kind, ids in stages.items() if any(i not in done for c in plan.runnable for i in ids(c))]
+
+
+def check_cluster_fits(plan: "Plan", done: set[str], nodes: list[dict]) -> None:
+    """Raises InputError (one line: the stage kind, what it asks, what the cluster's nodes have)
+    when no alive node of ``nodes`` (``ray.nodes()``) can run a stage the plan still has to run:
+    Ray would queue such a task forever (an infeasible-task warning in a log nobody reads)."""
+    from harness.cli.errors import InputError
+    alive = [n.get("Resources") or {} for n in nodes if n.get("Alive", True)]
+    for kind in resource_kinds_to_run(plan, done):
+        r = getattr(plan.spec.resources, kind)
+        need = {"CPU": r.cpus, "GPU": r.gpus, "memory": (r.memory_gb or 0.0) * 2**30}
+        if any(all(node.get(k, 0.0) >= v for k, v in need.items() if v) for node in alive):
+            continue
+        raise InputError(f"resources.{kind}: the {kind} stages ask {_offer(need)}; no node of the cluster has that "
+                         f"({len(alive)} node{'s' if len(alive) != 1 else ''}: "
+                         f"{'; '.join(_offer(n) for n in alive) or 'none alive'})")
+
+
+def _offer(res: dict) -> str:
+    """``{"CPU": 2, "GPU": 0, "memory": bytes}`` as ``2 CPUs, 0 GPUs, 17.5 GB memory``."""
+    out = [f"{res.get('CPU', 0):g} CPUs", f"{res.get('GPU', 0):g} GPUs"]
+    if res.get("memory"):
+        out.append(f"{res['memory'] / 2**30:.1f} GB memory")
+    return ", ".join(out)

@@ -44,7 +44,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from harness.evaluation import select as selection
-from harness.sweep.cluster import driving, start_ray, stage_task, worker_death_errors
+from harness.sweep.cluster import check_cluster_fits, driving, start_ray, stage_task, worker_death_errors
 from harness.sweep.plan import Cell, DemoStage, Plan, TrainStage, eval_id, shards, skipped_reasons
 from harness.sweep.progress import Progress, Snapshot
 from harness.sweep.schema import failure_counts
@@ -87,13 +87,16 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
     ``time_limit_s``: stop as Ctrl-C does once the sweep has run that long."""
     from harness.sweep.plan import plan_json
     from harness.sweep.spec import spec_to_yaml
+    import ray
     store = Store(run_dir)
     with driving(store):
         store.clean_partials()
+        start_ray(store, address, num_cpus)
+        # a stage no node can run would wait forever: refused before anything is written
+        check_cluster_fits(plan, store.done_ids(), ray.nodes())
         atomic_write(store.path("spec.yaml"), spec_to_yaml(plan.spec))
         atomic_write(store.path("plan.json"), json.dumps(plan_json(plan, store.done_ids(), set(store.failed())),
                                                           indent=1, default=str))
-        start_ray(store, address, num_cpus)
         sweep = Sweep(plan, store, progress=progress, stop_after=stop_after, time_limit_s=time_limit_s)
         try:
             summary = sweep.run()
