@@ -92,10 +92,13 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
     with driving(store):
         store.clean_partials()
         start_ray(store, address, num_cpus)
-        # a stage no node can run would wait forever: refused before anything is written
-        check_cluster_fits(plan, store.done_ids(), ray.nodes())
+        # a stage no node can run would wait forever: refused before anything is written (a
+        # recorded stage whose files are gone runs again, so it counts as one still to run)
+        done = store.done_ids()
+        redo = {sid for c in plan.runnable for sid in stages_to_redo(c, store)}
+        check_cluster_fits(plan, done - redo, ray.nodes())
         atomic_write(store.path("spec.yaml"), spec_to_yaml(plan.spec))
-        atomic_write(store.path("plan.json"), json.dumps(plan_json(plan, store.done_ids(), set(store.failed())),
+        atomic_write(store.path("plan.json"), json.dumps(plan_json(plan, done, set(store.failed())),
                                                           indent=1, default=str))
         sweep = Sweep(plan, store, progress=progress, stop_after=stop_after, time_limit_s=time_limit_s)
         try:
