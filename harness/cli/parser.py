@@ -74,6 +74,12 @@ def _parser() -> Parser:
     s.add_argument("--address", default=None, help="join this Ray cluster instead of starting a local one")
     s.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
     s.add_argument("--out", default=None, help="run folder (default: the spec's output, else runs/<name>)")
+    s.add_argument("--storage", default=None, metavar="URI",
+                   help="where demos, checkpoints and videos live between stages (a folder, s3://, gs://, any pyarrow "
+                        "or fsspec filesystem): each worker copies through a node-local cache, so nodes share nothing "
+                        "else (default: the run folder, opened by path)")
+    s.add_argument("--storage-sync", type=float, default=60.0, metavar="SECONDS",
+                   help="with --storage: how often a running training copies its checkpoints and resume file back")
     s.add_argument("--no-progress", action="store_true")
     s.add_argument("--time-limit", default=None, metavar="DURATION",
                    help="stop as Ctrl-C does once the sweep has run this long (e.g. 2h30m): before a job's or a "

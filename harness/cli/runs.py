@@ -58,13 +58,18 @@ def shards_text(plan) -> list[str]:
 
 def cmd_sweep(args) -> int:
     from harness.sweep.store import Store
+    from harness.sweep.storage import Storage
     spec, plan, run_dir = _load(args)
     store = Store(run_dir)
+    if not args.storage_sync > 0:
+        raise InputError(f"--storage-sync: must be positive seconds, got {args.storage_sync:g}")
+    # a URI no filesystem opens: one line, exit 2; none given: the one this run folder's stages used
+    storage = Storage(args.storage or Storage.recorded(run_dir), run_dir)
     if args.dry_run:
         from harness.sweep.plan import plan_json
         from harness.sweep.store import stages_to_redo
         # a recorded stage whose files are gone and still needed runs again (harness/sweep/store.py)
-        done = store.done_ids() - {sid for c in plan.runnable for sid in stages_to_redo(c, store)}
+        done = store.done_ids() - {sid for c in plan.runnable for sid in stages_to_redo(c, store, storage.exists)}
         failed = set(store.failed())
         if args.json:
             from harness.sweep import cost
@@ -102,7 +107,8 @@ def cmd_sweep(args) -> int:
     os.dup2(2, 1)
     try:
         summary = run_sweep(plan, run_dir, address=args.address, num_cpus=args.num_cpus,
-                            progress=not args.no_progress, time_limit_s=time_limit_s)
+                            progress=not args.no_progress, time_limit_s=time_limit_s,
+                            storage=storage.uri, storage_sync_s=args.storage_sync)
     finally:
         sys.stdout.flush()
         os.dup2(saved, 1)

@@ -29,13 +29,19 @@ def stage_task():
         import ray
 
         @ray.remote(max_retries=0)
-        def stage_task(kind: str, kwargs: dict) -> dict:
+        def stage_task(kind: str, kwargs: dict, files: dict | None = None) -> dict:
+            """``files``: the stage's files through a storage (harness/sweep/storage.py), None
+            where the run folder is shared."""
             import socket
 
             from harness.sweep.stages import FUNCTIONS
-            out = FUNCTIONS[kind](**kwargs)
+            from harness.sweep.storage import staged
+            with staged(files, kwargs) as (kw, back):
+                out = FUNCTIONS[kind](**kw)
+            out = back(out)
             out["pid"] = os.getpid()
             out["host"] = socket.gethostname()
+            out["node"] = ray.get_runtime_context().get_node_id()
             return out
 
         _REMOTE = stage_task

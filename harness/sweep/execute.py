@@ -48,6 +48,7 @@ from harness.sweep.cluster import check_cluster_fits, driving, start_ray, stage_
 from harness.sweep.plan import Cell, DemoStage, Plan, TrainStage, eval_id, shards, skipped_reasons
 from harness.sweep.progress import Progress, Snapshot
 from harness.sweep.schema import failure_counts
+from harness.sweep.storage import StageFiles, Storage
 from harness.sweep.store import Store, selection_cost, stages_to_redo
 from tasks.atomic import atomic_write
 
@@ -79,28 +80,35 @@ class Stage:
     kwargs: dict | None = None             # ... and its arguments
     compute: Callable[[], dict] | None = None   # a driver-side stage: what it computes
     merge: bool = False
+    files: StageFiles | None = None        # a worker stage's files (through --storage)
 
 
 def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus: int | None = None,
-              progress: bool = True, stop_after: int | None = None, time_limit_s: float | None = None) -> dict:
+              progress: bool = True, stop_after: int | None = None, time_limit_s: float | None = None,
+              storage: str | None = None, storage_sync_s: float = 60.0) -> dict:
     """Locks the run folder, writes the resolved spec and plan, runs, rebuilds the results tables.
-    ``time_limit_s``: stop as Ctrl-C does once the sweep has run that long."""
+    ``time_limit_s``: stop as Ctrl-C does once the sweep has run that long. ``storage``: where the
+    stage files live (harness/sweep/storage.py; None: the run folder), a training's copied back
+    every ``storage_sync_s`` seconds while it runs."""
     from harness.sweep.plan import plan_json
     from harness.sweep.spec import spec_to_yaml
     import ray
     store = Store(run_dir)
+    files = Storage(storage, store.root)
     with driving(store):
         store.clean_partials()
         start_ray(store, address, num_cpus)
         # a stage no node can run would wait forever: refused before anything is written (a
         # recorded stage whose files are gone runs again, so it counts as one still to run)
         done = store.done_ids()
-        redo = {sid for c in plan.runnable for sid in stages_to_redo(c, store)}
+        redo = {sid for c in plan.runnable for sid in stages_to_redo(c, store, files.exists)}
         check_cluster_fits(plan, done - redo, ray.nodes())
         atomic_write(store.path("spec.yaml"), spec_to_yaml(plan.spec))
+        files.record()
         atomic_write(store.path("plan.json"), json.dumps(plan_json(plan, done, set(store.failed())),
                                                           indent=1, default=str))
-        sweep = Sweep(plan, store, progress=progress, stop_after=stop_after, time_limit_s=time_limit_s)
+        sweep = Sweep(plan, store, progress=progress, stop_after=stop_after, time_limit_s=time_limit_s,
+                      storage=files, storage_sync_s=storage_sync_s)
         try:
             summary = sweep.run()
         finally:
@@ -112,8 +120,11 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
 
 class Sweep:
     def __init__(self, plan: Plan, store: Store, *, progress: bool = True, max_cells: int = 32,
-                 stop_after: int | None = None, time_limit_s: float | None = None):
+                 stop_after: int | None = None, time_limit_s: float | None = None,
+                 storage: Storage | None = None, storage_sync_s: float = 60.0):
         self.plan, self.store, self.spec = plan, store, plan.spec
+        self.storage = storage or Storage(None, store.root)
+        self.storage_sync_s = storage_sync_s
         self.max_cells = max_cells
         self.session = uuid.uuid4().hex[:10]
         self._lock = threading.Lock()          # guards the tables below
@@ -127,9 +138,10 @@ class Sweep:
         # every cell alike, so the first cell to ask runs the stage and the others share that run
         self.redo: set[str] = set()
         for c in plan.runnable:
-            for sid in sorted(stages_to_redo(c, store) - self.redo):
+            for sid in sorted(stages_to_redo(c, store, self.storage.exists) - self.redo):
                 kind = "the demos" if sid.startswith("demos-") else "the policy"
-                print(f"{c.id}: {sid} is recorded but its files are not in the run folder: recording {kind} again",
+                where = "the run folder" if self.storage.shared else "the storage"
+                print(f"{c.id}: {sid} is recorded but its files are not in {where}: recording {kind} again",
                       file=sys.stderr, flush=True)
                 self.redo.add(sid)
         self.done: set[str] = store.done_ids() - self.redo
@@ -297,7 +309,8 @@ class Sweep:
             return {"dataset": self.store.rel(out["path"]), "spec": d.spec, "demos_recorded": out["episodes"],
                     "expert_retries": out["retries"], "seeds": {"demo_seed": d.spec["seed"]}}
         return self.submit(Stage(d.id, "demos", cell, "demos", to_record, task="demos",
-                                 kwargs={"spec": d.spec, "out_dir": self.store.path(d.dir)}))
+                                 kwargs={"spec": d.spec, "out_dir": self.store.path(d.dir)},
+                                 files=StageFiles(put=(d.dir,))))
 
     def train(self, cell: Cell, t: TrainStage, paths: list[str]) -> Future:
         """Train stage ``t``: one policy trained on the datasets at ``paths``, its checkpoints."""
@@ -313,7 +326,11 @@ class Sweep:
                     "pid": out.get("pid"), "host": out.get("host")}
         kwargs = dict(method=cell.method, profile=cell.profile, config=cell.config, datasets=paths,
                       policy=t.policy, out_dir=self.store.path("checkpoints", t.id))
-        return self.submit(Stage(t.id, "train", cell, "train", to_record, task="train", kwargs=kwargs))
+        # through a storage, the training's folder goes back while it runs: a training killed on
+        # one node resumes on another from its last resume file
+        files = StageFiles(get=tuple(self.store.rel(p) for p in paths), put=(self.store.rel(kwargs["out_dir"]),),
+                           resume=True, sync_s=self.storage_sync_s)
+        return self.submit(Stage(t.id, "train", cell, "train", to_record, task="train", kwargs=kwargs, files=files))
 
     def selection(self, cell: Cell, checkpoints: dict[str, list[dict]]) -> Future:
         """The cell's selection stage: its strategy (harness/evaluation/select.py) searched on the driver, each
@@ -360,14 +377,16 @@ class Sweep:
         to_record = self._eval_record(split, candidate, task, seed)
         if not parts:
             return self.submit(Stage(sid, kind, cell, resource, to_record, task="eval",
-                                     kwargs=self._kw_eval(cell, task, split, candidate)))
+                                     kwargs=self._kw_eval(cell, task, split, candidate),
+                                     files=self._eval_files(cell, task, split, candidate)))
 
         def merge() -> dict:
             recs = self.wait([self.submit(Stage(p.id, "shard", cell, resource,
                                                 self._eval_record(split, candidate, task, seed,
                                                                   {"of": sid, "episode_range": list(p.episodes)}),
                                                 task="eval",
-                                                kwargs=self._kw_eval(cell, task, split, candidate, list(p.episodes))))
+                                                kwargs=self._kw_eval(cell, task, split, candidate, list(p.episodes)),
+                                                files=self._eval_files(cell, task, split, candidate)))
                               for p in parts])
             out = {"episodes": [e for r in recs for e in r["episodes"]], "shards": [r["id"] for r in recs],
                    "wall_s": sum(r["wall_s"] for r in recs)}
@@ -379,11 +398,22 @@ class Sweep:
                 from harness.evaluation.video import remove_video, select_videos
                 kept, dropped = select_videos([v for r in recs for v in r.get("videos", [])], self.spec.evaluation.videos)
                 for v in dropped:
-                    remove_video(v, self.store.root)
+                    if self.storage.shared:
+                        remove_video(v, self.store.root)
+                    else:
+                        self.storage.remove_video(v)
                 out.update(videos=kept, video_write_s=sum(r.get("video_write_s", 0.0) for r in recs),
                            video_replay_s=sum(r.get("video_replay_s", 0.0) for r in recs))
             return out
         return self.submit(Stage(sid, kind, cell, resource, to_record, compute=merge, merge=True))
+
+    def _video_dir(self, cell: Cell, task: str) -> str:
+        return self.store.path("videos", *cell.id.split("/"), task)
+
+    def _eval_files(self, cell: Cell, task: str, split: str, candidate: dict | None) -> StageFiles:
+        """An evaluation reads its checkpoints and writes a test's videos."""
+        videos = (self.store.rel(self._video_dir(cell, task)),) if split == "test" and self.spec.evaluation.videos else ()
+        return StageFiles(get=tuple(c["path"] for c in (candidate or {}).values()), put=videos)
 
     def _kw_eval(self, cell: Cell, task: str, split: str, candidate: dict | None,
                  episode_range: list[int] | None = None) -> dict:
@@ -396,7 +426,7 @@ class Sweep:
                   max_steps=self.spec.evaluation.max_steps, episode_range=episode_range,
                   checkpoint_sha256=digests or None)
         if split == "test" and self.spec.evaluation.videos:     # the test stage's videos (harness/evaluation/video.py)
-            kw.update(videos=self.spec.evaluation.videos, video_dir=self.store.path("videos", *cell.id.split("/"), task),
+            kw.update(videos=self.spec.evaluation.videos, video_dir=self._video_dir(cell, task),
                       video_root=self.store.root, video_every=self.spec.evaluation.video_every)
         return kw
 
@@ -463,6 +493,10 @@ class Sweep:
                 out, attempts = stage.compute(), 1
             else:
                 out, attempts = self._on_worker(stage)
+            if stage.kind == "test" and out.get("videos") and not self.storage.shared:
+                # the test's kept videos, from the storage into the run folder the report reads
+                for v in out["videos"]:
+                    self.storage.fetch_video(v)
             rec = self._record(stage, out, attempts, t)
             self.progress.stage_finished(sid, stage.kind, stage.cell.id, rec)
             with self._lock:
@@ -487,6 +521,8 @@ class Sweep:
                     stage_s=time.time() - t, wall_s=out.get("wall_s", time.time() - t), config_hash=cell.config_hash,
                     started_at=t, profile=cell.profile, method=cell.method,
                     code_versions=cell.stage_versions(stage.kind, body.get("spec", {}).get("task")))
+        if isinstance(out, dict):          # where a worker stage ran, and what it moved through the storage
+            body.update({k: out[k] for k in ("node", "storage") if k in out})
         if stage.kind != "demos":
             # what the runner was: its full resolved config and its tags (detector, stand-ins,
             # ...); an evaluation's worker may return the tags of the runner it ran
@@ -528,7 +564,8 @@ class Sweep:
         for attempt in range(1, self.spec.retries + 2):
             if self.stop.is_set():
                 raise Stopped()
-            ref = stage_task().options(**opts).remote(stage.task, {**stage.kwargs, "cpus": res.cpus})
+            files = self.storage.worker_spec(stage.files) if stage.files is not None else None
+            ref = stage_task().options(**opts).remote(stage.task, {**stage.kwargs, "cpus": res.cpus}, files)
             with self._lock:
                 if sid in self._running:
                     self._running[sid].update(attempt=attempt, ref=ref)

@@ -9,10 +9,12 @@
                                   ``stage: shard``), beside the merged record under the evaluation's id
     RUN/failures/<stage id>.json  the last failure of a stage (removed when it later succeeds)
     RUN/datasets/<task>-v<N>/     demos (HDF5) of task version N, shared by the cells
-    RUN/checkpoints/<train id>/   checkpoints of one train stage
+    RUN/checkpoints/<train id>/   checkpoints of one train stage (these two under the same paths in
+                                  ``--storage``'s filesystem instead where one is given: storage.py)
     RUN/results/results.parquet   test rows in the reports' schema (rebuilt from the records)
     RUN/results/checkpoints.parquet   validation success per checkpoint (the selection curves)
     RUN/results/evaluations.parquet   every evaluation of every selection (the strategies' cost)
+    RUN/storage.json              where the stage files are when not here (``--storage``), for a rerun
     RUN/status.json               the live progress of a running sweep
     RUN/.lock                     held (flock) by the driver of a running sweep
 
@@ -243,7 +245,8 @@ class Store(RunRecords):
 
 def record_equal_view(rec: dict) -> dict:
     """The parts of a record that must not depend on timing or on interruptions."""
-    drop = {"wall_s", "stage_s", "written_at", "session", "started_at", "attempts", "pid", "host", "per_episode_wall"}
+    drop = {"wall_s", "stage_s", "written_at", "session", "started_at", "attempts", "pid", "host", "node", "storage",
+            "per_episode_wall"}
     out = {k: v for k, v in rec.items() if k not in drop}
     if isinstance(out.get("last_losses"), dict):         # a training log's own timing column
         out["last_losses"] = {k: v for k, v in out["last_losses"].items() if k not in drop}
@@ -252,8 +255,9 @@ def record_equal_view(rec: dict) -> dict:
     return out
 
 
-def stages_to_redo(cell, store: Store) -> set[str]:
-    """The cell's demos and train stages that are recorded but whose files the run folder lacks,
+def stages_to_redo(cell, store: Store, exists=None) -> set[str]:
+    """The cell's demos and train stages that are recorded but whose files the run folder (or the
+    storage: ``exists`` of a run-folder-relative path) lacks,
     where a stage still to run needs those files: a folder seeded with records only (a clone's
     ``results/<sweep>/records``) has neither demos nor checkpoints. Demos and training are
     seeded, so they run again to the same records. A finished cell (selection and tests
@@ -266,7 +270,7 @@ def stages_to_redo(cell, store: Store) -> set[str]:
         if rec is None:
             return False                          # not recorded: it runs anyway
         paths = [rec["dataset"]] if "dataset" in rec else [c["path"] for c in rec.get("checkpoints", [])]
-        return not all(os.path.exists(store.path(p)) for p in paths)
+        return not all((exists or (lambda rel: os.path.exists(store.path(rel))))(p) for p in paths)
 
     if store.has(cell.select_stage.id) and all(store.has(t.id) for t in cell.test_stages):
         return set()
