@@ -76,7 +76,7 @@ def sweep(path: str, *extra: str) -> subprocess.CompletedProcess:
 class Cluster:
     """A head node without CPUs and worker nodes, each a ``ray start --block`` process group."""
 
-    def __init__(self, base: str, hidden: list[str]):
+    def __init__(self, base: str, hidden: list[str], head_cpus: int = 0, head_gpus: int = 0):
         self.base, self.hidden = base, hidden
         self.port = free_port()
         self.address = f"127.0.0.1:{self.port}"
@@ -89,7 +89,8 @@ class Cluster:
         tmp = tempfile.mkdtemp(prefix="rn", dir="/tmp")        # short: Ray's socket paths have a length limit
         self.tmp = tmp
         self.procs["head"] = subprocess.Popen(
-            [RAY, "start", "--head", "--block", f"--port={self.port}", "--num-cpus=0", f"--temp-dir={tmp}/head",
+            [RAY, "start", "--head", "--block", f"--port={self.port}", f"--num-cpus={head_cpus}",
+             f"--num-gpus={head_gpus}", f"--temp-dir={tmp}/head",
              "--include-dashboard=false", "--disable-usage-stats", *self._ports()],
             cwd=ROOT, env=self.head_env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
 
@@ -308,4 +309,85 @@ def test_a_node_killed_during_a_training_and_the_training_resumes_on_another(one
     finally:
         if sweep_proc is not None and sweep_proc.poll() is None:
             sweep_proc.kill()
+        cluster.close()
+
+
+@needs_namespaces
+def test_the_sweep_stops_in_one_line_when_the_only_node_that_can_train_leaves(tmp_path):
+    """Ray would queue the killed training's retry forever on a cluster left with no CPU: the
+    sweep sees the node leave, checks what it still has to run against the nodes left, and stops
+    with one line (exit 2), its finished stages recorded."""
+    driver, storage, caches = _layout(tmp_path)
+    cluster = Cluster(str(tmp_path), hidden=[driver, caches])
+    sweep_proc = None
+    try:
+        cluster.add_node("b", os.path.join(caches, "b"))
+        cluster.wait_nodes(2)
+        out = os.path.join(driver, "run")
+        p = tmp_path / "s.yaml"
+        p.write_text(yaml.safe_dump(spec(out, seeds=(0,), expert=False)))
+        sweep_proc = subprocess.Popen([sys.executable, "-m", "harness", "sweep", str(p), "--no-progress",
+                                       "--address", cluster.address, "--storage", storage, "--storage-sync", "0.2"],
+                                      cwd=ROOT, env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.time() + SUBPROCESS_WAIT_S
+        while time.time() < deadline and sweep_proc.poll() is None and cluster.running_stage_nodes() != ["b"]:
+            time.sleep(0.2)
+        while time.time() < deadline and sweep_proc.poll() is None and not os.path.isdir(os.path.join(storage, "checkpoints")):
+            time.sleep(0.2)                                        # the training, not the demos, is running
+        cluster.kill("b")
+        t = time.time()
+        _, stderr = sweep_proc.communicate(timeout=SWEEP_TIMEOUT_S)
+        waited = time.time() - t
+        assert sweep_proc.returncode == 2, stderr[-3000:]
+        (line,) = [ln for ln in stderr.splitlines() if ln.startswith("error:")]
+        assert line.startswith("error: resources.train: the train stages ask 1 CPUs, 0 GPUs; no node of the cluster "
+                               "has that (1 node: 0 CPUs, 0 GPUs") and "after a node left the cluster" in line, line
+        assert waited < 120, waited
+        assert any(v["stage"] == "demos" for v in records(out).values())     # what finished is kept
+    finally:
+        if sweep_proc is not None and sweep_proc.poll() is None:
+            sweep_proc.kill()
+        cluster.close()
+
+
+def test_trainings_take_gpu_slots_and_a_cuda_runner_never_runs_on_the_cpu(tmp_path):
+    """A cluster with two logical GPUs (``ray start --num-gpus 2``; this machine has no CUDA):
+    with ``resources.train.gpus=1`` each training holds one slot (its record names it), two
+    trainings that run at once never hold the same one, and no other stage holds any. A runner
+    configured for CUDA fails its stage with one line, whether Ray gave it no GPU or a GPU torch
+    cannot see, rather than train on the CPU."""
+    cluster = Cluster(str(tmp_path), hidden=[], head_cpus=2, head_gpus=2)
+    try:
+        cluster.wait_nodes(1)
+        out = str(tmp_path / "run")
+        doc = spec(out, seeds=(0, 1, 2), expert=False)
+        doc["evaluation"] = {"val_episodes": 1, "test_episodes": 1, "image_size": 32, "max_steps": 3}
+        doc["resources"] = {"train": {"cpus": 1, "gpus": 1}}
+        p = tmp_path / "s.yaml"
+        p.write_text(yaml.safe_dump(doc))
+        r = sweep(str(p), "--address", cluster.address)
+        assert r.returncode == 0, r.stderr[-3000:]
+        recs = list(records(out).values())
+        trains = [v for v in recs if v["stage"] == "train"]
+        assert len(trains) == 3 and all(len(v["gpus"]) == 1 and v["gpus"][0] in ("0", "1") for v in trains)
+        for a in trains:
+            for b in trains:
+                overlap = a is not b and a["ran"][0] < b["ran"][1] and b["ran"][0] < a["ran"][1]
+                assert not (overlap and a["gpus"] == b["gpus"]), (a["id"], b["id"], a["gpus"])
+        assert all(v["gpus"] == [] for v in recs if v["stage"] != "train" and "gpus" in v)
+        assert {v["stage"] for v in recs if "gpus" in v} >= {"demos", "train", "eval", "test"}
+        assert any(a["ran"][0] < b["ran"][1] and b["ran"][0] < a["ran"][1] for a in trains for b in trains if a is not b)
+
+        for gpus, why in ((0, "Ray assigned this stage no GPU"), (1, "torch sees no CUDA device here (GPUs Ray assigned: ")):
+            doc = spec(str(tmp_path / f"cuda{gpus}"), seeds=(0,), expert=False)
+            doc["grid"]["methods"][0]["options"] = {**ACT, "device": "cuda"}
+            doc["resources"] = {"train": {"cpus": 1, "gpus": gpus}}
+            p.write_text(yaml.safe_dump(doc))
+            r = sweep(str(p), "--address", cluster.address)
+            assert r.returncode == 1, r.stderr[-3000:]
+            (failure,) = [json.load(open(os.path.join(tmp_path, f"cuda{gpus}", "failures", f)))
+                          for f in os.listdir(os.path.join(tmp_path, f"cuda{gpus}", "failures"))]
+            assert failure["stage"] == "train" and failure["attempts"] == 1
+            assert failure["error"].startswith("RuntimeError: device cuda: " + why) and "\n" not in failure["error"]
+    finally:
         cluster.close()

@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import signal
 import tempfile
+import time
 from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
@@ -36,12 +37,15 @@ def stage_task():
 
             from harness.sweep.stages import FUNCTIONS
             from harness.sweep.storage import staged
+            t0 = time.time()
             with staged(files, kwargs) as (kw, back):
                 out = FUNCTIONS[kind](**kw)
             out = back(out)
             out["pid"] = os.getpid()
             out["host"] = socket.gethostname()
             out["node"] = ray.get_runtime_context().get_node_id()
+            out["gpus"] = [str(g) for g in ray.get_gpu_ids()]    # the GPU slots Ray gave the stage
+            out["ran"] = [t0, time.time()]                        # when it held them (the worker's clock)
             return out
 
         _REMOTE = stage_task

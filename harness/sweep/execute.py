@@ -53,6 +53,9 @@ from harness.sweep.store import Store, selection_cost, stages_to_redo
 from tasks.atomic import atomic_write
 
 
+NODES_EVERY_S = 5.0     # how often a running sweep looks at the cluster's nodes (one may have left)
+
+
 class Stopped(Exception):
     """The sweep was asked to stop (Ctrl-C, SIGTERM)."""
 
@@ -115,6 +118,9 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
             store.rebuild(plan)
         summary["results"] = store.path("results", "results.parquet")
         store.write_summary(summary)
+        if sweep.unfit:              # the cluster lost the nodes a stage needs: one line, exit 2
+            from harness.cli.errors import InputError
+            raise InputError(sweep.unfit)
         return summary
 
 
@@ -157,6 +163,9 @@ class Sweep:
         self.stop_after = stop_after   # tests: stop after this many stages executed
         self.time_limit_s = time_limit_s
         self.time_limit_reached = False
+        self.unfit: str | None = None            # why the cluster, after a node left, can run no more
+        self._nodes: frozenset[str] | None = None
+        self._nodes_checked = 0.0
 
     # -------------------- the sweep: one thread per cell
     def run(self) -> dict:
@@ -176,9 +185,38 @@ class Sweep:
                 if self.time_limit_s is not None and time.time() - self.t0 >= self.time_limit_s and not self.stop.is_set():
                     self.time_limit_reached = True
                     self.request_stop()
+                self.check_nodes()
                 self.render()
         self.render(final=True)
         return self.summary()
+
+    def check_nodes(self, every_s: float = NODES_EVERY_S) -> None:
+        """Every ``every_s``: when the cluster's alive nodes changed (one left), whether some node
+        can still run each kind of stage left to run; where none can, the sweep stops (``unfit``
+        says why) rather than wait for a node that may never come."""
+        if self.stop.is_set() or time.time() - self._nodes_checked < every_s:
+            return
+        import ray
+        from harness.cli.errors import InputError
+        self._nodes_checked = time.time()
+        try:
+            nodes = ray.nodes()
+        except Exception:   # noqa: BLE001 - the GCS is briefly unreachable: the next check tells
+            return
+        alive = frozenset(n["NodeID"] for n in nodes if n.get("Alive"))
+        if alive == self._nodes:
+            return
+        left = self._nodes is not None and bool(self._nodes - alive)
+        self._nodes = alive
+        if not left:
+            return
+        with self._lock:
+            done = set(self.done)
+        try:
+            check_cluster_fits(self.plan, done, nodes)
+        except InputError as e:
+            self.unfit = f"{e} after a node left the cluster; the finished stages are recorded: rerun to resume"
+            self.request_stop()
 
     def _cell_guard(self, cell: Cell) -> None:
         if self.stop.is_set():
@@ -522,7 +560,7 @@ class Sweep:
                     started_at=t, profile=cell.profile, method=cell.method,
                     code_versions=cell.stage_versions(stage.kind, body.get("spec", {}).get("task")))
         if isinstance(out, dict):          # where a worker stage ran, and what it moved through the storage
-            body.update({k: out[k] for k in ("node", "storage") if k in out})
+            body.update({k: out[k] for k in ("node", "gpus", "ran", "storage") if k in out})
         if stage.kind != "demos":
             # what the runner was: its full resolved config and its tags (detector, stand-ins,
             # ...); an evaluation's worker may return the tags of the runner it ran

@@ -27,7 +27,29 @@ def _threads(cpus: float) -> None:
 def make_runner(method: str, profile: str, config: dict):
     from methods.runner import get_runner
     cls = get_runner(method)
-    return cls({k: v for k, v in config.items() if k != "profile"}, profile=profile)
+    runner = cls({k: v for k, v in config.items() if k != "profile"}, profile=profile)
+    check_device(runner)
+    return runner
+
+
+def check_device(runner) -> None:
+    """A runner configured for CUDA runs on a GPU or not at all: a RuntimeError (one line) where
+    Ray assigned the stage no GPU or torch sees no CUDA device, never a silent run on the CPU."""
+    device = str(getattr(runner.config, "device", "cpu"))
+    if not device.startswith("cuda"):
+        return
+    try:
+        import ray
+        ids = ray.get_gpu_ids() if ray.is_initialized() else None
+    except Exception:   # noqa: BLE001 - Ray absent: not a sweep's worker
+        ids = None
+    if ids is not None and not ids:
+        raise RuntimeError(f"device {device}: Ray assigned this stage no GPU (ask resources.<stage>.gpus >= 1, "
+                           "or set the method's device to cpu)")
+    import torch
+    if not torch.cuda.is_available():
+        given = "none" if ids is None else ", ".join(map(str, ids))
+        raise RuntimeError(f"device {device}: torch sees no CUDA device here (GPUs Ray assigned: {given})")
 
 
 def file_sha256(path: str) -> str:

@@ -245,7 +245,7 @@ class Store(RunRecords):
 
 def record_equal_view(rec: dict) -> dict:
     """The parts of a record that must not depend on timing or on interruptions."""
-    drop = {"wall_s", "stage_s", "written_at", "session", "started_at", "attempts", "pid", "host", "node", "storage",
+    drop = {"wall_s", "stage_s", "written_at", "session", "started_at", "attempts", "pid", "host", "node", "gpus", "ran", "storage",
             "per_episode_wall"}
     out = {k: v for k, v in rec.items() if k not in drop}
     if isinstance(out.get("last_losses"), dict):         # a training log's own timing column

@@ -59,7 +59,7 @@ class ACTConfig(JointChunkConfig):
         # ImageNet ResNet-18 is fine-tuned). cpu keeps one rate for both groups: it trains a
         # randomly initialised backbone, which must learn its features from scratch in 5,000 steps,
         # and its committed results were trained so.
-        "paper": dict(steps=100_000, checkpoint_every=10_000, log_every=100, batch_size=32, lr=3e-5, lr_backbone=1e-5,
+        "paper": dict(device="cuda", steps=100_000, checkpoint_every=10_000, log_every=100, batch_size=32, lr=3e-5, lr_backbone=1e-5,
                       hidden_dim=512, nheads=8, dim_feedforward=3200, enc_layers=4, dec_layers=7, dropout=0.1,
                       chunk_size=100, kl_weight=10.0, image_size=128, backbone_depths=RESNET18_DEPTHS,
                       backbone_widths=RESNET18_WIDTHS, temporal_agg=False),

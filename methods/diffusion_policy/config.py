@@ -73,7 +73,7 @@ class DiffusionPolicyConfig(JointChunkConfig):
         "cpu": dict(steps=3000, checkpoint_every=500, log_every=10, batch_size=16, lr=1e-4, warmup_steps=200,
                     horizon=48, down_dims=[64, 128, 256], diffusion_step_embed_dim=64, n_layer=4, n_head=4, n_emb=128,
                     image_size=64, backbone_widths=[32, 64, 128, 256], inference_diffusion_steps=100),
-        "paper": dict(steps=100_000, checkpoint_every=10_000, log_every=100, batch_size=32, lr=1e-4,
+        "paper": dict(device="cuda", steps=100_000, checkpoint_every=10_000, log_every=100, batch_size=32, lr=1e-4,
                       transformer_weight_decay=1e-3, warmup_steps=500, horizon=100, train_diffusion_steps=100,
                       inference_diffusion_steps=100, scheduler="ddpm", ema_power=0.75,
                       down_dims=[256, 512, 1024], diffusion_step_embed_dim=256, n_layer=8, n_head=4, n_emb=256,

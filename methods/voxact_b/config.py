@@ -22,7 +22,8 @@ from methods.config import ConfigError, ListOrTuple, MethodConfig, Number
 # training scripts: 50^3 voxels, patches 5 / stride 5, 2048 x 512 latents, depth 6, 8 latent heads,
 # im_channels 64 -> tokens of 64 voxel + 64 proprioception channels, final_dim 64, arm prediction)
 _PAPER = dict(network="peract", voxel_size=50, stem_channels=64, token_dim=128, latents=2048, latent_dim=512,
-              layers=6, heads=8, lr=5e-4, batch_size=1, steps=400_000, checkpoint_every=10_000)
+              layers=6, heads=8, lr=5e-4, batch_size=1, steps=400_000, checkpoint_every=10_000,
+              device="cuda")   # a GPU training: never silently on the CPU (harness/sweep/stages.py)
 # cpu: PerAct's +-12.5 cm / +-45 degree augmentation is far more than 10 demos and a few thousand
 # steps can absorb (measured on open_drawer, acting policy, 1500 steps, held-out keyframes: mean
 # translation error 6.4 cm with +-6 cm / +-20 degrees, 4.8 cm with +-3 cm / +-10 degrees, and the
