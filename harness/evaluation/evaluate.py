@@ -1,10 +1,41 @@
 """Evaluation of a runner on a task's episodes (the same protocol for every method)."""
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import time
+from contextlib import contextmanager
 
+from harness.heartbeat import tick
 from tasks.base import REPLACEMENT_MODES, episode_arm, episode_seed
+
+
+class EpisodeTimeout(Exception):
+    """An evaluation episode ran past its time limit."""
+
+
+@contextmanager
+def time_limit(seconds: float | None):
+    """Raises EpisodeTimeout in the block once ``seconds`` have passed (None: no limit). A timer
+    needs the main thread (a Ray task's, a command's); elsewhere the limit is not kept, and says so."""
+    if not seconds:
+        yield
+        return
+    if threading.current_thread() is not threading.main_thread():
+        print(f"warning: an episode time limit ({seconds:g} s) needs the main thread; not kept here", file=sys.stderr)
+        yield
+        return
+
+    def on_alarm(*_):
+        raise EpisodeTimeout()
+    old = signal.signal(signal.SIGALRM, on_alarm)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, old)
 
 
 def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | None = None, *,
@@ -12,7 +43,8 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
              cameras=None, image_size: int = 128, max_steps: int | None = None, progress: bool = True,
              episode_range: tuple[int, int] | None = None, sim: str = "pybullet",
              video_dir: str | None = None, video_episodes: int = 0, video_voxels: bool = True,
-             video_every: int | None = None, colours: str = "official", jar_replacement: str = "official") -> dict:
+             video_every: int | None = None, colours: str = "official", jar_replacement: str = "official",
+             episode_timeout_s: float | None = None) -> dict:
     """Runs ``episodes`` episodes: the first half favour the left arm, the second half the right
     (FAS: all right); each episode's record has the env's ``waypoint_miss()`` (its distances to the
     expert's waypoints, a diagnostic read after the episode). Episode i's seed is
@@ -24,7 +56,10 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
     ``videos`` lists them, ``video_replay_s`` and ``video_write_s`` what they cost.
     ``colours``: the objects' colours (``tasks.colours``). ``jar_replacement``: "official" re-places
     Open Jar's jar after the roles are chosen, as the official evaluation does (``tasks.env``);
-    "fixed" leaves it where the demos' sampler put it (this project's earlier protocol)."""
+    "fixed" leaves it where the demos' sampler put it (this project's earlier protocol).
+    ``episode_timeout_s``: an episode still running after that many seconds ends as ``timeout``
+    (a SIGALRM in the main thread: it interrupts Python, not a call into a simulator that never
+    returns, which the sweep's stall limit covers)."""
     from tqdm import tqdm
 
     from methods.runner import EpisodeResult
@@ -48,8 +83,14 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
     videos, video_write_s, video_replay_s = [], 0.0, 0.0
 
     def run(i: int, on_env):
-        r = runner.run_episode(on_env, episode_seed(split, i, seed), acting_arm=episode_arm(i, episodes, fas),
-                               max_steps=max_steps)
+        ep_seed, arm = episode_seed(split, i, seed), episode_arm(i, episodes, fas)
+        t = time.perf_counter()
+        try:
+            with time_limit(episode_timeout_s):
+                r = runner.run_episode(on_env, ep_seed, acting_arm=arm, max_steps=max_steps)
+        except EpisodeTimeout:
+            return EpisodeResult(seed=ep_seed, acting_arm=arm or env.task.acting_arm, success=False, failure="timeout",
+                                 steps=int(env.scene.timestep), wall_s=time.perf_counter() - t)
         if not isinstance(r, EpisodeResult):
             raise TypeError(f"{type(runner).__name__}.run_episode returned {type(r).__name__}, "
                             f"not methods.runner.EpisodeResult")
@@ -67,6 +108,7 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
         for i in bar:
             r = run(i, rec or env)
             per.append({**r.as_record(), "waypoint_miss": env.waypoint_miss()})
+            tick()                               # a finished episode: the stage's sign of life
             if rec is not None:
                 write(rec.finish(i, r))
             bar.set_postfix(success=f"{sum(p['success'] for p in per)}/{len(per)}")

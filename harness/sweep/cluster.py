@@ -30,16 +30,23 @@ def stage_task():
         import ray
 
         @ray.remote(max_retries=0)
-        def stage_task(kind: str, kwargs: dict, files: dict | None = None) -> dict:
+        def stage_task(kind: str, kwargs: dict, files: dict | None = None, beats=None, beat_key: str = "",
+                       beat_every_s: float = 10.0) -> dict:
             """``files``: the stage's files through a storage (harness/sweep/storage.py), None
-            where the run folder is shared."""
+            where the run folder is shared. ``beats``: the sweep's listener (harness/heartbeat.py),
+            told of the stage's progress as ``beat_key``."""
             import socket
+            from contextlib import nullcontext
 
+            from harness.heartbeat import Watch
             from harness.sweep.stages import FUNCTIONS
             from harness.sweep.storage import staged
             t0 = time.time()
             with staged(files, kwargs) as (kw, back):
-                out = FUNCTIONS[kind](**kw)
+                watch = nullcontext() if beats is None else \
+                    Watch(lambda: beats.beat.remote(beat_key), [kw["out_dir"]] if kw.get("out_dir") else [], beat_every_s)
+                with watch:
+                    out = FUNCTIONS[kind](**kw)
             out = back(out)
             out["pid"] = os.getpid()
             out["host"] = socket.gethostname()

@@ -54,6 +54,7 @@ from tasks.atomic import atomic_write
 
 
 NODES_EVERY_S = 5.0     # how often a running sweep looks at the cluster's nodes (one may have left)
+STALLS_EVERY_S = 5.0    # ... and at its stages' progress (one may have hung)
 
 
 class Stopped(Exception):
@@ -164,6 +165,9 @@ class Sweep:
         self.time_limit_s = time_limit_s
         self.time_limit_reached = False
         self.unfit: str | None = None            # why the cluster, after a node left, can run no more
+        self._beats = None                       # the stages' progress listener (harness/heartbeat.py)
+        self._stalled: dict[str, float] = {}     # sid -> seconds without progress when it was cancelled
+        self._stalls_checked = 0.0
         self._nodes: frozenset[str] | None = None
         self._nodes_checked = 0.0
 
@@ -186,6 +190,7 @@ class Sweep:
                     self.time_limit_reached = True
                     self.request_stop()
                 self.check_nodes()
+                self.check_stalls()
                 self.render()
         self.render(final=True)
         return self.summary()
@@ -217,6 +222,43 @@ class Sweep:
         except InputError as e:
             self.unfit = f"{e} after a node left the cluster; the finished stages are recorded: rerun to resume"
             self.request_stop()
+
+    def beats(self):
+        """The listener worker stages report their progress to: a Ray actor on the driver's node,
+        made once (None when the spec sets no stall limit)."""
+        if self.spec.stall_s is None:
+            return None
+        if self._beats is None:
+            import ray
+            from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+            from harness.heartbeat import Beats
+            here = NodeAffinitySchedulingStrategy(node_id=ray.get_runtime_context().get_node_id(), soft=True)
+            self._beats = ray.remote(Beats).options(num_cpus=0, scheduling_strategy=here).remote()
+        return self._beats
+
+    def check_stalls(self, every_s: float = STALLS_EVERY_S) -> None:
+        """Every ``every_s``: a worker stage whose last report of progress is older than
+        ``spec.stall_s`` is cancelled; ``_on_worker`` then retries it as a dead worker."""
+        limit = self.spec.stall_s
+        if limit is None or self._beats is None or self.stop.is_set() or time.time() - self._stalls_checked < every_s:
+            return
+        import ray
+        self._stalls_checked = time.time()
+        try:
+            ages = ray.get(self._beats.ages.remote(), timeout=30)
+        except Exception:   # noqa: BLE001 - the listener is briefly unreachable: the next check tells
+            return
+        with self._lock:
+            running = [(sid, r["ref"], r["attempt"]) for sid, r in self._running.items() if r.get("ref") is not None]
+        for sid, ref, attempt in running:
+            age = ages.get(f"{sid}:{attempt}")       # None: not started on a worker yet (queued)
+            if age is not None and age > limit and sid not in self._stalled:
+                self._stalled[sid] = age
+                try:
+                    ray.cancel(ref, force=True)
+                except Exception:   # noqa: BLE001 - finished meanwhile
+                    self._stalled.pop(sid, None)
 
     def _cell_guard(self, cell: Cell) -> None:
         if self.stop.is_set():
@@ -462,7 +504,7 @@ class Sweep:
         kw = dict(method=cell.method, profile=cell.profile, config=cell.config, checkpoints=ck, task=task,
                   variation=cell.variation, split=split, episodes=episodes, seed=seed, image_size=cell.image_size,
                   max_steps=self.spec.evaluation.max_steps, episode_range=episode_range,
-                  checkpoint_sha256=digests or None)
+                  checkpoint_sha256=digests or None, episode_timeout_s=self.spec.evaluation.episode_timeout_s)
         if split == "test" and self.spec.evaluation.videos:     # the test stage's videos (harness/evaluation/video.py)
             kw.update(videos=self.spec.evaluation.videos, video_dir=self._video_dir(cell, task),
                       video_root=self.store.root, video_every=self.spec.evaluation.video_every)
@@ -603,14 +645,25 @@ class Sweep:
             if self.stop.is_set():
                 raise Stopped()
             files = self.storage.worker_spec(stage.files) if stage.files is not None else None
-            ref = stage_task().options(**opts).remote(stage.task, {**stage.kwargs, "cpus": res.cpus}, files)
+            beats = self.beats()
+            every = min(10.0, self.spec.stall_s / 4) if self.spec.stall_s else 10.0
+            ref = stage_task().options(**opts).remote(stage.task, {**stage.kwargs, "cpus": res.cpus}, files,
+                                                      beats, f"{sid}:{attempt}", every)
             with self._lock:
                 if sid in self._running:
                     self._running[sid].update(attempt=attempt, ref=ref)
             try:
                 return ray.get(ref), attempt
-            except TaskCancelledError:
-                raise Stopped() from None
+            except (TaskCancelledError, *deaths) as e:
+                stalled = self._stalled.pop(sid, None)
+                if stalled is None:
+                    if isinstance(e, TaskCancelledError) or self.stop.is_set():
+                        raise Stopped() from None
+                    errors.append(f"attempt {attempt}: {type(e).__name__}: {_one_line(str(e))}")
+                else:                  # cancelled by check_stalls: a hung worker, retried as a dead one
+                    errors.append(f"attempt {attempt}: stalled: no progress for {stalled:.0f} s "
+                                  f"(stall_s {self.spec.stall_s:g}), cancelled")
+                self._write_failure(stage, errors[-1], attempts=attempt, errors=errors)
             except RayTaskError as e:     # the stage's own Python error: not retried
                 if self.stop.is_set():
                     raise Stopped() from None
@@ -618,12 +671,8 @@ class Sweep:
                 msg = _one_line(f"{type(cause).__name__}: {cause}" if cause is not None else str(e))
                 self._write_failure(stage, msg, attempts=attempt, traceback=str(e))
                 raise StageFailed(sid, msg) from None
-            except deaths as e:
-                if self.stop.is_set():
-                    raise Stopped() from None
-                errors.append(f"attempt {attempt}: {type(e).__name__}: {_one_line(str(e))}")
-                self._write_failure(stage, errors[-1], attempts=attempt, errors=errors)
-        msg = f"worker died {len(errors)} times ({self.spec.retries} retries): {errors[-1]}"
+        hung = all(": stalled: " in e for e in errors)
+        msg = f"worker {'stalled' if hung else 'died'} {len(errors)} times ({self.spec.retries} retries): {errors[-1]}"
         self._write_failure(stage, msg, attempts=len(errors), errors=errors)
         raise StageFailed(sid, msg)
 

@@ -270,6 +270,8 @@ class Evaluation(Strict):
     videos: int = Field(0, ge=0, strict=True)
     # a video frame every this many control steps (2: 10 frames a second of the 20 Hz control)
     video_every: int = Field(2, ge=1, strict=True)
+    # an episode still running after this many seconds ends as `timeout` (null: no limit)
+    episode_timeout_s: float | None = Field(900.0, gt=0)
 
 
 class Selection(Strict):
@@ -300,7 +302,10 @@ class Spec(Strict):
     evaluation: Evaluation = Field(default_factory=Evaluation)
     selection: Selection = Field(default_factory=Selection)
     resources: Resources = Field(default_factory=Resources)
-    retries: int = Field(2, ge=0)     # re-runs of a stage whose worker died
+    retries: int = Field(2, ge=0)     # re-runs of a stage whose worker died (or stalled)
+    # a worker stage that shows no progress (no finished episode, no change in its output folder)
+    # for this many seconds is cancelled and retried as a dead worker is (null: never)
+    stall_s: float | None = Field(1800.0, gt=0)
     output: str | None = None         # default runs/<name>
 
     @field_validator("name")

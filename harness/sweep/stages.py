@@ -123,7 +123,8 @@ def run_eval(method: str, profile: str, config: dict, checkpoints: dict[str, str
              variation: dict, split: str, episodes: int, seed: int | None, image_size: int,
              cpus: float = 1, max_steps: int | None = None, episode_range: list[int] | None = None,
              videos: int = 0, video_dir: str | None = None, video_root: str | None = None,
-             video_every: int | None = None, checkpoint_sha256: dict[str, str] | None = None) -> dict:
+             video_every: int | None = None, checkpoint_sha256: dict[str, str] | None = None,
+             episode_timeout_s: float | None = None) -> dict:
     """``videos`` K > 0: MP4s of K of the episodes run (failures first) in ``video_dir``, a frame
     every ``video_every`` control steps; the result lists them with paths relative to
     ``video_root`` (the run folder). ``checkpoint_sha256`` (policy -> digest, from the training's
@@ -144,7 +145,8 @@ def run_eval(method: str, profile: str, config: dict, checkpoints: dict[str, str
                    appearance=variation["appearance"], cameras=tuple(variation["cameras"]), image_size=image_size,
                    sim=sim,
                    max_steps=max_steps, progress=False, episode_range=tuple(episode_range) if episode_range else None,
-                   video_dir=video_dir, video_episodes=videos if video_dir else 0, video_every=video_every)
+                   video_dir=video_dir, video_episodes=videos if video_dir else 0, video_every=video_every,
+                   episode_timeout_s=episode_timeout_s)
     out = {"episodes": res["per_episode"], "success_rate": res["success_rate"], "tags": runner.tags(), "sim": sim,
            "wall_s": time.perf_counter() - t0}
     if digests:
