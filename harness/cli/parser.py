@@ -70,6 +70,8 @@ def _parser() -> Parser:
     s.add_argument("overrides", nargs="*", metavar="KEY=VALUE", help="dotted-path overrides, e.g. evaluation.test_episodes=5")
     s.add_argument("--profile", default=None, choices=["smoke", "cpu", "paper"])
     s.add_argument("--dry-run", action="store_true", help="print the cells and stages, run nothing")
+    s.add_argument("--cluster", default=None, metavar="NODESxCPUS[xGPUS]",
+                   help="with --dry-run: also the wall time on a cluster of this shape (e.g. 8x16x1), from measured rates")
     s.add_argument("--json", action="store_true", help="with --dry-run: one JSON object; else the summary as JSON")
     s.add_argument("--address", default=None, help="join this Ray cluster instead of starting a local one")
     s.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")

@@ -19,7 +19,24 @@ def _load(args):
     return spec, build_plan(spec), run_dir
 
 
-def dry_run_text(plan, done: set, failed: set, run_dir: str) -> str:
+def wall_text(plan, done: set, run_dir: str, shape) -> tuple[str, dict]:
+    """The dry run's line on the wall time on a cluster of ``shape`` (harness/sweep/wall.py), and
+    the same as JSON."""
+    from harness.sweep import cost
+    from harness.sweep.wall import wall_seconds
+    try:
+        secs, missing = wall_seconds(plan, done, cost.measured_rates(cost.record_dirs(run_dir)), shape,
+                                     cost.resumed_steps(plan, done, run_dir))
+    except ValueError as e:
+        raise InputError(f"--cluster: {e}") from None
+    if secs is None:
+        return (f"wall time on {shape}: not estimated, no measured rate: {', '.join(missing)}",
+                {"cluster": str(shape), "wall_s": None, "unmeasured": missing})
+    return (f"wall time on {shape}: {fmt_duration(secs)} (the stages replayed on that cluster at their measured rates, "
+            f"each cell's in order)", {"cluster": str(shape), "wall_s": secs, "unmeasured": []})
+
+
+def dry_run_text(plan, done: set, failed: set, run_dir: str, shape=None) -> str:
     from harness.sweep.plan import plan_json
     d = plan_json(plan, done, failed)
     cnt = d["counts"]
@@ -31,6 +48,8 @@ def dry_run_text(plan, done: set, failed: set, run_dir: str) -> str:
     from harness.sweep import cost
     lines.append(cost.estimate(plan, done, cost.measured_rates(cost.record_dirs(run_dir)),
                                cost.resumed_steps(plan, done, run_dir)).text())
+    if shape is not None:
+        lines.append(wall_text(plan, done, run_dir, shape)[0])
     reasons: dict[str, int] = {}
     for c in plan.skipped:
         reasons[c.reason] = reasons.get(c.reason, 0) + 1
@@ -65,6 +84,15 @@ def cmd_sweep(args) -> int:
         raise InputError(f"--storage-sync: must be positive seconds, got {args.storage_sync:g}")
     # a URI no filesystem opens: one line, exit 2; none given: the one this run folder's stages used
     storage = Storage(args.storage or Storage.recorded(run_dir), run_dir)
+    shape = None
+    if args.cluster is not None:
+        from harness.sweep.wall import parse_shape
+        if not args.dry_run:
+            raise InputError("--cluster: only with --dry-run")
+        try:
+            shape = parse_shape(args.cluster)
+        except ValueError as e:
+            raise InputError(f"--cluster: {e}") from None
     if args.dry_run:
         from harness.sweep.plan import plan_json
         from harness.sweep.store import stages_to_redo
@@ -75,9 +103,11 @@ def cmd_sweep(args) -> int:
             from harness.sweep import cost
             est = cost.estimate(plan, done, cost.measured_rates(cost.record_dirs(run_dir)),
                                 cost.resumed_steps(plan, done, run_dir))
-            print(json.dumps({"run_dir": run_dir, **plan_json(plan, done, failed), "cost": est.as_dict()}, default=str))
+            extra = {"wall": wall_text(plan, done, run_dir, shape)[1]} if shape is not None else {}
+            print(json.dumps({"run_dir": run_dir, **plan_json(plan, done, failed), "cost": est.as_dict(), **extra},
+                             default=str))
         else:
-            print(dry_run_text(plan, done, failed, run_dir))
+            print(dry_run_text(plan, done, failed, run_dir, shape))
         return 0
     if args.merge and not args.collect:
         raise InputError("--merge: only with --collect")
