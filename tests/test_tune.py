@@ -453,3 +453,20 @@ def test_a_tune_file_s_variation_picks_the_simulator_of_every_trial():
     assert {d.spec["sim"] for d in cell.demo_stages} == {"sapien"}
     assert tune.definition()["variation"]["sim"] == "sapien"     # another study than PyBullet's
     assert load_tune(os.path.join(ROOT, "sweeps", "tune_act.yaml"), "smoke").definition() != tune.definition()
+
+
+@pytest.mark.integration
+def test_a_trial_stage_no_node_can_run_is_refused_before_the_study_is_touched(tmp_path):
+    """resources.train.gpus=1 on this GPU-less machine's local Ray: one line naming the stage kind,
+    what it asks and what the nodes have, exit 2, and no study, tune file copy or record written."""
+    p = tmp_path / "t.yaml"
+    p.write_text(yaml.safe_dump({"name": "gpu", "method": "act", "tasks": ["open_drawer"], "demos": 1, "trials": 2,
+                                 "output": str(tmp_path / "run"), "resources": {"train": {"cpus": 1, "gpus": 1}}}))
+    r = subprocess.run(tune_cmd(str(p)), cwd=ROOT, env=env(), capture_output=True, text=True,
+                       timeout=SUBPROCESS_WAIT_S)
+    assert r.returncode == 2, r.stderr[-3000:]
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.startswith("error: resources.train: the train stages ask 1 CPUs, 1 GPUs; no node of the cluster "
+                           "has that (1 node: 2 CPUs, 0 GPUs"), last
+    left = set(os.listdir(tmp_path / "run")) if os.path.isdir(tmp_path / "run") else set()
+    assert not left & {"tune.yaml", "optuna_journal.log", "records", "trials.parquet"}, left

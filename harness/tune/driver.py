@@ -47,11 +47,17 @@ def run_study(tune: TuneSpec, run_dir: str, *, tune_file: str = "", storage: str
     store = Store(run_dir)
     with driving(store):
         store.clean_partials()
+        start_ray(store, address, num_cpus)
+        # a trial's stage no node can run would wait forever: refused before the study is touched
+        import ray
+
+        from harness.sweep.cluster import check_cluster_fits
+        from harness.sweep.plan import build_plan
+        check_cluster_fits(build_plan(base), set(), ray.nodes())
         study = open_study(tune, kind, where, tune_file)
         done, interrupted = slot_states(study)
         atomic_write(store.path("tune.yaml"), yaml.safe_dump(tune.model_dump(mode="json"), sort_keys=False))
         atomic_write(store.path(STORAGE_FILE), store.portable(f"{kind}:{where}") + "\n")
-        start_ray(store, address, num_cpus)
         sweep = Sweep(Plan(spec=base, cells=[]), store, progress=False)
         trials = Trials(tune, sweep)
         t0 = time.time()
@@ -94,6 +100,8 @@ def run_study(tune: TuneSpec, run_dir: str, *, tune_file: str = "", storage: str
                     done.add(slot)
                     session_walls.append(time.time() - since)
                     write_outputs(tune, study, store, kind, where, tune_file)
+                sweep.check_nodes()        # a node left and none can run a trial's stage: stop (below)
+                sweep.check_stalls()       # a hung trial stage: cancelled and retried
                 status = progress_status(tune, study, inflight, sweep, t0, session_walls)
                 atomic_write(store.path("tune_status.json"), json.dumps(status, default=str))
                 if progress:
@@ -109,4 +117,7 @@ def run_study(tune: TuneSpec, run_dir: str, *, tune_file: str = "", storage: str
                    "trials_parquet": store.path("trials.parquet"), "figures": figures,
                    "session_trial_s": session_walls, "elapsed_s": time.time() - t0}
         store.write_summary(summary)
+        if sweep.unfit:           # the cluster lost the nodes a trial's stage needs: one line, exit 2
+            from harness.cli.errors import InputError
+            raise InputError(sweep.unfit)
         return summary
