@@ -262,6 +262,13 @@ def test_stages_run_on_two_nodes_sharing_only_the_storage(one_node, tmp_path):
                 m[2] += 1
         print("storage traffic per stage kind (stages, MB read, MB written):",
               {k: (n, round(rd, 3), round(wr, 3)) for k, (rd, wr, n) in sorted(moved.items())})
+        name = {n["id"]: nm for n in nodes for nm, port in cluster.manager_port.items() if n["port"] == port}
+        per_node: dict[str, dict[str, int]] = {}
+        for v in recs.values():
+            if "node" in v:
+                k = per_node.setdefault(name.get(v["node"], v["node"][:8]), {})
+                k[v["stage"]] = k.get(v["stage"], 0) + 1
+        print("stages per node:", dict(sorted(per_node.items())))
         assert moved["train"][1] > 0 and moved["demos"][1] > 0 and moved["train"][0] > 0
     finally:
         cluster.close()
