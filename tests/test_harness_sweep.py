@@ -475,6 +475,10 @@ def test_a_training_record_names_what_it_produced(tmp_path):
     assert train["train_log"].endswith("train_log.csv") and set(train["last_losses"]) == set(last) >= {"step", "loss"}
     assert {k: float(v) for k, v in last.items()} == {k: float(v) for k, v in train["last_losses"].items()}
     assert train["last_losses"]["step"] == 4
+    # the machine the worker trained on: what picks torch's kernels, and the threads it used
+    m = train["machine"]
+    assert m["torch_threads"] == 1 and m["cpus"] == os.cpu_count() and isinstance(m["cpu_flags"], list)
+    assert m["torch_cpu_capability"] in ("DEFAULT", "AVX2", "AVX512", "ZVECTOR", "VSX") and "deterministic_algorithms" in m
     # the trained network's size, as the runner built it at this configuration
     from methods.runner import get_runner
     options = {k: v for k, v in train["config"].items() if k != "profile"}

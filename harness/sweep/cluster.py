@@ -53,6 +53,8 @@ def stage_task():
             out["node"] = ray.get_runtime_context().get_node_id()
             out["gpus"] = [str(g) for g in ray.get_gpu_ids()]    # the GPU slots Ray gave the stage
             out["ran"] = [t0, time.time()]                        # when it held them (the worker's clock)
+            from harness.sweep.provenance import machine
+            out["machine"] = machine()                            # what can move its floats
             return out
 
         _REMOTE = stage_task

@@ -602,7 +602,7 @@ class Sweep:
                     started_at=t, profile=cell.profile, method=cell.method,
                     code_versions=cell.stage_versions(stage.kind, body.get("spec", {}).get("task")))
         if isinstance(out, dict):          # where a worker stage ran, and what it moved through the storage
-            body.update({k: out[k] for k in ("node", "gpus", "ran", "storage") if k in out})
+            body.update({k: out[k] for k in ("node", "gpus", "ran", "storage", "machine") if k in out})
         if stage.kind != "demos":
             # what the runner was: its full resolved config and its tags (detector, stand-ins,
             # ...); an evaluation's worker may return the tags of the runner it ran

@@ -18,6 +18,34 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 PACKAGES = ("numpy", "torch", "pybullet", "ompl", "sapien", "ray", "pydantic", "h5py", "gymnasium", "voxactb-bench")
 
 
+# ------------------------------------------------------------------ the machine a stage ran on
+def machine() -> dict:
+    """What of the machine can move a stage's numbers, read on the worker that ran it: the CPU
+    model and its flags that pick torch's kernels (AVX-512, AMX, bf16), torch's thread count and the
+    kernel level it dispatches to, the oneDNN / MKL builds. Two records of one stage that differ here
+    may differ in their floats (issue 49: the same seeds gave other weights on another machine)."""
+    out: dict = {"platform": platform.machine(), "cpus": os.cpu_count()}
+    try:
+        with open("/proc/cpuinfo") as f:
+            info = f.read()
+        model = next((ln.split(":", 1)[1].strip() for ln in info.splitlines() if ln.startswith("model name")), None)
+        flags = next((ln.split(":", 1)[1].split() for ln in info.splitlines() if ln.startswith("flags")), [])
+        out["cpu"] = model
+        out["cpu_flags"] = sorted(f for f in set(flags) if f.startswith(("avx512", "amx", "avx2", "fma")) or f == "avx_vnni")
+    except OSError:
+        out["cpu"] = platform.processor() or None
+    try:
+        import torch
+        out["torch_threads"] = torch.get_num_threads()
+        out["torch_cpu_capability"] = torch.backends.cpu.get_cpu_capability()
+        out["mkldnn"] = bool(torch.backends.mkldnn.is_available())
+        out["mkl"] = bool(torch.backends.mkl.is_available())
+        out["deterministic_algorithms"] = torch.are_deterministic_algorithms_enabled()
+    except Exception:   # noqa: BLE001 - torch absent: the stage used none
+        pass
+    return out
+
+
 # ------------------------------------------------------------------ code versions
 def task_version(task: str) -> int:
     from tasks.registry import get_task

@@ -26,6 +26,9 @@ runner's resolved ``config`` and ``tags()``, the git commit and whether the tree
 checkpoint's ``sha256`` (of the file's bytes) and ``last_losses``, the last row of the runner's
 CSV training log (``train_log``; every column); the select, validation and test records carry the
 digests in the checkpoints they name, checked against the files by the worker that loaded them.
+A worker stage's record also names where it ran: the Ray node (``node``), its GPU slots (``gpus``),
+when the worker held them (``ran``), what it moved through a storage (``storage``) and the
+machine's CPU model, kernel flags and torch threads (``machine``: what can move a stage's floats).
 The results tables' schema is reports/schema.py, the records' read side reports/records.py (the
 reports read a run folder without the harness).
 """
@@ -245,7 +248,7 @@ class Store(RunRecords):
 
 def record_equal_view(rec: dict) -> dict:
     """The parts of a record that must not depend on timing or on interruptions."""
-    drop = {"wall_s", "stage_s", "written_at", "session", "started_at", "attempts", "pid", "host", "node", "gpus", "ran", "storage",
+    drop = {"wall_s", "stage_s", "written_at", "session", "started_at", "attempts", "pid", "host", "node", "gpus", "ran", "storage", "machine",
             "per_episode_wall"}
     out = {k: v for k, v in rec.items() if k not in drop}
     if isinstance(out.get("last_losses"), dict):         # a training log's own timing column
