@@ -87,3 +87,15 @@ def test_a_run_folder_remembers_its_storage_for_a_rerun(tmp_path):
     assert Storage.recorded(run_dir) == str(tmp_path / "storage")
     Storage(run_dir, run_dir).record()              # back to the run folder's own paths
     assert Storage.recorded(run_dir) is None
+
+
+def test_a_storage_uri_names_its_filesystem(tmp_path, monkeypatch):
+    """A ``file://`` URI opens pyarrow's local filesystem, as ``s3://`` or ``gs://`` open theirs."""
+    monkeypatch.setenv(CACHE_ENV, str(tmp_path / "node"))
+    write(str(tmp_path / "storage" / "datasets" / "d.h5"), b"d" * 10)
+    storage = Storage(f"file://{tmp_path / 'storage'}", str(tmp_path / "run"))
+    assert not storage.shared and storage.exists("datasets/d.h5")
+    with staged(storage.worker_spec(StageFiles(get=("datasets/d.h5",))), {"p": str(tmp_path / "run" / "datasets" / "d.h5")}) as (kw, back):
+        assert open(kw["p"], "rb").read() == b"d" * 10
+        out = back({})
+    assert out["storage"]["read_mb"] == pytest.approx(10 / 1e6)
