@@ -153,6 +153,20 @@ def _write_episode(grp: h5py.Group, rec: _Recorder, env: BimanualEnv, seed: int)
     og.attrs.update({k: int(v) for k, v in env.privileged().object_ids.items()})
 
 
+def arrays_sha256(path: str) -> str:
+    """The SHA-256 of a demo file's arrays: every dataset's name, dtype, shape and bytes, in name
+    order. Two recordings of the same demos have the same digest whatever HDF5 wrote around them."""
+    h = hashlib.sha256()
+    with h5py.File(path, "r") as f:
+        names: list[str] = []
+        f.visit(lambda n: names.append(n) if isinstance(f[n], h5py.Dataset) else None)
+        for n in sorted(names):
+            a = np.ascontiguousarray(f[n][()])
+            h.update(f"{n}|{a.dtype.str}|{a.shape}|".encode())
+            h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def record_demos(spec: DemoSpec, out_dir: str, progress: bool = True) -> str:
     """Writes ``out_dir/spec.filename()`` (atomically: a temporary name, then a rename) and
     returns its path. An existing complete file is reused."""

@@ -105,6 +105,14 @@ def _parser() -> Parser:
     tu.add_argument("--out", default=None, help="run folder (default: the file's output, else runs/<name>)")
     tu.add_argument("--no-progress", action="store_true")
 
+    rp = sub.add_parser("reproduce", help="rerun one recorded cell from nothing in a scratch folder and compare its records")
+    rp.add_argument("run_dir", help="a run folder with spec.yaml and records/ (e.g. results/table1_v4-cpu)")
+    rp.add_argument("--cell", required=True, help="the cell's id, e.g. noop/open_drawer/d10/s0")
+    rp.add_argument("--out", default=None, help="the scratch folder (default: a new one under runs/reproduce/)")
+    rp.add_argument("--address", default=None, help="join this Ray cluster instead of starting a local one")
+    rp.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
+    rp.add_argument("--no-progress", action="store_true")
+
     st = sub.add_parser("status", help="progress of a sweep or a tune study that is running or stopped")
     st.add_argument("run_dir")
     st.add_argument("--json", action="store_true")
@@ -189,7 +197,8 @@ def _parser() -> Parser:
 COMMANDS = {"demos": episodes.cmd_demos, "eval": episodes.cmd_eval, "train": episodes.cmd_train,
             "keyframe-error": episodes.cmd_keyframe_error, "oracle": episodes.cmd_oracle,
             "show": scene.cmd_show, "render": scene.cmd_render, "layouts": scene.cmd_layouts, "bench": scene.cmd_bench,
-            "sweep": runs.cmd_sweep, "tune": runs.cmd_tune, "status": runs.cmd_status}
+            "sweep": runs.cmd_sweep, "tune": runs.cmd_tune, "status": runs.cmd_status,
+            "reproduce": runs.cmd_reproduce}
 
 
 def main(argv=None) -> int:

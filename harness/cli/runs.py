@@ -211,6 +211,22 @@ def cmd_tune(args) -> int:
 
 
 # ------------------------------------------------------------------ status
+def cmd_reproduce(args) -> int:
+    import re
+    import tempfile
+
+    from harness.reproduce import reproduce
+    out = args.out
+    if out is None:
+        base = os.path.join("runs", "reproduce")
+        os.makedirs(base, exist_ok=True)
+        out = tempfile.mkdtemp(prefix=re.sub(r"[^A-Za-z0-9_.-]+", "_", args.cell) + "-", dir=base)
+    writable_dir(out, "out")
+    sys.stdout.flush()
+    return reproduce(args.run_dir, args.cell, out, num_cpus=args.num_cpus, address=args.address,
+                     progress=not args.no_progress)
+
+
 def cmd_status(args) -> int:
     from harness.sweep.store import Store
     store = Store(args.run_dir)

@@ -387,7 +387,8 @@ class Sweep:
         """Demo stage ``d``: the expert's recorded demonstrations, one HDF5 file."""
         def to_record(out: dict) -> dict:
             return {"dataset": self.store.rel(out["path"]), "spec": d.spec, "demos_recorded": out["episodes"],
-                    "expert_retries": out["retries"], "seeds": {"demo_seed": d.spec["seed"]}}
+                    "expert_retries": out["retries"], "seeds": {"demo_seed": d.spec["seed"]},
+                    "arrays_sha256": out.get("arrays_sha256")}
         return self.submit(Stage(d.id, "demos", cell, "demos", to_record, task="demos",
                                  kwargs={"spec": d.spec, "out_dir": self.store.path(d.dir)},
                                  files=StageFiles(put=(d.dir,))))

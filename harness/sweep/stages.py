@@ -91,12 +91,13 @@ def run_demos(spec: dict, out_dir: str, cpus: float = 1) -> dict:
     _threads(cpus)
     import h5py
 
-    from tasks.demos import DemoSpec, record_demos
+    from tasks.demos import DemoSpec, arrays_sha256, record_demos
     t0 = time.perf_counter()
     path = record_demos(DemoSpec(**{**spec, "cameras": tuple(spec["cameras"])}), out_dir, progress=False)
     with h5py.File(path, "r") as f:
         info = {"episodes": int(f.attrs["episodes"]), "retries": int(f.attrs["retries"])}
-    return {"path": path, **info, "wall_s": time.perf_counter() - t0}
+    wall = time.perf_counter() - t0
+    return {"path": path, **info, "arrays_sha256": arrays_sha256(path), "wall_s": wall}
 
 
 def run_train(method: str, profile: str, config: dict, datasets: list[str], out_dir: str, policy: str,
