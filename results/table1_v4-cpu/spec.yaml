@@ -6,6 +6,7 @@ table: sim-results
 grid:
   tasks:
   - open_drawer
+  - open_jar
   methods:
   - name: diffusion_policy
     label: null
@@ -111,6 +112,7 @@ evaluation:
   shard_episodes: 5
   videos: 0
   video_every: 2
+  episode_timeout_s: 900.0
 selection:
   strategy: auto
 resources:
@@ -131,4 +133,5 @@ resources:
     gpus: 0.0
     memory_gb: null
 retries: 2
+stall_s: 1800.0
 output: null
