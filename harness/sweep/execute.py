@@ -105,14 +105,14 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
         # a stage no node can run would wait forever: refused before anything is written (a
         # recorded stage whose files are gone runs again, so it counts as one still to run)
         done = store.done_ids()
-        redo = {sid for c in plan.runnable for sid in stages_to_redo(c, store, files.exists)}
-        check_cluster_fits(plan, done - redo, ray.nodes())
+        redo_by_cell = {c.id: stages_to_redo(c, store, files.exists) for c in plan.runnable}
+        check_cluster_fits(plan, done - set().union(*redo_by_cell.values()), ray.nodes())
         atomic_write(store.path("spec.yaml"), spec_to_yaml(plan.spec))
         files.record()
         atomic_write(store.path("plan.json"), json.dumps(plan_json(plan, done, set(store.failed())),
                                                           indent=1, default=str))
         sweep = Sweep(plan, store, progress=progress, stop_after=stop_after, time_limit_s=time_limit_s,
-                      storage=files, storage_sync_s=storage_sync_s)
+                      storage=files, storage_sync_s=storage_sync_s, redo_by_cell=redo_by_cell)
         try:
             summary = sweep.run()
         finally:
@@ -128,7 +128,8 @@ def run_sweep(plan: Plan, run_dir: str, *, address: str | None = None, num_cpus:
 class Sweep:
     def __init__(self, plan: Plan, store: Store, *, progress: bool = True, max_cells: int = 32,
                  stop_after: int | None = None, time_limit_s: float | None = None,
-                 storage: Storage | None = None, storage_sync_s: float = 60.0):
+                 storage: Storage | None = None, storage_sync_s: float = 60.0,
+                 redo_by_cell: dict[str, set[str]] | None = None):
         self.plan, self.store, self.spec = plan, store, plan.spec
         self.storage = storage or Storage(None, store.root)
         self.storage_sync_s = storage_sync_s
@@ -143,9 +144,11 @@ class Sweep:
         self._running: dict[str, dict] = {}     # sid -> {"kind", "cell", "since", "attempt", "ref", "cpus"}
         # recorded stages that run again for want of their files (stages_to_redo): decided once, for
         # every cell alike, so the first cell to ask runs the stage and the others share that run
+        # (``redo_by_cell``: what run_sweep already found, so a storage's files are looked up once)
         self.redo: set[str] = set()
         for c in plan.runnable:
-            for sid in sorted(stages_to_redo(c, store, self.storage.exists) - self.redo):
+            found = redo_by_cell[c.id] if redo_by_cell is not None else stages_to_redo(c, store, self.storage.exists)
+            for sid in sorted(found - self.redo):
                 kind = "the demos" if sid.startswith("demos-") else "the policy"
                 where = "the run folder" if self.storage.shared else "the storage"
                 print(f"{c.id}: {sid} is recorded but its files are not in {where}: recording {kind} again",
