@@ -157,6 +157,9 @@ class Runner(ABC):
     policies: ClassVar[tuple[str, ...]] = ()
     #: bumped when the runner's behaviour changes (training, rollout): part of every stage's cache key
     version: ClassVar[int] = 1
+    #: set by ``reset``/``act`` to end the episode with the policy's own failure cause (e.g.
+    #: VoxPoser's ``lmp_error``: a language model's program failed); ``run_episode`` clears it
+    policy_failure: str | None = None
     #: the registered method whose measured stage rates (seconds a training step, an evaluation
     #: episode) stand in for this one's in cost estimates until its own are measured; set only
     #: where the network and batch are the same (an ablation preset), else None
@@ -305,6 +308,7 @@ class Runner(ABC):
         first unmet success condition when the budget ran out or the policy stopped."""
         t0 = time.perf_counter()
         obs, _ = env.reset(seed=seed, options={"acting_arm": acting_arm} if acting_arm else None)
+        self.policy_failure = None
         self.reset(env.policy_view(), obs, {})     # no ground truth reaches a policy
         if env.pending_replacement:                # official Open Jar evaluation: after the roles
             obs, _ = env.replace_after_roles()
@@ -319,7 +323,7 @@ class Runner(ABC):
             steps += 1
             if terminated or truncated:
                 break
-        failure = env.failure or env.task.unmet() or "success"
+        failure = self.policy_failure or env.failure or env.task.unmet() or "success"
         return EpisodeResult(seed=seed, acting_arm=env.task.acting_arm, success=failure == "success", failure=failure,
                              steps=int(env.scene.timestep), keyframes=int(env.keyframe_steps),
                              wall_s=time.perf_counter() - t0)

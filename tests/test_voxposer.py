@@ -137,7 +137,7 @@ def test_registry_config_and_tags():
 def test_lmp_path_without_backend_is_a_clear_error(tmp_path):
     with pytest.raises(LMPError, match="lmp_path: no language model directory at"):
         VoxPoserRunner({"lmp_path": str(tmp_path / "missing")})
-    with pytest.raises(LMPError, match="no language-model backend"):
+    with pytest.raises(LMPError, match="no backend runs a model"):
         make_lmp("scripted", path=str(tmp_path))
     assert issubclass(LMPError, ConfigError)
 

@@ -18,6 +18,9 @@ _SMOKE = dict(map_size=50, image_size=96)
 @dataclass
 class VoxPoserConfig(MethodConfig):
     PROFILES: ClassVar[dict] = {"smoke": _SMOKE, "cpu": _CPU, "paper": _PAPER}
+    #: the endpoint fields came after recorded results (at these values they are left out of stage ids)
+    ADDED_FIELDS: ClassVar[dict] = {"lmp_base_url": None, "lmp_model": None, "lmp_api_key_env": "OPENAI_API_KEY",
+                                    "lmp_cache": None, "lmp_time_limit_s": 20.0, "lmp_memory_mb": 1024.0}
 
     # --- perception
     detector: str = "sim_mask"            # the paper's is owlvit_sam (needs local weights)
@@ -39,8 +42,16 @@ class VoxPoserConfig(MethodConfig):
     max_waypoints: int = 6                # per planned sub-goal
     max_keyframes: int = 25               # keyframe actions per episode, both arms together (official: 25)
     # --- the language-model programs
-    lmp: Literal["scripted"] = "scripted"   # the programs' source; see methods.voxposer.lmp
+    lmp: Literal["scripted", "openai"] = "scripted"   # the programs' source; see methods.voxposer.lmp
     lmp_path: str | None = None           # a local language model (no backend is built: an error)
+    # lmp: openai (methods.voxposer.chat_lmp): an OpenAI-compatible chat-completions endpoint; the
+    # key only from the environment variable lmp_api_key_env (a config is recorded, a key must not be)
+    lmp_base_url: str | None = None       # e.g. http://127.0.0.1:8000/v1 (else $OPENAI_BASE_URL)
+    lmp_model: str | None = None          # the served model's name (else $VOXPOSER_LMP_MODEL); paper: gpt-4
+    lmp_api_key_env: str = "OPENAI_API_KEY"
+    lmp_cache: str | None = None          # response cache folder (else $HARNESS_LMP_CACHE, else .cache/voxposer_lmp)
+    lmp_time_limit_s: Number = 20.0       # one program's running time in the sandbox (model calls not counted)
+    lmp_memory_mb: Number = 1024.0        # one program's memory in the sandbox
 
     @field_validator("map_size")
     @classmethod

@@ -6,10 +6,11 @@ by calling perception (``detect``) and writing into the maps. The paper prompted
 these programs; here ``ScriptedLMP`` holds, per task, the program such an LLM would have
 written, as documented functions over :class:`methods.voxposer.perceive.PerceivedScene`: every
 point they use is a perceived one (detections and their geometric parts), never the simulator's
-ground truth. ``make_lmp("scripted")`` returns it. A real language model would be another
-``LanguageModelProgram`` loaded from a local path (``make_lmp("local", path=...)``); no such
-backend is built in this project, and asking for one fails with a clear error (nothing is ever
-downloaded).
+ground truth. ``make_lmp("scripted")`` returns it. ``make_lmp("openai", ...)`` returns
+:class:`methods.voxposer.chat_lmp.ChatLMP`: the programs written by a language model behind an
+OpenAI-compatible endpoint from the official prompts, run in a sandbox. A model read from a local
+directory (``lmp_path``) has no backend here; asking for one fails with a clear error (nothing is
+ever downloaded).
 
 A program returns a list of *phases*; a phase is a list of :class:`SubGoal` (at most one per
 arm) that the arms carry out together. The programs follow the tasks' scripted experts
@@ -65,7 +66,8 @@ class SubGoal:
     current one. ``turn``: instead, the current orientation turned by this angle (rad) about the
     world's z axis (anticlockwise seen from above). ``gripper_open``: the gripper map's value at
     the target (None: keep). ``plan``: True plans over the value maps (avoiding the ``avoid``
-    entities); False moves straight (short approach / pull / lift motions)."""
+    entities); False moves straight (short approach / pull / lift motions). ``avoidance``: a
+    (map_size,)*3 map in [0, 1] added to the avoidance map (a language model's program writes it)."""
     arm: str
     instruction: str
     target: object = None
@@ -75,6 +77,7 @@ class SubGoal:
     plan: bool = False
     avoid: tuple[str, ...] = ()
     turn: float | None = None
+    avoidance: np.ndarray | None = None
 
     def __post_init__(self):
         if (self.target is None) == (self.offset is None):
@@ -91,7 +94,8 @@ class LanguageModelProgram(ABC):
     name: str = "lmp"
 
     @abstractmethod
-    def program(self, task: str, acting_arm: str, scene) -> list[Phase]: ...
+    def program(self, task: str, acting_arm: str, scene, goal: str | None = None) -> list[Phase]:
+        """The phases for ``task`` with ``acting_arm`` acting (``goal``: the episode's language goal)."""
 
     @property
     def source(self) -> str:
@@ -268,7 +272,7 @@ class ScriptedLMP(LanguageModelProgram):
     """The per-task programs above (what an LLM would have written for VoxPoser's prompts)."""
     name = "scripted"
 
-    def program(self, task: str, acting_arm: str, scene) -> list[Phase]:
+    def program(self, task: str, acting_arm: str, scene, goal: str | None = None) -> list[Phase]:
         if task not in PROGRAMS:
             raise KeyError(f"no language-model program for task {task!r}; known: {', '.join(PROGRAMS)}")
         return PROGRAMS[task](acting_arm, scene)
@@ -281,14 +285,19 @@ class ScriptedLMP(LanguageModelProgram):
         return "scripted:" + hashlib.sha1(text.encode()).hexdigest()[:10]
 
 
-def make_lmp(kind: str = "scripted", path: str | None = None) -> LanguageModelProgram:
-    """``"scripted"``: :class:`ScriptedLMP`. Any other kind, or a ``path``, asks for a language
-    model read from a local directory, which this project has no backend for: a clear error."""
+def make_lmp(kind: str = "scripted", path: str | None = None, **chat) -> LanguageModelProgram:
+    """``"scripted"``: :class:`ScriptedLMP`; ``"openai"``: :class:`methods.voxposer.chat_lmp.ChatLMP`
+    over ``chat``'s endpoint settings (``base_url``, ``model``, ``api_key_env``, ``cache_dir``,
+    ``time_s``, ``memory_mb``). A ``path`` asks for a language model read from a local directory,
+    which this project has no backend for: a clear error."""
     if path is not None:
         if not os.path.isdir(os.fspath(path)):
             raise LMPError(f"lmp_path: no language model directory at {path}")
-        raise LMPError(f"lmp_path: {path} exists, but no language-model backend is built to run it "
-                       "(only lmp: scripted is available)")
+        raise LMPError(f"lmp_path: {path} exists, but no backend runs a model from a directory "
+                       "(lmp: openai asks an OpenAI-compatible server, e.g. vLLM or llama.cpp serving it)")
     if kind == "scripted":
         return ScriptedLMP()
-    raise LMPError(f"lmp: unknown program source {kind!r}; known: scripted")
+    if kind == "openai":
+        from methods.voxposer.chat_lmp import make_chat_lmp
+        return make_chat_lmp(**chat)
+    raise LMPError(f"lmp: unknown program source {kind!r}; known: scripted, openai")

@@ -27,6 +27,7 @@ import numpy as np
 
 from methods.runner import Runner, register
 from methods.voxposer.config import VoxPoserConfig
+from methods.voxposer.chat_lmp import LMPRuntimeError
 from methods.voxposer.lmp import SubGoal, make_lmp
 from methods.voxposer.valuemap import Waypoint, compose_value_maps, plan_waypoints
 
@@ -56,7 +57,12 @@ class VoxPoserRunner(Runner):
 
     def __init__(self, config=None, profile: str = "smoke"):
         super().__init__(config, profile)
-        self.lmp = make_lmp(self.config.lmp, self.config.lmp_path)
+        c = self.config
+        chat = {}
+        if c.lmp == "openai":
+            chat = dict(base_url=c.lmp_base_url, model=c.lmp_model, api_key_env=c.lmp_api_key_env, cache_dir=c.lmp_cache,
+                        time_s=float(c.lmp_time_limit_s), memory_mb=float(c.lmp_memory_mb))
+        self.lmp = make_lmp(c.lmp, c.lmp_path, **chat)
         self.trace: list[dict] = []
 
     def tags(self) -> dict:
@@ -69,8 +75,13 @@ class VoxPoserRunner(Runner):
             stand_ins["detector"] = c.detector
         if self.lmp.name == "scripted":
             stand_ins["lmp"] = "scripted"
-        return {"detector": c.detector, "lmp": self.lmp.name, "lmp_source": self.lmp.source, "map_size": c.map_size,
-                "stand_ins": stand_ins}
+        out = {"detector": c.detector, "lmp": self.lmp.name, "lmp_source": self.lmp.source, "map_size": c.map_size,
+               "stand_ins": stand_ins}
+        if self.lmp.name == "openai":
+            from urllib.parse import urlsplit
+            out["lmp_model"] = self.lmp.endpoint.model
+            out["lmp_endpoint"] = urlsplit(self.lmp.endpoint.base_url).netloc   # host:port, no path or key
+        return out
 
     # ------------------------------------------------------------------ episode
     def reset(self, env, obs, info, acting: str | None = None) -> None:
@@ -87,13 +98,27 @@ class VoxPoserRunner(Runner):
         self.acting = acting or assign_roles(self.task, det)
         self.scene = self._perceive(obs)
         self.bounds = bounds_for(1.0, centre=cfg.map_centre, x=cfg.map_extent)
-        t0 = time.perf_counter()
-        self.phases: list[list[SubGoal]] = list(self.lmp.program(self.task, self.acting, self.scene))
         self.pending: dict[str, list[Waypoint]] = {"left": [], "right": []}
         self.steps = 0
         self.budget = min(int(cfg.max_keyframes), int(env.max_keyframes))   # both arms together
-        self.trace = [{"event": "program", "acting": self.acting, "phases": len(self.phases),
-                       "s": time.perf_counter() - t0}]
+        t0 = time.perf_counter()
+        self.phases: list = []
+        self.trace = []
+        if self.lmp.name == "openai":
+            self.lmp.bind(self.bounds, cfg.map_size)
+            self.lmp.observe(self.scene, obs, start=True)
+        try:
+            self.phases = list(self.lmp.program(self.task, self.acting, self.scene, goal=env.goal_for(self.acting)))
+        except LMPRuntimeError as e:
+            self._lmp_failed(e)
+        self.trace.insert(0, {"event": "program", "acting": self.acting, "phases": len(self.phases),
+                              "s": time.perf_counter() - t0})
+
+    def _lmp_failed(self, e: Exception) -> None:
+        """A language model's program failed: the episode ends as ``lmp_error``."""
+        self.policy_failure = "lmp_error"
+        self.phases = []
+        self.trace.append({"event": "lmp_error", "message": str(e)[:500]})
 
     def replaced(self, env, obs) -> None:
         """The object moved after the roles were chosen (official Open Jar evaluation): perceive and
@@ -157,6 +182,8 @@ class VoxPoserRunner(Runner):
                                       start_rotation=q0, target_rotation=rot, start_open=open0, target_open=grip,
                                       clear_radius=cfg.clear_radius, obstacle_dilation=cfg.obstacle_dilation,
                                       avoidance_dilation=cfg.avoidance_dilation, avoidance_sigma=cfg.avoidance_sigma)
+            if sg.avoidance is not None:     # a language model's program wrote an avoidance map
+                maps.avoidance = np.clip(maps.avoidance + np.asarray(sg.avoidance, np.float32), 0, 1)
             wps, path = plan_waypoints(maps, p0, exact_target=target, avoid_weight=cfg.avoid_weight,
                                        simplify_tol=cfg.simplify_tol, max_segment=cfg.max_segment,
                                        max_waypoints=cfg.max_waypoints)
@@ -215,7 +242,16 @@ class VoxPoserRunner(Runner):
         while not any(self.pending.values()):
             if not self.phases:
                 return None
-            for sg in self.phases.pop(0):
+            phase = self.phases.pop(0)
+            if callable(phase):          # a composer query (lmp: openai), written from the scene now
+                self.lmp.observe(self._perceive(obs), obs)
+                try:
+                    self.phases[:0] = phase(None)
+                except LMPRuntimeError as e:
+                    self._lmp_failed(e)
+                    return None
+                continue
+            for sg in phase:
                 self.pending[sg.arm] = self.plan_subgoal(sg, obs)
         action: dict = {}
         for a in ("left", "right"):
