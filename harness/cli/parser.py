@@ -186,8 +186,22 @@ def _parser() -> Parser:
     b.add_argument("--quick", action="store_true", help="fewer repetitions")
     b.add_argument("--sim", default="pybullet", choices=sims, help="sim: this backend beside PyBullet")
     b.add_argument("--task", default=None, help="detection: the task")
-    b.add_argument("--seeds", type=int, default=None, help="detection: seeds 0..N-1 (default 40)")
-    b.add_argument("--detector", default=None, help="detection: sim_mask (default) or sim_box")
+    b.add_argument("--seeds", type=int, default=None, help="detection: episodes 0..N-1 of the split (default 40)")
+    b.add_argument("--split", default=None, choices=["train", "val", "test"],
+                   help="detection: the split whose episodes are measured (default train: seeds 0..N-1)")
+    b.add_argument("--detector", default=None, help="detection: sim_mask (default), sim_box, learned, ...")
+    b.add_argument("--detector-path", default=None, help="detection: the learned detector's trained folder or file")
+
+    dt = sub.add_parser("detector", help="train the learned detector on renders of the training split's scenes")
+    dt.add_argument("action", choices=["train"])
+    dt.add_argument("--task", required=True)
+    dt.add_argument("--out", required=True, help="folder for detector.pt and record.json")
+    dt.add_argument("--episodes", type=int, default=20, help="training-split episodes rendered (default 20)")
+    dt.add_argument("--every", type=int, default=60, help="a frame every N control steps of the expert (default 60)")
+    dt.add_argument("--steps", type=int, default=1000, help="training steps (default 1000)")
+    dt.add_argument("--image-size", type=int, default=128)
+    dt.add_argument("--seed", type=int, default=0)
+    dt.add_argument("--json", action="store_true")
 
     r = sub.add_parser("report", help="rebuild the paper's tables and figures (see reports/)", add_help=False)
     r.add_argument("rest", nargs="*")
@@ -197,6 +211,7 @@ def _parser() -> Parser:
 COMMANDS = {"demos": episodes.cmd_demos, "eval": episodes.cmd_eval, "train": episodes.cmd_train,
             "keyframe-error": episodes.cmd_keyframe_error, "oracle": episodes.cmd_oracle,
             "show": scene.cmd_show, "render": scene.cmd_render, "layouts": scene.cmd_layouts, "bench": scene.cmd_bench,
+            "detector": scene.cmd_detector,
             "sweep": runs.cmd_sweep, "tune": runs.cmd_tune, "status": runs.cmd_status,
             "reproduce": runs.cmd_reproduce}
 

@@ -108,7 +108,8 @@ def cmd_bench(args) -> int:
     from harness import bench
     if args.what == "detection":
         return cmd_bench_detection(args)
-    for flag, value in (("--task", args.task), ("--seeds", args.seeds), ("--detector", args.detector)):
+    for flag, value in (("--task", args.task), ("--seeds", args.seeds), ("--detector", args.detector),
+                        ("--split", args.split), ("--detector-path", args.detector_path)):
         if value is not None:
             raise InputError(f"{flag}: only bench detection takes it")
     if args.sim != "pybullet" and args.what != "sim":
@@ -142,28 +143,67 @@ def cmd_bench_detection(args) -> int:
         raise InputError(f"--detector: unknown detector {detector!r}; known: {', '.join(DETECTORS)}")
     from methods.perception.detection import DetectorConfigError
     from methods.perception.roles import measure
+    from tasks.base import episode_seed
+    split = args.split or "train"
+    config = {}
+    if args.detector_path is not None:
+        if detector != "learned":
+            raise InputError("--detector-path: only --detector learned takes it")
+        config["learned_path"] = args.detector_path
     try:
-        m = measure(args.task, range(seeds), detector=detector)
+        m = measure(args.task, [episode_seed(split, i) for i in range(seeds)], detector=detector, **config)
     except DetectorConfigError as e:
         raise InputError(f"--detector: {e}") from None
     import math
 
     import numpy as np
     yaw = [float(y) for y in m["yaw_errors"] if not math.isnan(float(y))]
-    res = {"task": args.task, "detector": detector, "seeds": seeds,
-           "centroid_error_cm_mean": m["mean_cm"], "centroid_error_cm_max": m["max_cm"],
+    res = {"task": args.task, "detector": detector, "seeds": seeds, "split": split,
+           "centroid_error_cm_mean": m["mean_cm"], "centroid_error_cm_max": m["max_cm"], "undetected": m["undetected"],
            "roles_agree": int(m["agree"].sum()), "role_agreement": m["agreement"],
            "yaw_error_deg_mean": (sum(yaw) / len(yaw) * 180 / math.pi) if yaw else None,
            "auto_alpha": {"mean": float(np.nanmean(m["alphas"])), "min": float(np.nanmin(m["alphas"])),
                           "max": float(np.nanmax(m["alphas"])), "undetected": int(np.isnan(m["alphas"]).sum())},
-           "command": f"python -m harness bench detection --task {args.task} --seeds {seeds} --detector {detector}"}
+           "mask_iou_mean": float(np.nanmean(m["ious"])), "mask_iou_min": float(np.nanmin(m["ious"])),
+           "command": f"python -m harness bench detection --task {args.task} --seeds {seeds} --detector {detector}"
+                      + (f" --split {split}" if args.split else "")
+                      + (f" --detector-path {args.detector_path}" if args.detector_path else "")}
     if args.json:
         print(json.dumps(res))
     else:
-        print(f"{detector} on {args.task}, first observation of seeds 0..{seeds - 1}: centroid error "
-              f"{res['centroid_error_cm_mean']:.2f} cm mean / {res['centroid_error_cm_max']:.2f} cm max; "
+        print(f"{detector} on {args.task}, first observation of {split} episodes 0..{seeds - 1}: centroid error "
+              f"{res['centroid_error_cm_mean']:.2f} cm mean / {res['centroid_error_cm_max']:.2f} cm max"
+              + (f" ({res['undetected']} undetected)" if res["undetected"] else "") + "; "
               f"roles {res['roles_agree']}/{seeds}"
               + (f"; yaw {res['yaw_error_deg_mean']:.1f} deg mean" if res["yaw_error_deg_mean"] is not None else "")
+              + f"; mask IoU {res['mask_iou_mean']:.3f} mean ({res['mask_iou_min']:.3f} min)"
               + f"; auto-alpha {res['auto_alpha']['mean']:.3f} mean ({res['auto_alpha']['min']:.3f}.."
                 f"{res['auto_alpha']['max']:.3f})")
+    return 0
+
+
+def cmd_detector(args) -> int:
+    """``detector train``: render the training split's scenes and train the learned detector."""
+    import sys
+
+    from methods.perception.detection import DetectorConfigError
+    from methods.perception.learned import TrainSpec, train_detector
+    for flag, v in (("--episodes", args.episodes), ("--every", args.every), ("--steps", args.steps)):
+        if v <= 0:
+            raise InputError(f"{flag}: must be positive, got {v}")
+    try:
+        spec = TrainSpec(task=args.task, episodes=args.episodes, every=args.every, steps=args.steps,
+                         image_size=args.image_size, seed=args.seed)
+    except DetectorConfigError as e:
+        raise InputError(f"--{str(e).split(':')[0].replace('_', '-')}: {str(e).split(': ', 1)[-1]}") from None
+    writable_dir(args.out, "--out")
+    out = args.out
+    rec = train_detector(spec, out, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    if args.json:
+        print(json.dumps(rec))
+    else:
+        print(f"learned detector for {args.task}: {rec['images']} images ({rec['episodes']} episodes, {rec['frames']} "
+              f"frames x {len(rec['cameras'])} cameras), {rec['parameters']} parameters, loss {rec['final_loss']:.4f}, "
+              f"training-set IoU " + ", ".join(f"{k} {v:.3f}" for k, v in rec["train_iou"].items())
+              + f"; rendered in {rec['render_s']:.0f} s, trained in {rec['train_s']:.0f} s -> {out}/detector.pt")
     return 0

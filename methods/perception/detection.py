@@ -10,6 +10,8 @@ decides which arm acts. Detectors here (``make_detector(name, **config)``):
 - ``sim_mask``: the renderer's instance mask of the object of interest (an oracle for OWL-ViT+SAM).
 - ``sim_box``: the 2D bounding box of that mask, all points inside it (oracle box, no SAM).
 - ``ground_truth``: the true position (through the env's ``StandIn`` channel).
+- ``learned``: a segmentation network trained on renders of the training split's scenes, RGB-D
+  pixels only at test time (:mod:`methods.perception.learned`; ``learned_path``).
 
 Centroid estimators (config ``centroid``): ``"bbox"`` the centre of the points' 3D extent, taken
 in the frame of the estimated front-face yaw when there is one (axis-aligned otherwise), with
@@ -411,12 +413,22 @@ class OwlVitSamDetector(OwlVitDetector):
         return self._from_mask(obs, m, box, score)
 
 
+def _learned(**config: Any) -> Detector:
+    """``learned``: the segmentation network trained on the training split's renders
+    (:mod:`methods.perception.learned`; imported when asked for, it needs torch)."""
+    from .learned import LearnedDetector
+    return LearnedDetector(**config)
+
+
+_learned.stand_in_fields = ()      # pixels only: it reads no simulator ground truth
+
 DETECTORS: dict[str, Callable[..., Detector]] = {
     "owlvit_sam": OwlVitSamDetector,
     "owlvit": OwlVitDetector,
     "sim_mask": SimMaskDetector,
     "sim_box": SimBoxDetector,
     "ground_truth": GroundTruthDetector,
+    "learned": _learned,
 }
 
 

@@ -58,15 +58,16 @@ def measure(task: str, seeds, detector: str = "sim_mask", image_size: int = 128,
 
     Returns ``{"errors": (n,) centroid errors in metres, "agree": (n,) bool role agreement with
     env.task.acting_arm, "yaw_errors": (n,) rad (drawer tasks, nan otherwise), "alphas": (n,) the
-    auto-alpha of the detected object's points (nan where nothing was detected), "mean_cm", "max_cm",
-    "agreement"}``.
+    auto-alpha of the detected object's points (nan where nothing was detected), "ious": (n,) the
+    front camera's mask IoU against the renderer's instance mask of the object, "mean_cm", "max_cm"
+    (over the episodes where something was detected), "undetected", "agreement"}``.
     """
     import tasks as _tasks
 
-    from .detection import front_points
+    from .detection import front_points, target_body_ids
     from .voxel import auto_alpha
     q = query or TASK_QUERY[task]
-    errs, agree, yaw_err, alphas = [], [], [], []
+    errs, agree, yaw_err, alphas, ious = [], [], [], [], []
     for s in seeds:
         env = _tasks.make(task, seed=int(s), image_size=image_size)
         try:
@@ -76,6 +77,9 @@ def measure(task: str, seeds, detector: str = "sim_mask", image_size: int = 128,
             pts, valid = front_points(obs.cameras["front"])
             obj = pts[d.mask & valid]
             alphas.append(auto_alpha(obj) if len(obj) else float("nan"))
+            truth = np.isin(np.asarray(obs.cameras["front"].seg), target_body_ids(env.stand_in.object_ids, q)) & valid
+            union = int((truth | (d.mask & valid)).sum())
+            ious.append(int((truth & d.mask & valid).sum()) / union if union else float("nan"))
             try:
                 agree.append(assign_roles(task, d) == env.task.acting_arm)
             except ValueError:
@@ -90,5 +94,7 @@ def measure(task: str, seeds, detector: str = "sim_mask", image_size: int = 128,
             env.close()
     e = np.asarray(errs)
     return {"errors": e, "agree": np.asarray(agree, bool), "yaw_errors": np.asarray(yaw_err),
-            "mean_cm": float(e.mean() * 100), "max_cm": float(e.max() * 100),
-            "agreement": float(np.mean(agree)), "alphas": np.asarray(alphas)}
+            "mean_cm": float(np.nanmean(e) * 100) if np.isfinite(e).any() else float("nan"),
+            "max_cm": float(np.nanmax(e) * 100) if np.isfinite(e).any() else float("nan"),
+            "undetected": int((~np.isfinite(e)).sum()),
+            "agreement": float(np.mean(agree)), "alphas": np.asarray(alphas), "ious": np.asarray(ious)}

@@ -104,8 +104,12 @@ class VoxActBRunner(Runner):
             stand_ins["detector"] = c.detector
         if c.text_encoder == "learned":
             stand_ins["text_encoder"] = "learned_embedding"
-        return {"detector": c.detector, "crop": bool(c.crop), "voxel_size": c.voxel_size, "network": c.network,
-                "stand_ins": stand_ins}
+        out = {"detector": c.detector, "crop": bool(c.crop), "voxel_size": c.voxel_size, "network": c.network,
+               "stand_ins": stand_ins}
+        if c.detector == "learned":
+            from methods.perception.learned import training_tags
+            out["detector_training"] = training_tags(c.detector_config)
+        return out
 
     @staticmethod
     def search_space(trial) -> dict[str, Any]:
@@ -269,18 +273,25 @@ class VoxActBRunner(Runner):
         from methods.perception import assign_roles, make_detector
         from methods.perception.detection import TASK_QUERY
         from methods.perception.detection import front_points
-        from methods.perception.voxel import SCENE_SIZE_X
+        from methods.perception.voxel import SCENE_CENTRE, SCENE_SIZE_X
         cfg = self.config
         self.task = env.task_name
         det = make_detector(cfg.detector, stand_in=env.stand_in, **cfg.detector_config).detect(obs, TASK_QUERY[self.task])
         self.detection = det
-        self.acting = acting or assign_roles(self.task, det)
+        try:
+            if det.n_points == 0 or not np.all(np.isfinite(det.centroid)):
+                raise ValueError(f"the {det.detector} detector found no {TASK_QUERY[self.task]!r}")
+            self.acting = acting or assign_roles(self.task, det)
+        except ValueError:      # nothing to crop on, or no pose to choose the roles from
+            self.policy_failure = "not_detected"
+            self.acting = acting or "right"
         self.goal = env.goal_for(self.acting)
         obj_pts = None
-        if cfg.auto_alpha and cfg.crop:     # the detected object's own points; none is an error
+        if cfg.auto_alpha and cfg.crop and not self.policy_failure:   # the detected object's own points
             pts, valid = front_points(obs.cameras["front"])
             obj_pts = pts[det.mask & valid]
-        self.bounds = crop_bounds(cfg, self.task, det.centroid, obj_pts)
+        centre = np.asarray(SCENE_CENTRE, float) if self.policy_failure else det.centroid
+        self.bounds = crop_bounds(cfg, self.task, centre, obj_pts)
         self.alpha = float(self.bounds.size[0] / SCENE_SIZE_X)
         stab = "right" if self.acting == "left" else "left"
         self.arm_of = {"acting": self.acting, "stabilizing": stab, "left": "left", "right": "right"}
@@ -324,6 +335,8 @@ class VoxActBRunner(Runner):
         return voxelize(cloud.points, cloud.colours, bounds, cfg.voxel_size)
 
     def act(self, obs):
+        if self.policy_failure:
+            return None
         arms = self.schedule[self.turn % len(self.schedule)]
         if all(self.count[a] >= self.config.episode_length for a in arms):
             return None

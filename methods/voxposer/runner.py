@@ -77,6 +77,9 @@ class VoxPoserRunner(Runner):
             stand_ins["lmp"] = "scripted"
         out = {"detector": c.detector, "lmp": self.lmp.name, "lmp_source": self.lmp.source, "map_size": c.map_size,
                "stand_ins": stand_ins}
+        if c.detector == "learned":
+            from methods.perception.learned import training_tags
+            out["detector_training"] = training_tags(c.detector_config)
         if self.lmp.name == "openai":
             from urllib.parse import urlsplit
             out["lmp_model"] = self.lmp.endpoint.model
@@ -95,15 +98,24 @@ class VoxPoserRunner(Runner):
         self.task = env.task_name
         self.stand_in = env.stand_in
         det = make_detector(cfg.detector, stand_in=env.stand_in, **cfg.detector_config).detect(obs, TASK_QUERY[self.task])
-        self.acting = acting or assign_roles(self.task, det)
+        self.pending: dict[str, list[Waypoint]] = {"left": [], "right": []}
+        self.phases: list = []
+        self.trace = []
+        try:
+            if det.n_points == 0 or not np.all(np.isfinite(det.centroid)):
+                raise ValueError(f"the {det.detector} detector found no {TASK_QUERY[self.task]!r}")
+            self.acting = acting or assign_roles(self.task, det)
+        except ValueError as e:      # no object, or no pose to choose the roles from: nothing to plan
+            self.policy_failure = "not_detected"
+            self.acting = acting or "right"
+            self.steps, self.budget = 0, 0
+            self.trace = [{"event": "not_detected", "message": str(e)[:300]}]
+            return
         self.scene = self._perceive(obs)
         self.bounds = bounds_for(1.0, centre=cfg.map_centre, x=cfg.map_extent)
-        self.pending: dict[str, list[Waypoint]] = {"left": [], "right": []}
         self.steps = 0
         self.budget = min(int(cfg.max_keyframes), int(env.max_keyframes))   # both arms together
         t0 = time.perf_counter()
-        self.phases: list = []
-        self.trace = []
         if self.lmp.name == "openai":
             self.lmp.bind(self.bounds, cfg.map_size)
             self.lmp.observe(self.scene, obs, start=True)
