@@ -57,6 +57,17 @@ class SchemaError(ValueError):
     """A demo file written by another schema version."""
 
 
+class DemoContentError(ValueError):
+    """A demo file that lacks what its reader needs (e.g. one imported from a LeRobot dataset,
+    which holds no depth, segmentation or object position); the message is one line."""
+
+
+def absent_fields(f: h5py.File) -> list[str]:
+    """The layout's fields a file does not hold (its ``absent`` attribute: demo files imported
+    from a LeRobot dataset, ``harness.lerobot``); [] for recorded demos."""
+    return list(json.loads(f.attrs.get("absent", "[]")))
+
+
 def check_schema(f: h5py.File, path: str = "") -> None:
     """Raises SchemaError (one line naming the file and both versions) unless ``f`` is of
     SCHEMA_VERSION."""
@@ -94,7 +105,12 @@ class DemoSpec:
         return f"{self.task}_{self.split}_n{self.num}_{self.key()}.h5"
 
 
-class _Recorder:
+class Recorder:
+    """One episode's frames (every camera rendered), the object's position and the commanded
+    actions, control step by control step: ``first()`` at the start, the instance as the
+    executor's ``on_step`` (or an env's ``watch`` hook) after each step, ``finish()`` at the end;
+    ``write_episode`` stores it. Used for demos, and by ``harness eval --export-lerobot``."""
+
     def __init__(self, env: BimanualEnv):
         self.env = env
         self.frames: list[Observation] = []
@@ -108,7 +124,7 @@ class _Recorder:
     def first(self) -> None:
         self._frame()
 
-    def __call__(self, scene, targets) -> None:
+    def __call__(self, scene, targets=None) -> None:
         self.actions.append({a: self._action(scene, a) for a in ARMS})
         self._frame()
 
@@ -122,7 +138,8 @@ class _Recorder:
         self.actions.append({a: self._action(s, a) for a in ARMS})
 
 
-def _write_episode(grp: h5py.Group, rec: _Recorder, env: BimanualEnv, seed: int) -> None:
+def write_episode(grp: h5py.Group, rec: Recorder, env: BimanualEnv, seed: int) -> None:
+    """Writes ``rec``'s episode into ``grp`` in the layout of the module doc."""
     comp = dict(compression="gzip", compression_opts=1, shuffle=True)
     t = env.task
     frames = rec.frames
@@ -206,12 +223,12 @@ def record_demos(spec: DemoSpec, out_dir: str, progress: bool = True) -> str:
                         env.close()
                         retries += 1
                         continue
-                    rec = _Recorder(env)
+                    rec = Recorder(env)
                     rec.first()
                     ok = run_expert(env, on_step=rec) == "success"
                     if ok:
                         rec.finish()
-                        _write_episode(f.create_group(f"episode_{i:03d}"), rec, env, seed)
+                        write_episode(f.create_group(f"episode_{i:03d}"), rec, env, seed)
                         env.close()
                         break
                     env.close()

@@ -322,13 +322,20 @@ def episode_stem(ep: EpisodeFrames) -> str:
     return f"ep{ep.index:03d}_seed{ep.seed}_{'success' if ep.success else ep.failure}"
 
 
-def write_mp4(path: str, frames, fps: float) -> str:
-    """Frames (H, W, 3) uint8 of equal size, multiples of 16, as H.264 MP4, atomically."""
+#: the episode videos' encoder settings: fast, at imageio's default quality (CRF 25)
+FAST_H264 = ("-preset", "ultrafast", "-movflags", "+faststart")
+
+
+def write_mp4(path: str, frames, fps: float, *, macro_block_size: int = 16, quality: float | None = 5,
+              output_params=FAST_H264) -> str:
+    """Frames (H, W, 3) uint8 of equal size, multiples of ``macro_block_size`` (imageio resizes
+    others), as H.264 (yuv420p) MP4, atomically. ``quality`` is imageio's 0-10 (None: leave the
+    rate control to ``output_params``, e.g. ``-crf``)."""
     import imageio.v2 as imageio
     with atomic_path(path, suffix=".mp4") as tmp:
         w = imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264", pixelformat="yuv420p",
-                               macro_block_size=16, ffmpeg_log_level="error",
-                               output_params=["-preset", "ultrafast", "-movflags", "+faststart"])
+                               macro_block_size=macro_block_size, ffmpeg_log_level="error", quality=quality,
+                               output_params=list(output_params))
         try:
             for f in frames:
                 w.append_data(f)
