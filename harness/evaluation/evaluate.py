@@ -44,7 +44,7 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
              episode_range: tuple[int, int] | None = None, sim: str = "pybullet",
              video_dir: str | None = None, video_episodes: int = 0, video_voxels: bool = True,
              video_every: int | None = None, colours: str = "official", jar_replacement: str = "official",
-             episode_timeout_s: float | None = None) -> dict:
+             episode_timeout_s: float | None = None, export_dir: str | None = None) -> dict:
     """Runs ``episodes`` episodes: the first half favour the left arm, the second half the right
     (FAS: all right); each episode's record has the env's ``waypoint_miss()`` (its distances to the
     expert's waypoints, a diagnostic read after the episode). Episode i's seed is
@@ -59,7 +59,9 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
     "fixed" leaves it where the demos' sampler put it (this project's earlier protocol).
     ``episode_timeout_s``: an episode still running after that many seconds ends as ``timeout``
     (a SIGALRM in the main thread: it interrupts Python, not a call into a simulator that never
-    returns, which the sweep's stall limit covers)."""
+    returns, which the sweep's stall limit covers).
+    ``export_dir``: the episodes run, every camera at every control step, as a LeRobot dataset
+    there (harness/evaluation/export.py; not with videos); the result's ``lerobot`` summarises it."""
     from tqdm import tqdm
 
     from methods.runner import EpisodeResult
@@ -76,6 +78,15 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
     if not 0 <= start <= stop <= episodes:
         raise ValueError(f"episode_range: {episode_range} is not within the {episodes} episodes")
     record = bool(video_dir) and video_episodes > 0
+    if record and export_dir:
+        raise ValueError("export_dir: not with videos (both record through the env's one observer hook)")
+    exporter = None
+    if export_dir:
+        from harness.evaluation.export import EvalExport
+        exporter = EvalExport(env, export_dir, task=task, split=split, seed=seed, method=runner.name,
+                              cameras=env.cameras, image_size=image_size, sim=sim,
+                              variations=dict(fas=fas, nsv=nsv, appearance=appearance, spawn=spawn, colours=colours,
+                                              jar_replacement=jar_replacement))
     if record:
         from harness.evaluation.video import VIDEO_EVERY, RecordingEnv, select_videos, write_episode
         every = VIDEO_EVERY if video_every is None else int(video_every)
@@ -106,8 +117,10 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
     try:
         rec = RecordingEnv(env, runner, every) if live else None
         for i in bar:
-            r = run(i, rec or env)
+            r = run(i, rec or (exporter.env if exporter else env))
             per.append({**r.as_record(), "waypoint_miss": env.waypoint_miss()})
+            if exporter is not None:
+                exporter.finish(i, r)
             tick()                               # a finished episode: the stage's sign of life
             if rec is not None:
                 write(rec.finish(i, r))
@@ -136,7 +149,11 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
                           f"ended otherwise ({r.failure}, {r.steps} steps) than the evaluation's run ({first['failure']}, "
                           f"{first['steps']} steps): the runner is not deterministic for an episode seed", file=sys.stderr)
                 write(ep)
+        lerobot = exporter.close() if exporter is not None else None
+        exporter = None
     finally:
+        if exporter is not None:            # an exception: no dataset, no temporary file left
+            exporter.close(write=False)
         env.close()
     out = {"task": task, "method": runner.name, "split": split, "episodes": episodes, "sim": sim,
            "colours": colours, "jar_replacement": jar_replacement,
@@ -144,6 +161,8 @@ def evaluate(runner, task: str, episodes: int, split: str = "test", seed: int | 
            "per_episode": [{k: p[k] for k in ("seed", "acting_arm", "success", "failure", "steps", "keyframes", "waypoint_miss")
                             if k in p}
                            for p in per]}
+    if export_dir:
+        out["lerobot"] = lerobot
     if record:
         out.update(videos=sorted(videos, key=lambda v: v["episode"]), video_write_s=video_write_s,
                    video_replay_s=video_replay_s)
