@@ -53,6 +53,12 @@ def load_checkpoints(runner, items: list[str] | None) -> None:
 # ------------------------------------------------------------------ demos, eval
 def cmd_demos(args) -> int:
     from tasks.demos import DemoSpec, record_demos
+    if args.from_lerobot is not None:
+        return _demos_from_lerobot(args)
+    if args.task is None:
+        raise InputError("--task is required (or --from-lerobot DIR)")
+    if args.num is None:
+        raise InputError("--num is required (or --from-lerobot DIR)")
     cams = check_common(args)
     if args.num <= 0:
         raise InputError(f"--num must be positive, got {args.num}")
@@ -64,6 +70,81 @@ def cmd_demos(args) -> int:
     import h5py
     with h5py.File(path, "r") as f:
         print(f"wrote {path}: {f.attrs['episodes']} episodes, {f.attrs['retries']} expert retries")
+    return 0
+
+
+def _demos_from_lerobot(args) -> int:
+    """``demos --from-lerobot DIR``: a LeRobot dataset of our features -> demo files in --out."""
+    from harness.lerobot import LeRobotFormatError, import_dataset
+    given = [f for f, v in (("--task", args.task), ("--num", args.num), ("--seed", args.seed)) if v is not None]
+    if given:
+        raise InputError(f"{given[0]}: not with --from-lerobot (the dataset's episodes are what is imported)")
+    if not os.path.isdir(args.from_lerobot):
+        raise InputError(f"--from-lerobot: {args.from_lerobot!r} is not a folder")
+    writable_dir(args.out, "--out")
+    try:
+        got = import_dataset(args.from_lerobot, args.out)
+    except LeRobotFormatError as e:
+        raise InputError(f"--from-lerobot: {e}") from None
+    if args.json:
+        print(json.dumps({"dataset": args.from_lerobot, "files": got}))
+    else:
+        for g in got:
+            print(f"wrote {g['path']}: {g['episodes']} episodes of {g['task']} ({g['split']})")
+        if got and got[0]["skipped"]:
+            print(f"left out {got[0]['skipped']} failed evaluation episodes")
+    return 0
+
+
+# ------------------------------------------------------------------ export
+def cmd_export(args) -> int:
+    """``export --format lerobot DEMOS.h5 ... --out DIR`` (one dataset), or ``RUN_DIR --out DIR``
+    (a dataset per recorded demo file, at DIR/<file name>); each written whole or not at all."""
+    import shutil
+    import tempfile
+    import time
+
+    from harness.lerobot import LeRobotFormatError, export_demo_files, run_demo_files
+    from tasks.atomic import TMP_PREFIX
+    dirs = [p for p in args.inputs if os.path.isdir(p)]
+    for p in args.inputs:
+        if not os.path.exists(p):
+            raise InputError(f"inputs: no such file or folder {p!r}")
+    if dirs and len(args.inputs) > 1:
+        raise InputError(f"inputs: a run folder ({dirs[0]!r}) is exported alone; give demo files or one run folder")
+    out = os.path.abspath(args.out)
+    if os.path.exists(out) and (not os.path.isdir(out) or os.listdir(out)):
+        raise InputError(f"--out: {args.out!r} exists and is not an empty folder (a dataset is written whole)")
+    writable_dir(os.path.dirname(out), "--out")
+    t0 = time.perf_counter()
+    try:
+        if not dirs:
+            results = [export_demo_files(list(args.inputs), out)]
+        else:
+            files = run_demo_files(dirs[0])
+            if not files:
+                raise InputError(f"inputs: {dirs[0]!r} holds no recorded demos (datasets/<task>-v<N>/*.h5)")
+            tmp = tempfile.mkdtemp(prefix=TMP_PREFIX + "export-", dir=os.path.dirname(out))
+            try:
+                results = [export_demo_files([f], os.path.join(tmp, os.path.splitext(os.path.basename(f))[0]))
+                           for f in files]
+                if os.path.isdir(out):
+                    os.rmdir(out)
+                os.replace(tmp, out)
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+            for r in results:
+                r["dataset"] = os.path.join(out, os.path.basename(r["dataset"]))
+    except LeRobotFormatError as e:
+        raise InputError(f"inputs: {e}") from None
+    wall = time.perf_counter() - t0
+    if args.json:
+        print(json.dumps({"format": args.format, "datasets": results, "wall_s": wall}))
+    else:
+        for r in results:
+            print(f"wrote {r['dataset']}: {r['episodes']} episodes, {r['frames']} frames, cameras "
+                  f"{', '.join(r['cameras'])}, {r['bytes'] / 1e6:.1f} MB")
+        print(f"exported in {wall:.1f} s")
     return 0
 
 
@@ -92,12 +173,21 @@ def cmd_eval(args) -> int:
         raise InputError("--video-episodes: give --video DIR too")
     elif args.video_every is not None:
         raise InputError("--video-every: give --video DIR too")
+    if args.export_lerobot is not None:
+        if args.video is not None:
+            raise InputError("--export-lerobot: not with --video (the dataset holds every camera's video already)")
+        ex = os.path.abspath(args.export_lerobot)
+        if os.path.exists(ex) and (not os.path.isdir(ex) or os.listdir(ex)):
+            raise InputError(f"--export-lerobot: {args.export_lerobot!r} exists and is not an empty folder")
+        if args.image_size % 2:
+            raise InputError(f"--image-size: {args.image_size} is odd; the dataset's H.264 videos need an even size")
+        writable_dir(os.path.dirname(ex), "--export-lerobot")
     load_checkpoints(runner, args.checkpoint)
     res = evaluate(runner, args.task, args.episodes, args.split, args.seed, fas=args.fas, nsv=args.nsv,
                    appearance=args.appearance, spawn=args.spawn, cameras=cams, image_size=args.image_size,
                    progress=not args.json, sim=args.sim, video_dir=args.video, video_episodes=k if args.video else 0,
                    video_voxels=not args.video_no_voxels, video_every=args.video_every, colours=args.colours,
-                   jar_replacement=args.jar_replacement)
+                   jar_replacement=args.jar_replacement, export_dir=args.export_lerobot)
     if args.expert_skip:
         res["method"] = f"{res['method']} (skip {args.expert_skip})"
     res["failures"] = failure_counts(res["per_episode"])
@@ -122,6 +212,9 @@ def cmd_eval(args) -> int:
                   f"{v['fps']:g} fps" + (f", {len(v['voxels'])} voxel grids" if v["voxels"] else "")
                   + (", replayed" + ("" if v["replay_matches"] else f": the evaluation's run ended "
                                      f"{v['evaluation_failure']}") if v.get("replayed") else "") + ")")
+        if res.get("lerobot"):
+            x = res["lerobot"]
+            print(f"lerobot: {x['dataset']} ({x['episodes']} episodes, {x['frames']} frames, {x['bytes'] / 1e6:.1f} MB)")
     return 0
 
 
@@ -130,7 +223,7 @@ def cmd_train(args) -> int:
     from harness.sweep.load import parse_override
     from methods.checkpoint import CheckpointError
     from methods.config import ConfigError
-    from tasks.demos import DemoSpec, record_demos
+    from tasks.demos import DemoContentError, DemoSpec, record_demos
     from tasks.registry import TASK_NAMES
 
     tasks = [t for t in args.task.split(",") if t]
@@ -138,7 +231,13 @@ def cmd_train(args) -> int:
         if t not in TASK_NAMES:
             raise InputError(f"--task: unknown task {t!r}; known: {', '.join(TASK_NAMES)}")
     args.task = tasks[0]
-    if args.demos <= 0:
+    if args.dataset:
+        if args.demos is not None:
+            raise InputError("--demos: not with --dataset (the files' demos are what is trained on)")
+        _check_datasets(args.dataset, tasks)
+    elif args.demos is None:
+        raise InputError("--demos is required (or --dataset DEMOS.h5)")
+    elif args.demos <= 0:
         raise InputError(f"--demos must be positive, got {args.demos}")
     cls = method_class(args.method)
     if not cls.policies:
@@ -155,10 +254,11 @@ def cmd_train(args) -> int:
         raise InputError(f"--resume: {cls.name} cannot resume a training (its runner's resumable_training is False)")
     args.image_size = args.image_size or getattr(runner.config, "image_size", None) or 128
     cams = check_common(args)
-    out = args.out or os.path.join("runs", "train", f"{cls.name}_{'+'.join(tasks)}_d{args.demos}_s{args.seed}")
+    size = f"d{args.demos}" if not args.dataset else "files"
+    out = args.out or os.path.join("runs", "train", f"{cls.name}_{'+'.join(tasks)}_{size}_s{args.seed}")
     writable_dir(out, "--out")
-    datasets = []
-    for t in tasks:
+    datasets = list(args.dataset or [])
+    for t in tasks if not args.dataset else ():
         spec = DemoSpec(task=t, split="train", num=args.demos, fas=args.fas, nsv=args.nsv, appearance=args.appearance,
                         spawn=args.spawn, cameras=cams, image_size=args.image_size, sim=args.sim,
                         colours=args.colours)
@@ -168,6 +268,8 @@ def cmd_train(args) -> int:
         got = runner.train(datasets, os.path.join(out, "checkpoints"), policy=args.policy, progress=not args.json, **extra)
     except CheckpointError as e:                   # a resume file of another configuration
         raise InputError(f"--resume: {e}") from None
+    except DemoContentError as e:                  # e.g. imported demos without what a voxel method reads
+        raise InputError(f"--dataset: {e}") from None
     rows = [{"policy": c.policy, "step": c.step, "path": c.path} for lst in got.values() for c in lst]
     if args.json:
         print(json.dumps({"method": cls.name, "tasks": tasks, "demos": args.demos, "seed": args.seed,
@@ -179,6 +281,26 @@ def cmd_train(args) -> int:
             print(f"{r['policy']:<12} step {r['step']:>8}  {r['path']}")
     return 0
 
+
+
+def _check_datasets(paths: list[str], tasks: list[str]) -> None:
+    """``train --dataset``: each a demo file of this schema, of one of ``tasks``."""
+    import h5py
+
+    from tasks.demos import SchemaError, check_schema
+    for p in paths:
+        if not os.path.isfile(p):
+            raise InputError(f"--dataset: no such file {p!r}")
+        try:
+            with h5py.File(p, "r") as f:
+                check_schema(f, p)
+                task = str(f.attrs["task"])
+        except SchemaError as e:
+            raise InputError(f"--dataset: {e}") from None
+        except (OSError, KeyError) as e:
+            raise InputError(f"--dataset: {p!r} is not a demo file ({e})") from None
+        if task not in tasks:
+            raise InputError(f"--dataset: {p!r} holds {task} demos, not {', '.join(tasks)} (--task)")
 
 
 # ------------------------------------------------------------------ keyframe-error

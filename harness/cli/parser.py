@@ -17,12 +17,25 @@ def _parser() -> Parser:
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
 
     d = sub.add_parser("demos", help="record scripted-expert demonstrations into one HDF5 file")
-    d.add_argument("--task", required=True)
+    d.add_argument("--task", default=None, help="the task (required unless --from-lerobot)")
     d.add_argument("--split", default="train", choices=["train", "val", "test"])
-    d.add_argument("--num", type=int, required=True)
+    d.add_argument("--num", type=int, default=None, help="demonstrations to record (required unless --from-lerobot)")
     d.add_argument("--seed", type=int, default=None, help="base of the split's seed stream (train 0, val 43, test 88)")
     d.add_argument("--out", default="runs/demos")
+    d.add_argument("--from-lerobot", default=None, metavar="DIR",
+                   help="instead: turn a LeRobot dataset in this project's features (harness export --format lerobot) "
+                        "into demo files in --out, one per task and split")
+    d.add_argument("--json", action="store_true", help="with --from-lerobot: print one JSON object")
     variation_args(d)
+
+    x = sub.add_parser("export", help="demo files, or a sweep's recorded demos, as a LeRobot dataset (parquet, MP4, "
+                                      "meta/info.json)")
+    x.add_argument("inputs", nargs="+", metavar="DEMOS.h5|RUN_DIR",
+                   help="demo files (one dataset at --out), or one sweep run folder (a dataset per demo file it "
+                        "recorded, at --out/<file name>)")
+    x.add_argument("--format", required=True, choices=["lerobot"], help="the dataset format")
+    x.add_argument("--out", required=True, help="the dataset folder to write (absent or empty)")
+    x.add_argument("--json", action="store_true", help="print one JSON object")
 
     e = sub.add_parser("eval", help="evaluate a method on a task's episodes")
     e.add_argument("--task", required=True)
@@ -48,12 +61,18 @@ def _parser() -> Parser:
     e.add_argument("--jar-replacement", default="official", choices=["official", "fixed"],
                    help="Open Jar: re-place the jar after the roles are chosen, as the official evaluation does, "
                         "or leave it where the demos' sampler puts it (fixed)")
+    e.add_argument("--export-lerobot", default=None, metavar="DIR",
+                   help="also write the episodes (every camera at every control step, states, actions, outcomes) "
+                        "as a LeRobot dataset in DIR (absent or empty; not with --video)")
     variation_args(e)
 
     t = sub.add_parser("train", help="record (or reuse) demos and train a method; prints the checkpoints")
     t.add_argument("--task", required=True, help="a task, or several comma-separated (one multi-task policy)")
     t.add_argument("--method", required=True)
-    t.add_argument("--demos", type=int, required=True, help="training demonstrations per task")
+    t.add_argument("--demos", type=int, default=None, help="training demonstrations per task (required unless --dataset)")
+    t.add_argument("--dataset", action="append", default=None, metavar="DEMOS.h5",
+                   help="train on these demo files instead of recording --demos (e.g. harness demos --from-lerobot's); "
+                        "repeatable")
     t.add_argument("--profile", default="smoke")
     t.add_argument("--seed", type=int, default=0, help="training seed")
     t.add_argument("--out", default=None, help="output folder (default runs/train/<method>_<task>_d<demos>_s<seed>)")
@@ -208,7 +227,7 @@ def _parser() -> Parser:
     return p
 
 
-COMMANDS = {"demos": episodes.cmd_demos, "eval": episodes.cmd_eval, "train": episodes.cmd_train,
+COMMANDS = {"demos": episodes.cmd_demos, "export": episodes.cmd_export, "eval": episodes.cmd_eval, "train": episodes.cmd_train,
             "keyframe-error": episodes.cmd_keyframe_error, "oracle": episodes.cmd_oracle,
             "show": scene.cmd_show, "render": scene.cmd_render, "layouts": scene.cmd_layouts, "bench": scene.cmd_bench,
             "detector": scene.cmd_detector,

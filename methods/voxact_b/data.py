@@ -30,7 +30,7 @@ from scipy.spatial.transform import Rotation
 
 from methods.perception import SceneBounds, bounds_for, fuse_cameras, quaternion_to_discrete_euler, voxelize
 from methods.perception.voxel import PAPER_ALPHA, SCENE_SIZE_X, point_to_voxel_index
-from tasks.demos import check_schema
+from tasks.demos import DemoContentError, absent_fields, check_schema
 from tasks.keyframes import keyframes
 from tasks.types import CameraObs
 
@@ -217,6 +217,11 @@ class KeyframeDataset:
         for path in paths:
             with h5py.File(path, "r") as f:
                 check_schema(f, path)
+                if absent_fields(f):
+                    raise DemoContentError(f"{path}: holds no {', '.join(absent_fields(f))} (demos imported from a "
+                                           f"{f.attrs.get('source', 'other')} dataset); the voxel policies read "
+                                           f"depth, segmentation and the object's position: record demos with "
+                                           f"harness demos")
                 task = f.attrs["task"]
                 cams = [c for c in cfg.cameras if c in json.loads(f.attrs["cameras"])]
                 if not cams:
