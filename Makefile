@@ -6,7 +6,7 @@
 # CPU wheel torch==2.13.0; an unpinned torch would pull a multi-GB CUDA build).
 PY := .venv/bin/python
 
-.PHONY: setup run test test-fast test-integration clean vulkan
+.PHONY: setup run test test-fast test-integration clean vulkan lerobot-venv ffmpeg-libs
 
 .venv/.installed: requirements.txt pyproject.toml
 	python3 -m venv .venv
@@ -42,6 +42,30 @@ vulkan:
 	  fi; \
 	fi
 
+# The lerobot-dataset venv (tests/test_lerobot.py loads our LeRobot exports with lerobot-dataset's own
+# loader there; it cannot share .venv: requirements-lerobot.txt says why). `make test` builds it,
+# `make run` never needs it. Its video decoder (torchcodec) needs FFmpeg's shared libraries:
+# Debian 12's, installed as root on bookworm when missing (elsewhere install FFmpeg 4-7 yourself).
+LEROBOT_PY := .venv-lerobot/bin/python
+.venv-lerobot/.installed: requirements-lerobot.txt
+	python3 -m venv .venv-lerobot
+	$(LEROBOT_PY) -m pip install --quiet --upgrade pip
+	$(LEROBOT_PY) -m pip install --quiet torch==2.13.0
+	$(LEROBOT_PY) -m pip install --quiet -r requirements-lerobot.txt
+	touch $@
+
+ffmpeg-libs:
+	@if [ "$$(id -u)" = 0 ] && grep -qs '^VERSION_CODENAME=bookworm' /etc/os-release && \
+	    ! ldconfig -p | grep -q 'libavcodec.so.59 '; then \
+	  echo "installing FFmpeg 5.1's shared libraries (torchcodec, for the lerobot-dataset test)"; \
+	  ( export DEBIAN_FRONTEND=noninteractive; apt-get update -qq && \
+	    apt-get install -y -qq --no-install-recommends libavcodec59 libavformat59 libavutil57 libavdevice59 \
+	      libavfilter8 libswscale6 libswresample4 >/dev/null ) || \
+	  echo "warning: could not install FFmpeg's libraries (tests/test_lerobot.py's loader test will skip)"; \
+	fi
+
+lerobot-venv: .venv-lerobot/.installed ffmpeg-libs
+
 # The main job: the Table 1 sweep at its smoke profile on local Ray (PyBullet, CPU), then its
 # report (LaTeX, and PDF/PNG when pdflatex is installed). Bigger: PROFILE=cpu or PROFILE=paper.
 PROFILE ?= smoke
@@ -49,14 +73,14 @@ run: setup
 	RAY_AUTH_MODE=disabled $(PY) -m harness sweep sweeps/table1.yaml --profile $(PROFILE); \
 	  status=$$?; $(PY) -m harness report runs/table1 --compare-paper; exit $$status
 
-test: setup
+test: setup lerobot-venv
 	$(PY) -m pytest -q
 
 test-fast: setup
 	$(PY) -m pytest -q -m "not integration and not slow"
 
-test-integration: setup
+test-integration: setup lerobot-venv
 	$(PY) -m pytest -q -m "integration or slow"
 
 clean:
-	rm -rf .venv runs reports_out
+	rm -rf .venv .venv-lerobot runs reports_out
