@@ -63,6 +63,13 @@ def test_help_lists_subcommands():
     (("eval", "--task", "open_jar", "--method", "noop", "--jar-replacement", "moved"), "--jar-replacement"),
     (("demos", "--task", "open_jar", "--num", "1", "--colours", "pastel"), "--colours"),
     (("render", "--task", "open_jar", "--seeds", "1,x", "--out", "x.png"), "--seeds"),
+    (("export", "--format", "lerobot", "missing.h5", "--out", "/tmp/never"), "inputs: no such file"),
+    (("export", "--format", "parquet", "missing.h5", "--out", "/tmp/never"), "--format"),
+    (("demos", "--from-lerobot", "/nonexistent/dataset"), "--from-lerobot"),
+    (("eval", "--task", "open_drawer", "--method", "noop", "--export-lerobot", "/tmp/never", "--video", "/tmp/v"),
+     "--export-lerobot: not with --video"),
+    (("train", "--task", "open_drawer", "--method", "act", "--dataset", "missing.h5"), "--dataset: no such file"),
+    (("train", "--task", "open_drawer", "--method", "act"), "--demos is required"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args, needle):
     r = harness(*args)

@@ -163,6 +163,8 @@ def cmd_eval(args) -> int:
     except ConfigError as e:
         raise InputError(f"--profile: {e}") from None
     k = args.episodes if args.video_episodes is None else args.video_episodes
+    if args.export_lerobot is not None and args.video is not None:
+        raise InputError("--export-lerobot: not with --video (the dataset holds every camera's video already)")
     if args.video is not None:
         if k <= 0:
             raise InputError(f"--video-episodes must be positive, got {k}")
@@ -174,8 +176,6 @@ def cmd_eval(args) -> int:
     elif args.video_every is not None:
         raise InputError("--video-every: give --video DIR too")
     if args.export_lerobot is not None:
-        if args.video is not None:
-            raise InputError("--export-lerobot: not with --video (the dataset holds every camera's video already)")
         ex = os.path.abspath(args.export_lerobot)
         if os.path.exists(ex) and (not os.path.isdir(ex) or os.listdir(ex)):
             raise InputError(f"--export-lerobot: {args.export_lerobot!r} exists and is not an empty folder")
