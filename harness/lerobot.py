@@ -22,7 +22,7 @@ Frame features: ``observation.images.<camera>`` (video, H x W x 3) for every rec
 ``observation.state`` (float32, 48: per arm, left then right, the joint positions (7), joint
 velocities (7), gripper open (1), finger positions (2) and gripper pose (7: xyz, quaternion xyzw));
 ``action`` (float32, 16: per arm the commanded joint targets (7) and gripper command (1), the
-joint-space action ACT and Diffusion Policy learn); ``action.collide`` (bool, 2: per arm, the
+joint-space action that per-step policies learn); ``action.collide`` (bool, 2: per arm, the
 collide flag of the keyframe motion under way); LeRobot's ``timestamp``, ``frame_index``,
 ``episode_index``, ``index`` and ``task_index``. Frame t is the observation before action t, as
 in the demo files. Only what a robot has: no depth (no lossless video stream for it; see the
@@ -371,7 +371,7 @@ LeRobotDataset format {info["codebase_version"]} by `harness export --format ler
 
 Not included: the demo files' depth and camera calibration (`{"`, `".join(prov["omitted"][:4])}`), the simulator-mask
 segmentation and the object's position (privileged state). So this dataset trains joint-space
-policies (ACT, Diffusion Policy), not the voxel ones. `harness demos --from-lerobot DIR` turns it
+policies on images, states and actions, not policies that need depth or segmentation. `harness demos --from-lerobot DIR` turns it
 back into demo files. The demo files' own attributes are in `meta/voxactb.json`.
 
 ## Dataset structure
