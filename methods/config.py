@@ -53,6 +53,9 @@ class MethodConfig:
     #: stage ids and config hashes are made of), so those results keep their ids; at any other
     #: value it is part of it. The config itself (records, checkpoints) always holds every field.
     ADDED_FIELDS: ClassVar[dict[str, Any]] = {}
+    #: fields only evaluation reads (a test-time detector): left out of the training stages'
+    #: identity (:meth:`training_identity`), so changing them evaluates the same trainings
+    EVALUATION_ONLY: ClassVar[tuple[str, ...]] = ()
     profile: str = "smoke"
     seed: int = 0
 
@@ -93,6 +96,11 @@ class MethodConfig:
         value (``ADDED_FIELDS``): what the harness hashes into stage ids."""
         added = cls.ADDED_FIELDS
         return {k: v for k, v in config.items() if not (k in added and v == added[k])}
+
+    @classmethod
+    def training_identity(cls, config: dict[str, Any]) -> dict[str, Any]:
+        """:meth:`identity` without the evaluation-only fields: what training stage ids are made of."""
+        return {k: v for k, v in cls.identity(config).items() if k not in cls.EVALUATION_ONLY}
 
     def replace(self, **kw: Any) -> "MethodConfig":
         """A copy with the fields ``kw`` names changed, validated as a new config."""

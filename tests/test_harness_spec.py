@@ -282,3 +282,24 @@ def test_dry_run_json_is_one_object(tmp_path):
     d = json.loads(r.stdout)
     assert d["counts"]["cells"] == 2 and all(c["status"] == "queued" for c in d["cells"])   # expert, noop: one seed
     assert {s["kind"] for c in d["cells"] for s in c["stages"]} == {"test"}
+
+
+def test_a_test_time_detector_evaluates_the_same_trainings(tmp_path):
+    """VoxAct-B with ``test_detector`` (e.g. learned, beside sim_mask): the same demo and training
+    stages, new selection and test stages; without it the ids are those of before the field."""
+    from methods.perception.learned import SegNet, TrainSpec, save_detector
+    save_detector(tmp_path / "det", SegNet(1, 8), TrainSpec(task="open_drawer", width=8), ["cabinet"],
+                  {"images": 3, "frames": 1, "episodes": 1, "final_loss": 1.0})     # untrained: ids only
+    methods = [{"name": "voxact_b"},
+               {"name": "voxact_b", "label": "voxact_b_learned",
+                "options": {"test_detector": "learned", "test_detector_config": {"learned_path": str(tmp_path / "det")}}}]
+    doc = {**BASE, "grid": {**BASE["grid"], "methods": methods, "seeds": [0]}}
+    by = {c.label: c for c in build_plan(load_spec(write(tmp_path, doc))).cells}
+    plain, learned = by["voxact_b"], by["voxact_b_learned"]
+    assert [s.id for s in plain.demo_stages] == [s.id for s in learned.demo_stages]
+    assert [s.id for s in plain.train_stages] == [s.id for s in learned.train_stages]
+    assert plain.select_stage.id != learned.select_stage.id
+    assert [s.id for s in plain.test_stages] != [s.id for s in learned.test_stages]
+    assert "test_detector" not in plain.config_identity and plain.config_training_identity == plain.config_identity
+    assert learned.config_identity["test_detector"] == "learned"
+    assert "test_detector" not in learned.config_training_identity

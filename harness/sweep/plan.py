@@ -123,10 +123,17 @@ class Cell:
     # what of ``config`` the stage ids are made of (MethodConfig.identity: the config less the
     # fields added since results were recorded that hold their earlier value); None: all of it
     identity: dict | None = None
+    # the training stages' part of it (MethodConfig.training_identity: less the evaluation-only
+    # fields, e.g. a test-time detector); None: the identity
+    training_identity: dict | None = None
 
     @property
     def config_identity(self) -> dict:
         return self.config if self.identity is None else self.identity
+
+    @property
+    def config_training_identity(self) -> dict:
+        return self.config_identity if self.training_identity is None else self.training_identity
 
     def stage_versions(self, kind: str, task: str | None = None) -> dict:
         """The code versions stage ``kind`` of this cell depends on (``task``: a demos stage's)."""
@@ -228,6 +235,7 @@ def build_plan(spec: Spec) -> Plan:
                                 policies=policies, available=status == "available", reason=reason,
                                 n_seeds_asked=asked, image_size=image_size, tags=tags,
                                 identity=cls.config_cls.identity(config) if cls is not None else None,
+                                training_identity=cls.config_cls.training_identity(config) if cls is not None else None,
                                 versions=_versions(m.name if cls is not None else None, tasks, bool(policies)))
                             cell = _with_stages(cell, ev)
                             if cell.id in seen:
@@ -276,7 +284,7 @@ def _with_stages(c: Cell, ev) -> Cell:
             demo_stages.append(DemoStage(id=sid, spec=spec, filename=fname, dir=f"datasets/{t}-v{dv['tasks'][t]}"))
             ds_ids.append(sid)
         for p in c.policies:
-            train_stages.append(TrainStage(id="train-" + digest({"method": c.method, "config": c.config_identity,
+            train_stages.append(TrainStage(id="train-" + digest({"method": c.method, "config": c.config_training_identity,
                                                                 "datasets": ds_ids, "policy": p,
                                                                 "versions": c.versions["train"]}),
                                            policy=p))

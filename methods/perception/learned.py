@@ -31,7 +31,7 @@ from torch.nn import functional as F
 
 from .detection import QUERY_TO_BODY, Detector, DetectorConfigError, mask_to_box
 
-__all__ = ["SegNet", "TrainSpec", "LearnedDetector", "render_scenes", "train_detector", "load_detector_file",
+__all__ = ["SegNet", "TrainSpec", "LearnedDetector", "render_scenes", "train_detector", "save_detector", "load_detector_file",
            "rgbd_input", "training_tags", "FORMAT"]
 
 FORMAT = "learned_detector/1"
@@ -214,14 +214,20 @@ def train_detector(spec: TrainSpec, out_dir: str | os.PathLike, progress=None) -
               "final_loss": float(np.mean(losses[-100:])), "train_iou": iou,
               "render_s": round(t_render, 1), "train_s": round(t_train, 1), "torch_threads": torch.get_num_threads(),
               "torch": torch.__version__}
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = out / f".detector.{os.getpid()}.tmp"
-    torch.save({"format": FORMAT, "spec": asdict(spec), "classes": classes, "width": spec.width, "factor": spec.factor,
-                "training": {k: record[k] for k in ("images", "frames", "episodes", "final_loss")},
-                "state_dict": net.state_dict()}, tmp)
-    os.replace(tmp, out / "detector.pt")
+    save_detector(out, net, spec, classes, {k: record[k] for k in ("images", "frames", "episodes", "final_loss")})
     (out / "record.json").write_text(json.dumps(record, indent=1) + "\n")
     return record
+
+
+def save_detector(out_dir, net: SegNet, spec: TrainSpec, classes: list[str], training: dict) -> Path:
+    """``out_dir/detector.pt`` (written to a temporary name, then renamed)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / f".detector.{os.getpid()}.tmp"
+    torch.save({"format": FORMAT, "spec": asdict(spec), "classes": list(classes), "width": spec.width,
+                "factor": spec.factor, "training": dict(training), "state_dict": net.state_dict()}, tmp)
+    os.replace(tmp, out / "detector.pt")
+    return out / "detector.pt"
 
 
 def load_detector_file(path) -> dict:

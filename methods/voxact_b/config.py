@@ -53,7 +53,10 @@ class VoxActBConfig(MethodConfig):
     # fields added after the committed results were recorded, at the value that reproduces the
     # code from before them (methods.config.MethodConfig.identity)
     ADDED_FIELDS: ClassVar[dict] = {"network": "compact", "proprio": "both_arms", "keyframe_buffers": None,
-                                    "arm_order": "stabilizing_first"}
+                                    "arm_order": "stabilizing_first", "test_detector": None, "test_detector_config": {}}
+    #: fields only evaluation reads: left out of the training stages' identity, so a cell that
+    #: changes them evaluates the same trainings (harness.sweep.plan)
+    EVALUATION_ONLY: ClassVar[tuple[str, ...]] = ("test_detector", "test_detector_config")
 
     # --- perception (the VLM stage and the alpha crop)
     voxel_size: int = 50                  # V: V^3 voxels
@@ -62,6 +65,10 @@ class VoxActBConfig(MethodConfig):
     auto_alpha: bool = False              # appendix "Automatic Selection of alpha"
     detector: str = "sim_mask"            # evaluation detector; the paper's is owlvit_sam (needs weights)
     detector_config: dict = field(default_factory=dict)
+    # the detector of validation and test where it differs from the one training's auto-alpha
+    # reads (e.g. learned, on sim_mask's trainings: the gap is perception's cost); None: detector
+    test_detector: str | None = None
+    test_detector_config: dict = field(default_factory=dict)
     cameras: ListOrTuple[tuple[str, ...]] = ("front", "left_wrist", "right_wrist")
     image_size: int = 128
     # --- the policies

@@ -94,21 +94,24 @@ class VoxActBRunner(Runner):
         self.models: dict[str, VoxelPolicy] = {}
 
     def tags(self) -> dict:
-        """The detector its reset reads (every variant detects the object to pick roles and the
-        goal; ``crop`` says whether the grid is cropped around it), the network, and the stand-ins
+        """The detector its reset reads (``test_detector`` where set; every variant detects the object
+        to pick roles and the goal; ``crop`` says whether the grid is cropped around it), the network, and the stand-ins
         (``reports/standins.py``' codes): a simulator detector, and the learned word embedding
         where no local CLIP model encodes the goal."""
         c = self.config
+        det, dconf = (c.test_detector, c.test_detector_config) if c.test_detector else (c.detector, c.detector_config)
         stand_ins = {}
-        if is_simulator_stand_in(c.detector):
-            stand_ins["detector"] = c.detector
+        if is_simulator_stand_in(det):
+            stand_ins["detector"] = det
         if c.text_encoder == "learned":
             stand_ins["text_encoder"] = "learned_embedding"
-        out = {"detector": c.detector, "crop": bool(c.crop), "voxel_size": c.voxel_size, "network": c.network,
+        out = {"detector": det, "crop": bool(c.crop), "voxel_size": c.voxel_size, "network": c.network,
                "stand_ins": stand_ins}
-        if c.detector == "learned":
+        if c.test_detector:
+            out["training_detector"] = c.detector     # what training's auto-alpha read
+        if det == "learned":
             from methods.perception.learned import training_tags
-            out["detector_training"] = training_tags(c.detector_config)
+            out["detector_training"] = training_tags(dconf)
         return out
 
     @staticmethod
@@ -276,7 +279,8 @@ class VoxActBRunner(Runner):
         from methods.perception.voxel import SCENE_CENTRE, SCENE_SIZE_X
         cfg = self.config
         self.task = env.task_name
-        det = make_detector(cfg.detector, stand_in=env.stand_in, **cfg.detector_config).detect(obs, TASK_QUERY[self.task])
+        name, dconf = (cfg.test_detector, cfg.test_detector_config) if cfg.test_detector else (cfg.detector, cfg.detector_config)
+        det = make_detector(name, stand_in=env.stand_in, **dconf).detect(obs, TASK_QUERY[self.task])
         self.detection = det
         try:
             if det.n_points == 0 or not np.all(np.isfinite(det.centroid)):
