@@ -125,9 +125,11 @@ def save(out_dir: str, policy: str, step: int, *, config: dict, states: dict[str
         torch.save(doc, f)
 
 
-def load(out_dir: str, policy: str, config: dict) -> dict | None:
+def load(out_dir: str, policy: str, config: dict, added: dict | None = None) -> dict | None:
     """The resume file of ``policy`` in ``out_dir``, or None where there is none. A file of
-    another configuration, or whose checkpoints are gone, raises CheckpointError."""
+    another configuration, or whose checkpoints are gone, raises CheckpointError. ``added``: the
+    config class's ``ADDED_FIELDS``: a field the file does not hold, which the current config
+    holds at that earlier value, is the same configuration (a field added to the code since)."""
     path = resume_path(out_dir, policy)
     if not os.path.isfile(path):
         return None
@@ -137,7 +139,7 @@ def load(out_dir: str, policy: str, config: dict) -> dict | None:
         raise CheckpointError(f"resume file {path!r} cannot be read ({type(e).__name__}); delete it to retrain") from None
     if doc.get("format") != FORMAT or doc.get("policy") != policy:
         raise CheckpointError(f"resume file {path!r} is not a {policy!r} resume file of this format")
-    if doc.get("config") != _plain(config):
+    if not same_config(doc.get("config"), config, added or {}):
         raise CheckpointError(f"resume file {path!r} was written for another configuration; delete it to retrain")
     doc["checkpoints"] = [Checkpoint(c["policy"], c["step"], os.path.join(out_dir, c["path"]))
                           for c in doc["checkpoints"]]
@@ -192,6 +194,18 @@ def trim_csv_log(path: str, step: int) -> bool:
     with open(path, "w", newline="") as f:
         csv.writer(f).writerows(keep)
     return True
+
+
+def same_config(stored, config: dict, added: dict) -> bool:
+    """Whether a resume file's ``stored`` config is ``config``, less fields added to the code since
+    the file was written (``added``: field -> the value that reproduces the code before it)."""
+    if not isinstance(stored, dict):
+        return False
+    now, added_plain = _plain(config), _plain(added)
+    for k in set(now) - set(stored):
+        if k in added_plain and now[k] == added_plain[k]:
+            now.pop(k)
+    return stored == now
 
 
 def _plain(config: dict) -> dict:

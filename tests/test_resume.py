@@ -137,3 +137,17 @@ def test_a_resume_file_of_another_configuration_is_refused(demo_file, tmp_path):
     # without resume, a training starts over and leaves no resume file behind
     got = get_runner("act")(other, profile="smoke").train([demo_file], out, progress=False)["policy"]
     assert got[-1].step == STEPS
+
+
+def test_a_field_added_since_the_file_was_written_is_the_same_configuration():
+    """A resume file written before a config field existed resumes under the code that has it,
+    while the field holds the value that reproduces the earlier code; any other change refuses."""
+    from methods.resume import same_config
+    before = {"lr": 0.001, "steps": 10, "cameras": ["front"]}
+    added = {"test_detector": None, "test_detector_config": {}}
+    assert same_config(before, {**before, "cameras": ("front",), **added}, added)
+    assert not same_config(before, {**before, **added, "test_detector": "learned"}, added)
+    assert not same_config(before, {**before, **added, "lr": 0.01}, added)
+    assert not same_config(before, {**before, "new_field": 1}, added)           # not an added field
+    assert not same_config({**before, "gone": 1}, before, added)                 # a field the code lost
+    assert not same_config(None, before, added)

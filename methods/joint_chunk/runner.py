@@ -133,7 +133,7 @@ class JointChunkRunner(Runner):
         opt = tr["optimizer"]
         parts = [k for k in ("optimizer", "scheduler", "ema") if tr.get(k) is not None]
         start, prior, resumed_at = 0, [], []
-        got = resuming.load(out_dir, POLICY, self._header_config()) if resume else None
+        got = resuming.load(out_dir, POLICY, self._header_config(), type(self.config).ADDED_FIELDS) if resume else None
         if got is not None:                     # a stopped training: go on after its step
             start, prior, resumed_at = resuming.restore(got, {"model": model, **{k: tr[k] for k in parts}},
                                                         {"batches": gen})

@@ -186,7 +186,7 @@ class VoxActBRunner(Runner):
             log_path = self.train_log_path(out_dir, pol)
             ckpts: list[Checkpoint] = []
             start, resumed_at = 0, []
-            got = resuming.load(out_dir, pol, cfg.to_dict()) if resume else None
+            got = resuming.load(out_dir, pol, cfg.to_dict(), type(cfg).ADDED_FIELDS) if resume else None
             if got is not None:                 # a stopped training of this policy: go on after its step
                 start, ckpts, resumed_at = resuming.restore(got, {"model": model, "optimizer": opt}, {"batches": rng},
                                                              partial_models=True)
