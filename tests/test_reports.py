@@ -1408,3 +1408,20 @@ def test_index_html_shows_seeds_profile_stand_ins_upper_bounds_and_the_paper(tab
     # without the paper: no paper values
     write_pages(tmp_path / "bare", agg=agg, table_ids=["sim-results"], figures={}, labels=labels, title="t1")
     assert 'class="paper"' not in (tmp_path / "bare" / "index.html").read_text()
+
+
+def test_the_detection_page_is_generated_from_its_json_files(tmp_path) -> None:
+    """results/detection-cpu/README.md's table is what ``python -m reports.detection`` writes from
+    the folder's JSON files (the committed page is not edited by hand between the markers)."""
+    import shutil
+
+    from reports.detection import write
+    src = Path(__file__).resolve().parents[1] / "results" / "detection-cpu"
+    dst = tmp_path / "detection-cpu"
+    shutil.copytree(src, dst)
+    write(dst)
+    assert (dst / "README.md").read_text() == (src / "README.md").read_text(), \
+        "stale: python -m reports.detection results/detection-cpu"
+    page = (dst / "README.md").read_text()
+    for task in ("open_drawer", "put_item_in_drawer", "open_jar", "hand_over_item"):
+        assert page.count(f"| {task} | `sim_mask`") == 1 and f"| {task} | `learned`" in page

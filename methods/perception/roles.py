@@ -80,8 +80,8 @@ def measure(task: str, seeds, detector: str = "sim_mask", image_size: int = 128,
             truth = np.isin(np.asarray(obs.cameras["front"].seg), target_body_ids(env.stand_in.object_ids, q)) & valid
             union = int((truth | (d.mask & valid)).sum())
             ious.append(int((truth & d.mask & valid).sum()) / union if union else float("nan"))
-            try:
-                agree.append(assign_roles(task, d) == env.task.acting_arm)
+            try:       # nothing detected: no roles (the runners end such an episode as not_detected)
+                agree.append(bool(d.n_points) and assign_roles(task, d) == env.task.acting_arm)
             except ValueError:
                 agree.append(False)
             if task in DRAWER_TASKS and d.orientation_yaw is not None:
