@@ -569,20 +569,11 @@ def import_dataset(ds_dir: str, out_dir: str) -> list[dict]:
                                    acting_arm=e["acting_arm"], goal=str(e["tasks"][0]), variation=var, steps=T,
                                    lerobot_episode=int(e["episode_index"]))
                     st, ac, co = state[s0:s0 + T], action[s0:s0 + T], collide[s0:s0 + T]
-                    k = 0
                     for a_i, a in enumerate(ARMS):
-                        ag = g.create_group(f"arms/{a}")
-                        for fname, n in STATE_FIELDS:
-                            v = st[:, k:k + n]
-                            ag.create_dataset(fname, data=v[:, 0] if n == 1 else v)
-                            k += n
-                    k = 0
+                        _split_columns(g.create_group(f"arms/{a}"), st, STATE_FIELDS, a_i)
                     for a_i, a in enumerate(ARMS):
                         act = g.create_group(f"actions/{a}")
-                        for fname, n in ACTION_FIELDS:
-                            v = ac[:, k:k + n]
-                            act.create_dataset(fname, data=v[:, 0] if n == 1 else v)
-                            k += n
+                        _split_columns(act, ac, ACTION_FIELDS, a_i)
                         act.create_dataset("collide", data=co[:, a_i])
                         kf = e.get(f"keyframes.{a}")
                         if kf is None:        # a dataset recorded elsewhere: the demos' own heuristic
@@ -599,3 +590,13 @@ def import_dataset(ds_dir: str, out_dir: str) -> list[dict]:
     if written:
         written[0]["skipped"] = skipped
     return written
+
+
+def _split_columns(group, columns, fields, arm_index: int) -> None:
+    """Writes arm ``arm_index``'s share of the flat ``columns`` (T, sum over both arms of the
+    fields' widths; the left arm's fields first) into ``group`` as one dataset per field."""
+    k = arm_index * sum(n for _, n in fields)
+    for fname, n in fields:
+        v = columns[:, k:k + n]
+        group.create_dataset(fname, data=v[:, 0] if n == 1 else v)
+        k += n

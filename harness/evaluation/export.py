@@ -15,25 +15,17 @@ import os
 import shutil
 import tempfile
 
+from harness.evaluation.video import EnvProxy
 from tasks.atomic import TMP_PREFIX
 
 
-class _ExportEnv:
+class _ExportEnv(EnvProxy):
     """The env as the runner sees it, recording each episode (everything else is the env's)."""
 
     def __init__(self, env):
-        object.__setattr__(self, "_env", env)
-        object.__setattr__(self, "_rec", None)
+        super().__init__(env)
+        self._rec = None
         env.watch(self._on_control_step, 1)
-
-    def __getattr__(self, name):
-        return getattr(self._env, name)
-
-    def __setattr__(self, name, value):
-        if name.startswith("_"):
-            object.__setattr__(self, name, value)
-        else:
-            setattr(self._env, name, value)
 
     def _on_control_step(self, scene) -> None:
         if self._rec is not None:

@@ -106,18 +106,13 @@ class _RecordingExecutor:
             self._rec._motion_done()
 
 
-class RecordingEnv:
-    """A ``BimanualEnv`` that records its episodes' frames (module doc; everything else is the env's)."""
+class EnvProxy:
+    """An env as a runner sees it, with a recorder's own state beside it: every attribute whose
+    name does not start with ``_`` is the env's, read and written (run_expert sets env.failure)."""
 
-    def __init__(self, env, runner=None, every: int = VIDEO_EVERY):
+    def __init__(self, env):
         object.__setattr__(self, "_env", env)
-        object.__setattr__(self, "_runner", runner)
-        self._every = int(every)
-        self._panels = tuple(c for c in PANELS if c in env.cameras) or tuple(env.cameras[:1])
-        self._begin()
-        env.watch(self._on_control_step, self._every)
 
-    # everything not recorded is the env's own (reads and writes: run_expert sets env.failure)
     def __getattr__(self, name):
         return getattr(self._env, name)
 
@@ -126,6 +121,18 @@ class RecordingEnv:
             object.__setattr__(self, name, value)
         else:
             setattr(self._env, name, value)
+
+
+class RecordingEnv(EnvProxy):
+    """A ``BimanualEnv`` that records its episodes' frames (module doc; everything else is the env's)."""
+
+    def __init__(self, env, runner=None, every: int = VIDEO_EVERY):
+        super().__init__(env)
+        self._runner = runner
+        self._every = int(every)
+        self._panels = tuple(c for c in PANELS if c in env.cameras) or tuple(env.cameras[:1])
+        self._begin()
+        env.watch(self._on_control_step, self._every)
 
     @property
     def executor(self):
