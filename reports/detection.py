@@ -36,7 +36,8 @@ def table(folder: str | Path) -> str:
             train = _load(folder, f"{task}.train{det[len('learned'):]}.json") if det.startswith("learned") else None
             if train:
                 trained = (f"{train['images']} images ({train['episodes']} training episodes, {train['frames']} frames x "
-                           f"{len(train['cameras'])} cameras), {train['spec']['steps']} steps")
+                           f"{len(train['cameras'])} cameras), {train['spec']['steps']} steps"
+                           + (", full resolution" if train["spec"].get("factor", 2) == 1 else ""))
             else:
                 trained = "- (the renderer's instance mask)"
             aa = b["auto_alpha"]
@@ -50,7 +51,9 @@ def table(folder: str | Path) -> str:
             commands.append(f"    {b['command']} --json")
             if train:
                 commands.append(f"    python -m harness detector train --task {task} --episodes {train['episodes']} "
-                                f"--steps {train['spec']['steps']} --out DIR --json   # {train['render_s']:.0f} s rendering, "
+                                f"--steps {train['spec']['steps']}"
+                                + (f" --factor {train['spec']['factor']}" if train["spec"].get("factor", 2) != 2 else "")
+                                + f" --out DIR --json   # {train['render_s']:.0f} s rendering, "
                                 f"{train['train_s']:.0f} s training, final loss {train['final_loss']:.4f}")
     return "\n".join(rows) + "\n\nCommands (DIR: the detector's folder; the JSON files here are their outputs):\n\n" + \
         "\n".join(commands) + "\n"

@@ -55,6 +55,8 @@ def test_help_lists_subcommands():
     (("detector", "train", "--task", "open_drawr", "--out", "d"), "--task"),
     (("detector", "train", "--task", "open_drawer", "--steps", "0", "--out", "d"), "--steps"),
     (("detector", "train", "--task", "open_drawer", "--out", "/proc/forbidden/o"), "--out"),
+    (("detector", "train", "--task", "open_drawer", "--factor", "0", "--out", "d"), "--factor: must be positive"),
+    (("detector", "train", "--task", "open_drawer", "--factor", "3", "--out", "d"), "--image-size: a multiple of 8 x factor"),
     (("keyframe-error", "d.h5", "--method", "act", "--policy", "policy", "--checkpoint", "c.safetensors"),
      "predicts no keyframes"),
     (("layouts", "--task", "open_drawr"), "--task"),

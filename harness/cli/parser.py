@@ -220,6 +220,8 @@ def _parser() -> Parser:
     dt.add_argument("--steps", type=int, default=1000, help="training steps (default 1000)")
     dt.add_argument("--image-size", type=int, default=128)
     dt.add_argument("--seed", type=int, default=0)
+    dt.add_argument("--factor", type=int, default=2,
+                    help="the network sees the image average-pooled by this (default 2; 1: full resolution)")
     dt.add_argument("--json", action="store_true")
 
     r = sub.add_parser("report", help="rebuild the paper's tables and figures (see reports/)", add_help=False)

@@ -193,7 +193,7 @@ def cmd_detector(args) -> int:
             raise InputError(f"{flag}: must be positive, got {v}")
     try:
         spec = TrainSpec(task=args.task, episodes=args.episodes, every=args.every, steps=args.steps,
-                         image_size=args.image_size, seed=args.seed)
+                         image_size=args.image_size, seed=args.seed, factor=args.factor)
     except DetectorConfigError as e:
         raise InputError(f"--{str(e).split(':')[0].replace('_', '-')}: {str(e).split(': ', 1)[-1]}") from None
     writable_dir(args.out, "--out")

@@ -108,10 +108,10 @@ class TrainSpec:
         from tasks.registry import TASK_NAMES
         if self.task not in TASK_NAMES:
             raise DetectorConfigError(f"task: unknown task {self.task!r}; known: {', '.join(TASK_NAMES)}")
-        for k in ("episodes", "every", "steps", "batch_size", "width"):
+        for k in ("episodes", "every", "steps", "batch_size", "width", "factor"):
             if int(getattr(self, k)) <= 0:
                 raise DetectorConfigError(f"{k}: must be positive, got {getattr(self, k)}")
-        if self.factor <= 0 or self.image_size % (8 * self.factor):
+        if self.image_size % (8 * self.factor):
             raise DetectorConfigError(f"image_size: a multiple of 8 x factor ({8 * self.factor}), got {self.image_size}")
         if self.width % 4:
             raise DetectorConfigError(f"width: a multiple of 4, got {self.width}")
