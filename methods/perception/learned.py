@@ -17,6 +17,7 @@ it from ``learned_path``. Training is seeded (same data, seed and thread count -
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import time
@@ -231,12 +232,21 @@ def save_detector(out_dir, net: SegNet, spec: TrainSpec, classes: list[str], tra
 
 
 def load_detector_file(path) -> dict:
+    """The trained detector's file (``path``: it or its folder), read once per file version."""
     p = Path(os.fspath(path))
     if p.is_dir():
         p = p / "detector.pt"
     if not p.is_file():
         raise DetectorConfigError(f"learned_path: no trained detector at {path} (train one: python -m harness "
                                   f"detector train --task TASK --out DIR)")
+    st = p.stat()
+    return _read_detector_file(str(p.resolve()), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=8)
+def _read_detector_file(p: str, mtime_ns: int, size: int) -> dict:
+    """(``mtime_ns`` and ``size`` key the cache: a file trained again is read again.)"""
+    p = Path(p)
     ck = torch.load(p, map_location="cpu", weights_only=True)
     if not isinstance(ck, dict) or ck.get("format") != FORMAT:
         raise DetectorConfigError(f"learned_path: {p} is not a {FORMAT} file")

@@ -19,7 +19,7 @@ from tasks.layout import nearer_arm
 
 from .detection import TASK_QUERY, Detection, make_detector
 
-__all__ = ["DRAWER_TASKS", "OBJECT_TASKS", "assign_roles", "goal_for", "measure", "BASES"]
+__all__ = ["DRAWER_TASKS", "OBJECT_TASKS", "assign_roles", "found_roles", "goal_for", "measure", "BASES"]
 
 DRAWER_TASKS = ("open_drawer", "put_item_in_drawer")
 OBJECT_TASKS = ("open_jar", "hand_over_item")
@@ -38,6 +38,17 @@ def assign_roles(task_name: str, detection: Detection) -> str:
         near = nearer_arm(detection.centroid)
         return near if task_name == "open_jar" else _other(near)
     raise KeyError(f"no role rule for task {task_name!r}")
+
+
+def found_roles(task_name: str, detection: Detection) -> str | None:
+    """:func:`assign_roles`, or None where the detection found nothing (no points, no centroid)
+    or gives no pose to choose the roles from: the runners end such an episode as ``not_detected``."""
+    if detection.n_points == 0 or not np.all(np.isfinite(detection.centroid)):
+        return None
+    try:
+        return assign_roles(task_name, detection)
+    except ValueError:
+        return None
 
 
 def _other(arm: str) -> str:
@@ -80,10 +91,7 @@ def measure(task: str, seeds, detector: str = "sim_mask", image_size: int = 128,
             truth = np.isin(np.asarray(obs.cameras["front"].seg), target_body_ids(env.stand_in.object_ids, q)) & valid
             union = int((truth | (d.mask & valid)).sum())
             ious.append(int((truth & d.mask & valid).sum()) / union if union else float("nan"))
-            try:       # nothing detected: no roles (the runners end such an episode as not_detected)
-                agree.append(bool(d.n_points) and assign_roles(task, d) == env.task.acting_arm)
-            except ValueError:
-                agree.append(False)
+            agree.append(found_roles(task, d) == env.task.acting_arm)   # nothing found: no roles
             if task in DRAWER_TASKS and d.orientation_yaw is not None:
                 n = env.task.cab.front_normal
                 true = np.arctan2(n[1], n[0])

@@ -273,7 +273,8 @@ class VoxActBRunner(Runner):
     # ------------------------------------------------------------------ acting
     def reset(self, env, obs, info, acting: str | None = None) -> None:
         """Detects the object, chooses the roles from it (``acting``: keeps those) and crops there."""
-        from methods.perception import assign_roles, make_detector
+        from methods.perception import make_detector
+        from methods.perception.roles import found_roles
         from methods.perception.detection import TASK_QUERY
         from methods.perception.detection import front_points
         from methods.perception.voxel import SCENE_CENTRE, SCENE_SIZE_X
@@ -282,13 +283,10 @@ class VoxActBRunner(Runner):
         name, dconf = (cfg.test_detector, cfg.test_detector_config) if cfg.test_detector else (cfg.detector, cfg.detector_config)
         det = make_detector(name, stand_in=env.stand_in, **dconf).detect(obs, TASK_QUERY[self.task])
         self.detection = det
-        try:
-            if det.n_points == 0 or not np.all(np.isfinite(det.centroid)):
-                raise ValueError(f"the {det.detector} detector found no {TASK_QUERY[self.task]!r}")
-            self.acting = acting or assign_roles(self.task, det)
-        except ValueError:      # nothing to crop on, or no pose to choose the roles from
+        found = found_roles(self.task, det)
+        if found is None:       # nothing to crop on, or no pose to choose the roles from
             self.policy_failure = "not_detected"
-            self.acting = acting or "right"
+        self.acting = acting or found or "right"
         self.goal = env.goal_for(self.acting)
         obj_pts = None
         if cfg.auto_alpha and cfg.crop and not self.policy_failure:   # the detected object's own points

@@ -91,7 +91,8 @@ class VoxPoserRunner(Runner):
         """Perceives the scene, chooses the roles (``acting``: keeps those) and writes the program."""
         import torch
 
-        from methods.perception import assign_roles, bounds_for, make_detector
+        from methods.perception import bounds_for, make_detector
+        from methods.perception.roles import found_roles
         from methods.perception.detection import TASK_QUERY
         torch.set_num_threads(1)
         cfg = self.config
@@ -101,16 +102,14 @@ class VoxPoserRunner(Runner):
         self.pending: dict[str, list[Waypoint]] = {"left": [], "right": []}
         self.phases: list = []
         self.trace = []
-        try:
-            if det.n_points == 0 or not np.all(np.isfinite(det.centroid)):
-                raise ValueError(f"the {det.detector} detector found no {TASK_QUERY[self.task]!r}")
-            self.acting = acting or assign_roles(self.task, det)
-        except ValueError as e:      # no object, or no pose to choose the roles from: nothing to plan
+        found = found_roles(self.task, det)
+        if found is None:            # no object, or no pose to choose the roles from: nothing to plan
             self.policy_failure = "not_detected"
             self.acting = acting or "right"
             self.steps, self.budget = 0, 0
-            self.trace = [{"event": "not_detected", "message": str(e)[:300]}]
+            self.trace = [{"event": "not_detected", "detector": det.detector, "points": int(det.n_points)}]
             return
+        self.acting = acting or found
         self.scene = self._perceive(obs)
         self.bounds = bounds_for(1.0, centre=cfg.map_centre, x=cfg.map_extent)
         self.steps = 0
@@ -138,9 +137,16 @@ class VoxPoserRunner(Runner):
         self.reset(env, obs, {}, acting=self.acting)
 
     def _perceive(self, obs):
+        """The scene perceived in ``obs``, once per observation (a composer query and the sub-goal
+        it writes read the same one)."""
         from methods.voxposer.perceive import PerceivedScene
+        cached = getattr(self, "_perceived", None)
+        if cached is not None and cached[0] is obs:
+            return cached[1]
         cfg = self.config
-        return PerceivedScene(obs, cfg.detector, cfg.detector_config, cfg.cameras, stand_in=self.stand_in)
+        scene = PerceivedScene(obs, cfg.detector, cfg.detector_config, cfg.cameras, stand_in=self.stand_in)
+        self._perceived = (obs, scene)
+        return scene
 
     def _obstacle_points(self, names, scene=None) -> np.ndarray:
         scene = scene or self.scene

@@ -244,7 +244,7 @@ class _Lines:
         return True
 
 
-def _lock_down(fd: int, memory_mb: float, time_s: float) -> None:
+def _lock_down(fd: int, vm_bytes: int, memory_mb: float, time_s: float) -> None:
     """In the child: stdio to /dev/null, the socket as fd 3, every other fd closed, then no new
     files, no file writes, bounded memory and CPU."""
     null = os.open(os.devnull, os.O_RDWR)
@@ -254,7 +254,7 @@ def _lock_down(fd: int, memory_mb: float, time_s: float) -> None:
     os.closerange(4, 1 << 16)          # the /dev/null descriptor too (0-2 are copies of it)
     resource.setrlimit(resource.RLIMIT_NOFILE, (4, 4))
     resource.setrlimit(resource.RLIMIT_FSIZE, (0, 0))
-    limit = int(_VM[0] + memory_mb * (1 << 20))
+    limit = int(vm_bytes + memory_mb * (1 << 20))
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     cpu = int(max(1, time_s * 2 + 1))
     resource.setrlimit(resource.RLIMIT_CPU, (cpu, cpu + 1))
@@ -262,8 +262,6 @@ def _lock_down(fd: int, memory_mb: float, time_s: float) -> None:
 
 
 _PAGE = os.sysconf("SC_PAGE_SIZE")
-#: the parent's address-space size at the fork (read before the child's descriptors are locked)
-_VM = [0]
 
 
 def run_in_child(work: Callable[[Callable[[dict], dict]], Any], *, time_s: float, memory_mb: float,
@@ -274,13 +272,13 @@ def run_in_child(work: Callable[[Callable[[dict], dict]], Any], *, time_s: float
     refusal, an exception, a memory error, a timeout or a child that died."""
     parent_sock, child_sock = socket.socketpair()
     with open("/proc/self/statm", "rb") as f:
-        _VM[0] = int(f.read().split()[0]) * _PAGE
+        vm_bytes = int(f.read().split()[0]) * _PAGE     # read before the child's descriptors are locked
     pid = os.fork()
     if pid == 0:   # ------------------------------------------------------------ the child
         code = 1
         try:
             parent_sock.close()
-            _lock_down(child_sock.fileno(), memory_mb, time_s)
+            _lock_down(child_sock.fileno(), vm_bytes, memory_mb, time_s)
             sock = socket.socket(fileno=3)
             lines = _Lines(sock)
 
