@@ -43,7 +43,7 @@ from .tables import RenderOptions, render_table
 TABLE_ORDER: tuple[str, ...] = (
     "sim-results", "abl-results", "multi-task-results", "auto-alpha", "new-appearances",
     "single-camera", HPARAM_TABLE_ID, "ablation_act_diffusion", "cross-sim",
-    "checkpoint-selection", "tuned-vs-default", "ordering",
+    "checkpoint-selection", "tuned-vs-default", "learned-detector", "ordering",
 )
 FIGURE_NAMES: tuple[str, ...] = ("success_vs_demos", "success_vs_alpha", "checkpoint_curves", "training_curves",
                                  "failure_breakdown")

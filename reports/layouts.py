@@ -202,6 +202,23 @@ TABLE_SPECS: dict[str, TableSpec] = {
             mark_sim=False,
         ),
         TableSpec(
+            id="learned-detector",
+            caption=("A detector learned from the training scenes (not in the paper): VoxAct-B with "
+                     "{demos} demonstrations, its validation and test crops and roles from the "
+                     "simulator's instance mask or from a segmentation network trained on renders of "
+                     "the training split's scenes (pixels only at test time); the same trained "
+                     "checkpoints per pair of rows, so a pair's gap is perception's cost. w/o SAM: every "
+                     "point in the mask's bounding box."),
+            groups=tuple(_task_group(t, [("", 10, "")]) for t in _TASKS_4),
+            rows=(_row("voxact_b", ours=True, label="VoxAct-B, simulator mask"),
+                  _row("voxact_b_learned", label="VoxAct-B, learned detector"),
+                  _row("voxact_b_wo_sam", label="VoxAct-B w/o SAM, simulator box"),
+                  _row("voxact_b_wo_sam_learned", label="VoxAct-B w/o SAM, learned detector's box")),
+            stub_header="Detector",
+            bold_best=False,
+            in_paper=False,
+        ),
+        TableSpec(
             id="tuned-vs-default",
             caption=("Tuned against default (not in the paper): ACT on Open Drawer with {demos} "
                      "demonstrations, trained in full with its profile's options and with the options "
@@ -223,6 +240,7 @@ TABLE_TITLES: dict[str, str] = {
     "auto-alpha": "estimated-alpha", "new-appearances": "new-appearances", "single-camera": "single-camera",
     "ablation_act_diffusion": "FAS/NSV ablation", "cross-sim": "across-simulators",
     "checkpoint-selection": "checkpoint-selection", "tuned-vs-default": "tuned-against-default",
+    "learned-detector": "learned-detector",
 }
 
 

@@ -25,6 +25,7 @@ TABLE_IDS: tuple[str, ...] = (
     "cross-sim",
     "checkpoint-selection",
     "tuned-vs-default",
+    "learned-detector",
 )
 
 #: required columns of results.parquet

@@ -59,6 +59,7 @@ def test_training_writes_the_file_and_its_record(trained):
     assert again["final_loss"] == rec["final_loss"]        # seeded: the same data and weights
     a, b = load_detector_file(out)["state_dict"], load_detector_file(out / "again")["state_dict"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+    assert (out / "detector.pt").read_bytes() == (out / "again" / "detector.pt").read_bytes()   # the file's bytes too
 
 
 @pytest.mark.integration
@@ -88,3 +89,59 @@ def test_the_cli_refuses_bad_input_with_one_line(tmp_path):
                            capture_output=True, text=True)
         assert r.returncode == 2 and why in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert not (tmp_path / "d" / "detector.pt").exists()
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_a_stopped_training_resumes_to_the_same_weights(trained, tmp_path):
+    """Stopped after 10 of 25 steps (its resume file written), then resumed: the weights of the
+    uninterrupted training, bit for bit; a resume file of another spec is refused."""
+    from methods.checkpoint import CheckpointError
+    out, rec = trained
+    spec = TrainSpec(task="open_jar", **TINY)
+    assert train_detector(spec, tmp_path, stop_after=10) is None
+    assert (tmp_path / "detector_resume.pt").is_file() and not (tmp_path / "detector.pt").exists()
+    with pytest.raises(CheckpointError, match="another configuration"):
+        train_detector(dataclasses.replace(spec, lr=1e-3), tmp_path, resume=True)
+    got = train_detector(spec, tmp_path, resume=True)
+    assert got["resumed_at"] == [10] and got["trained_steps"] == 15 and got["final_loss"] == rec["final_loss"]
+    a, b = load_detector_file(out)["state_dict"], load_detector_file(tmp_path)["state_dict"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not (tmp_path / "detector_resume.pt").exists()     # a finished training leaves none
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_the_box_variant_takes_every_point_in_the_masks_box(trained):
+    """``learned_box`` (w/o SAM on the learned detector): the same box as ``learned``, its mask that box filled."""
+    from methods.perception.detection import box_to_mask
+    from tasks.base import episode_seed
+    from tasks.env import BimanualEnv
+    out, _ = trained
+    env = BimanualEnv("open_jar", image_size=64)
+    try:
+        obs, _ = env.reset(seed=episode_seed("test", 1))
+        a = make_detector("learned", learned_path=str(out)).detect(obs, "jar")
+        b = make_detector("learned_box", learned_path=str(out)).detect(obs, "jar")
+    finally:
+        env.close()
+    assert "learned_box" in DETECTORS and not is_simulator_stand_in("learned_box") and b.detector == "learned_box"
+    assert a.box == b.box and a.score == b.score
+    if a.mask.any():
+        assert np.array_equal(b.mask, box_to_mask(a.box, a.mask.shape)) and b.mask.sum() >= a.mask.sum()
+
+
+def test_a_sweeps_train_entry_is_checked_and_named_in_the_tags():
+    from methods.perception.learned import slot_train_spec, trained_slots, training_tags, with_learned_path
+    config = {"detector": "sim_mask", "detector_config": {}, "test_detector": "learned",
+              "test_detector_config": {"train": {"episodes": 5}}}
+    assert trained_slots(config) == ["test_detector"]
+    spec = slot_train_spec(config, "test_detector", "open_jar", "sapien", 96)
+    assert (spec["episodes"], spec["task"], spec["sim"], spec["image_size"]) == (5, "open_jar", "sapien", 96)
+    assert training_tags(config["test_detector_config"]) == {"episodes": 5, "steps": 1000, "planned": True}
+    given = with_learned_path(config, ["test_detector"], "/x")
+    assert given["test_detector_config"] == {"train": {"episodes": 5}, "learned_path": "/x"} and trained_slots(given) == []
+    with pytest.raises(DetectorConfigError, match="test_detector_config.train.task: not a training field"):
+        slot_train_spec({**config, "test_detector_config": {"train": {"task": "x"}}}, "test_detector", "open_jar", "pybullet", 128)
+    with pytest.raises(DetectorConfigError, match="its train entry is a sweep's detector stage"):
+        make_detector("learned", train={})

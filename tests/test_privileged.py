@@ -278,14 +278,15 @@ def test_the_checks_catch_a_leaky_runner(how, caught, stand_in_counts_as_privile
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_a_learned_detector_episode_reads_no_stand_in(tmp_path, stand_in_counts_as_privileged):
+@pytest.mark.parametrize("detector", ["learned", "learned_box"])
+def test_a_learned_detector_episode_reads_no_stand_in(tmp_path, stand_in_counts_as_privileged, detector):
     """VoxPoser with ``detector: learned`` (a small network trained here on the training split's
-    renders): its episode reads neither the stand-in channel nor anything else privileged, and its
-    tags name the detector as no stand-in."""
+    renders) or its box variant: its episode reads neither the stand-in channel nor anything else
+    privileged, and its tags name the detector as no stand-in."""
     from methods.perception.learned import TrainSpec, train_detector
     train_detector(TrainSpec(task="open_drawer", episodes=1, every=1000, steps=60, image_size=SIZE, width=8,
                              batch_size=4), tmp_path / "det")
-    runner = get_runner("voxposer")({"detector": "learned", "detector_config": {"learned_path": str(tmp_path / "det")},
+    runner = get_runner("voxposer")({"detector": detector, "detector_config": {"learned_path": str(tmp_path / "det")},
                                      "cameras": list(CAMERAS)}, profile="smoke")
     env = BimanualEnv("open_drawer", cameras=CAMERAS, image_size=SIZE)
     try:
@@ -294,6 +295,6 @@ def test_a_learned_detector_episode_reads_no_stand_in(tmp_path, stand_in_counts_
         env.close()
     assert isinstance(res.success, bool)
     tags = runner.tags()
-    assert tags["detector"] == "learned" and "detector" not in tags["stand_ins"]
+    assert tags["detector"] == detector and "detector" not in tags["stand_ins"]
     assert tags["detector_training"]["episodes"] == 1 and tags["detector_training"]["images"] > 0
     check_log("voxposer", runner, log)

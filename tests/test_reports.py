@@ -45,7 +45,7 @@ PAPER_TABLES = ("sim-results", "abl-results", "multi-task-results", "hparam_comb
 IN_CI = os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no")
 # the tables the paper report renders: all but our own (across simulators, selection's worth, the orderings)
 PUBLISHED_TABLES = tuple(t for t in TABLE_ORDER if t not in ("cross-sim", "checkpoint-selection", "tuned-vs-default",
-                                                                       "ordering"))
+                                                                       "learned-detector", "ordering"))
 
 LABELS = method_labels()     # what `python -m harness report` passes: every runner's label
 

@@ -222,6 +222,9 @@ def _parser() -> Parser:
     dt.add_argument("--seed", type=int, default=0)
     dt.add_argument("--factor", type=int, default=2,
                     help="the network sees the image average-pooled by this (default 2; 1: full resolution)")
+    dt.add_argument("--resume", action="store_true",
+                    help="go on from a stopped training of the same spec in --out (its resume file is written "
+                         "every 5 min)")
     dt.add_argument("--json", action="store_true")
 
     r = sub.add_parser("report", help="rebuild the paper's tables and figures (see reports/)", add_help=False)

@@ -283,7 +283,7 @@ def cmd_status(args) -> int:
             k["running"] += s["id"] in running and s["id"] not in waiting
             k["waiting"] += s["id"] in waiting
             k["failed"] += s["id"] in failed
-    order = ("demos", "train", "select", "shard", "test")
+    from harness.sweep.plan import STAGE_KINDS as order
     kinds = dict(sorted(kinds.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else len(order)))
     out = {"name": planned["name"], "run_dir": store.root, "state": "running" if holder else "stopped",
            "pid": holder, "cells": cells, "stages": kinds,

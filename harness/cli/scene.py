@@ -147,7 +147,7 @@ def cmd_bench_detection(args) -> int:
     split = args.split or "train"
     config = {}
     if args.detector_path is not None:
-        if detector != "learned":
+        if detector not in ("learned", "learned_box"):
             raise InputError("--detector-path: only --detector learned takes it")
         config["learned_path"] = args.detector_path
     try:
@@ -198,7 +198,11 @@ def cmd_detector(args) -> int:
         raise InputError(f"--{str(e).split(':')[0].replace('_', '-')}: {str(e).split(': ', 1)[-1]}") from None
     writable_dir(args.out, "--out")
     out = args.out
-    rec = train_detector(spec, out, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    from methods.checkpoint import CheckpointError
+    try:
+        rec = train_detector(spec, out, progress=lambda m: print(m, file=sys.stderr, flush=True), resume=args.resume)
+    except CheckpointError as e:
+        raise InputError(f"--resume: {e}") from None
     if args.json:
         print(json.dumps(rec))
     else:

@@ -160,9 +160,10 @@ def start_ray(store: Store, address: str | None = None, num_cpus: int | None = N
 
 # ------------------------------------------------------------------ resources the cluster must offer
 def resource_kinds_to_run(plan: "Plan", done: set[str]) -> list[str]:
-    """The ``spec.resources`` entries that stages still to run take: demos, train, select (the
-    selection's validation episodes), test."""
-    stages = {"demos": lambda c: [s.id for s in c.demo_stages], "train": lambda c: [s.id for s in c.train_stages],
+    """The ``spec.resources`` entries that stages still to run take: demos, train (the trainings
+    and the learned detectors'), select (the selection's validation episodes), test."""
+    stages = {"demos": lambda c: [s.id for s in c.demo_stages],
+              "train": lambda c: [s.id for s in (*c.detector_stages, *c.train_stages)],   # a detector trains on its entry
               "select": lambda c: [c.select_stage.id] if c.select_stage else [],
               "test": lambda c: [t.id for t in c.test_stages]}
     return [kind for kind, ids in stages.items() if any(i not in done for c in plan.runnable for i in ids(c))]

@@ -7,6 +7,11 @@ that several committed runs share, a stage id copied between run folders, counts
 - demos: seconds per recorded demo, by image size and simulator (what a demo's recording cost
   depends on; records from before the simulator was recorded ran on PyBullet, the only one then);
 - train: seconds per training step, by method and profile (times the config's ``steps``);
+- detector (a learned detector's training stage): seconds per rendered training episode, by
+  simulator and image size, plus seconds per training step, by image size, pooling factor, width
+  and batch, from detector records and from the detector trainings committed beside them
+  (``results/*/*.json`` of the learned detector's format, as ``harness detector train --json``
+  writes them);
 - evaluation: seconds per episode, by method and profile, from test, shard and validation records
   (a selection costs its validation evaluations: counted by running the selection strategy itself
   on the checkpoints the config will save, with a constant score).
@@ -30,7 +35,7 @@ from typing import NamedTuple
 from harness.evaluation import select as selection
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-KINDS = ("demos", "train", "select", "test")
+KINDS = ("demos", "detector", "train", "select", "test")
 
 
 @dataclass
@@ -73,9 +78,29 @@ def record_dirs(run_dir: str | None) -> list[str]:
     return dirs
 
 
+def _detector_rates(rates: Rates, spec: dict, training: dict) -> None:
+    """A learned detector's training (its record's ``training``, or the file ``detector train``
+    wrote): rendering per episode, training per step."""
+    rates.add(("detector_render", spec.get("sim", "pybullet"), int(spec["image_size"])),
+              float(training.get("render_s") or 0.0), int(spec["episodes"]))
+    rates.add(("detector_step", *_detector_step_key(spec)), float(training.get("train_s") or 0.0),
+              int(training.get("trained_steps", spec["steps"])))
+
+
+def _detector_step_key(spec: dict) -> tuple:
+    return int(spec["image_size"]), int(spec["factor"]), int(spec["width"]), int(spec["batch_size"])
+
+
 def measured_rates(dirs: list[str]) -> Rates:
     rates = Rates()
     seen: set[str] = set()            # a record's file name is its stage id: one measurement
+    for path in sorted(glob.glob(os.path.join(ROOT, "results", "*", "*.json"))):   # committed detector trainings
+        try:
+            r = json.load(open(path))
+        except (OSError, ValueError):
+            continue
+        if isinstance(r, dict) and r.get("format") == "learned_detector/1" and "spec" in r:
+            _detector_rates(rates, r["spec"], r)
     for d in dirs:
         for path in sorted(glob.glob(os.path.join(d, "*.json"))):
             if os.path.basename(path) in seen:
@@ -90,6 +115,8 @@ def measured_rates(dirs: list[str]) -> Rates:
                 spec = r["spec"]
                 rates.add(("demos", int(spec.get("image_size", 128)), spec.get("sim", "pybullet")), wall,
                           r.get("demos_recorded", 0))
+            elif stage == "detector":
+                _detector_rates(rates, r["spec"], r.get("training") or {})
             elif stage == "train":     # a resumed training's wall_s covers the steps after its last resume
                 steps = (r.get("config") or {}).get("steps", 0)
                 resumed_at = (r.get("training") or {}).get("resumed_at") or [0]
@@ -163,13 +190,18 @@ class StageCost(NamedTuple):
 
 
 def resumed_steps(plan, done: set[str], run_dir: str | None) -> dict[str, int]:
-    """The train stages not done that a stopped training left a resume file for in ``run_dir``:
-    stage id -> the step it resumes after (``methods/resume.py``)."""
-    if not run_dir or not os.path.isdir(os.path.join(run_dir, "checkpoints")):
+    """The train (and detector) stages not done that a stopped training left a resume file for in
+    ``run_dir``: stage id -> the step it resumes after (``methods/resume.py``)."""
+    if not run_dir or not any(os.path.isdir(os.path.join(run_dir, d)) for d in ("checkpoints", "detectors")):
         return {}                      # nothing trained here yet (and no torch import for the dry run)
     from methods.resume import stopped_step
     out = {}
     for c in plan.runnable:
+        for d in c.detector_stages:
+            if d.id not in done and d.id not in out:
+                step = stopped_step(os.path.join(run_dir, d.dir), "detector")
+                if step:
+                    out[d.id] = step
         for t in c.train_stages:
             if t.id not in done and t.id not in out:
                 step = stopped_step(os.path.join(run_dir, "checkpoints", t.id), t.policy)
@@ -197,6 +229,16 @@ def stage_seconds(plan, done: set[str], rates: Rates, resumed: dict[str, int] | 
             sim = d.spec["sim"]
             r = rates.per_unit(("demos", c.image_size, sim))
             out[d.id] = StageCost("demos", times(r, d.spec["num"]), f"demos at {c.image_size} px on {sim}")
+        for d in c.detector_stages:
+            if d.id in done or d.id in out:
+                continue
+            sp = d.spec
+            render = rates.per_unit(("detector_render", sp["sim"], int(sp["image_size"])))
+            step = rates.per_unit(("detector_step", *_detector_step_key(sp)))
+            left = max(0, int(sp["steps"]) - (resumed or {}).get(d.id, 0))
+            secs = None if render is None or step is None else render * int(sp["episodes"]) + step * left
+            out[d.id] = StageCost("detector", secs, f"learned detector at {sp['image_size']} px on {sp['sim']} "
+                                                    f"(factor {sp['factor']}, width {sp['width']}, batch {sp['batch_size']})")
         train, train_from = rate(rates, "train", c.method, c.profile)
         for t in c.train_stages:
             if t.id not in done and t.id not in out:
@@ -227,8 +269,8 @@ def stage_seconds(plan, done: set[str], rates: Rates, resumed: dict[str, int] | 
 
 def estimate(plan, done: set[str], rates: Rates, resumed: dict[str, int] | None = None) -> Estimate:
     spec = plan.spec
-    res = {"demos": spec.resources.demos, "train": spec.resources.train, "select": spec.resources.select,
-           "test": spec.resources.test}
+    res = {"demos": spec.resources.demos, "detector": spec.resources.train, "train": spec.resources.train,
+           "select": spec.resources.select, "test": spec.resources.test}
     cpu: dict[str, float] = defaultdict(float)
     gpu: dict[str, float] = defaultdict(float)
     missing: set[str] = set()

@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 from harness.evaluation import select as selection
 from harness.sweep.cluster import check_cluster_fits, driving, start_ray, stage_task, worker_death_errors
-from harness.sweep.plan import Cell, DemoStage, Plan, TrainStage, eval_id, shards, skipped_reasons
+from harness.sweep.plan import Cell, DemoStage, DetectorStage, Plan, TrainStage, eval_id, shards, skipped_reasons
 from harness.sweep.progress import Progress, Snapshot
 from harness.sweep.schema import failure_counts
 from harness.sweep.storage import StageFiles, Storage
@@ -149,7 +149,8 @@ class Sweep:
         for c in plan.runnable:
             found = redo_by_cell[c.id] if redo_by_cell is not None else stages_to_redo(c, store, self.storage.exists)
             for sid in sorted(found - self.redo):
-                kind = "the demos" if sid.startswith("demos-") else "the policy"
+                kind = ("the demos" if sid.startswith("demos-") else "the detector" if sid.startswith("detector-")
+                        else "the policy")
                 where = "the run folder" if self.storage.shared else "the storage"
                 print(f"{c.id}: {sid} is recorded but its files are not in {where}: recording {kind} again",
                       file=sys.stderr, flush=True)
@@ -368,6 +369,7 @@ class Sweep:
         self.cell_state[cell.id] = "running"
         try:
             chosen = None                              # a method that trains nothing tests as it is
+            self.wait([self.detector(cell, d) for d in cell.detector_stages])
             if cell.policies:
                 datasets = self.wait([self.demos(cell, d) for d in cell.demo_stages])
                 paths = [self.store.path(r["dataset"]) for r in datasets]
@@ -396,6 +398,32 @@ class Sweep:
                                  kwargs={"spec": d.spec, "out_dir": self.store.path(d.dir)},
                                  files=StageFiles(put=(d.dir,))))
 
+    def detector(self, cell: Cell, d: DetectorStage) -> Future:
+        """Detector stage ``d``: the learned detector of one task, trained on the training split's
+        renders (its file is what the cell's evaluations, and a training reading it, load)."""
+        def to_record(out: dict) -> dict:
+            t = out["training"]
+            return {"task": d.task, "spec": d.spec, "path": self.store.rel(out["path"]), "sha256": out["sha256"],
+                    "slots": list(d.slots), "seeds": {"detector_seed": d.spec["seed"]},
+                    "training": {k: t[k] for k in ("classes", "images", "frames", "episodes", "parameters", "final_loss",
+                                                   "train_iou", "render_s", "train_s", "trained_steps", "resumed_at",
+                                                   "torch_threads", "torch") if k in t}}
+        return self.submit(Stage(d.id, "detector", cell, "train", to_record, task="detector",
+                                 kwargs={"spec": d.spec, "out_dir": self.store.path(d.dir)},
+                                 files=StageFiles(put=(d.dir,), resume=True, sync_s=self.storage_sync_s)))
+
+    def runtime_config(self, cell: Cell, task: str | None, training: bool = False) -> dict:
+        """The config a worker builds the cell's runner with: ``cell.config`` with the file of each
+        learned detector its detector stages trained (``learned_path``; recorded, so this reads the
+        records) for ``task`` (a training: the one task whose detector it reads)."""
+        config = cell.config
+        for d in cell.detector_stages:
+            if (task is None or d.task == task) and (d.training or not training):
+                from methods.perception.learned import with_learned_path
+                rec = self.store.get(d.id)
+                config = with_learned_path(config, list(d.slots), self.store.path(rec["path"]))
+        return config
+
     def train(self, cell: Cell, t: TrainStage, paths: list[str]) -> Future:
         """Train stage ``t``: one policy trained on the datasets at ``paths``, its checkpoints."""
         def to_record(out: dict) -> dict:
@@ -408,11 +436,13 @@ class Sweep:
                     "train_log": self.store.rel(out["train_log"]) if out.get("train_log") else None,
                     "last_losses": out.get("last_losses"),
                     "pid": out.get("pid"), "host": out.get("host")}
-        kwargs = dict(method=cell.method, profile=cell.profile, config=cell.config, datasets=paths,
+        kwargs = dict(method=cell.method, profile=cell.profile, config=self.runtime_config(cell, None, training=True),
+                      datasets=paths,
                       policy=t.policy, out_dir=self.store.path("checkpoints", t.id))
         # through a storage, the training's folder goes back while it runs: a training killed on
         # one node resumes on another from its last resume file
-        files = StageFiles(get=tuple(self.store.rel(p) for p in paths), put=(self.store.rel(kwargs["out_dir"]),),
+        own = tuple(self.store.get(d.id)["path"] for d in cell.detector_stages if d.training)
+        files = StageFiles(get=tuple(self.store.rel(p) for p in paths) + own, put=(self.store.rel(kwargs["out_dir"]),),
                            resume=True, sync_s=self.storage_sync_s)
         return self.submit(Stage(t.id, "train", cell, "train", to_record, task="train", kwargs=kwargs, files=files))
 
@@ -497,7 +527,8 @@ class Sweep:
     def _eval_files(self, cell: Cell, task: str, split: str, candidate: dict | None) -> StageFiles:
         """An evaluation reads its checkpoints and writes a test's videos."""
         videos = (self.store.rel(self._video_dir(cell, task)),) if split == "test" and self.spec.evaluation.videos else ()
-        return StageFiles(get=tuple(c["path"] for c in (candidate or {}).values()), put=videos)
+        dets = tuple(self.store.get(d.id)["path"] for d in cell.detector_stages if d.task == task)
+        return StageFiles(get=tuple(c["path"] for c in (candidate or {}).values()) + dets, put=videos)
 
     def _kw_eval(self, cell: Cell, task: str, split: str, candidate: dict | None,
                  episode_range: list[int] | None = None) -> dict:
@@ -505,7 +536,8 @@ class Sweep:
         # the digests the training recorded (older train records have none): the worker checks the files
         digests = {p: c["sha256"] for p, c in (candidate or {}).items() if c.get("sha256")}
         episodes, seed = self._split(split)
-        kw = dict(method=cell.method, profile=cell.profile, config=cell.config, checkpoints=ck, task=task,
+        kw = dict(method=cell.method, profile=cell.profile, config=self.runtime_config(cell, task), checkpoints=ck,
+                  task=task,
                   variation=cell.variation, split=split, episodes=episodes, seed=seed, image_size=cell.image_size,
                   max_steps=self.spec.evaluation.max_steps, episode_range=episode_range,
                   checkpoint_sha256=digests or None, episode_timeout_s=self.spec.evaluation.episode_timeout_s)
@@ -607,7 +639,7 @@ class Sweep:
                     code_versions=cell.stage_versions(stage.kind, body.get("spec", {}).get("task")))
         if isinstance(out, dict):          # where a worker stage ran, and what it moved through the storage
             body.update({k: out[k] for k in ("node", "gpus", "ran", "storage", "machine") if k in out})
-        if stage.kind != "demos":
+        if stage.kind not in ("demos", "detector"):
             # what the runner was: its full resolved config and its tags (detector, stand-ins,
             # ...); an evaluation's worker may return the tags of the runner it ran
             body.update(config=cell.config, tags=out.get("tags", cell.tags) if isinstance(out, dict) else cell.tags)

@@ -4,6 +4,11 @@ A cell is one (task or task group, method + options, demos, seed, variation). It
 
 - ``demos``: one dataset per (task, split, count, seed, variation), shared by every cell that needs
   it (its id is the dataset's file name, so it is generated once);
+- ``detector``: where the method's config names a learned detector with no trained file
+  (``learned`` / ``learned_box`` without ``learned_path``; its ``train`` entry the training spec),
+  the detector trained on renders of the training split's scenes, one per task and spec
+  (``methods.perception.learned``), shared by every cell that names it; the evaluations (and a
+  training whose own detector it is) get its file;
 - ``train``: one stage per policy of the runner (none for runners that do not train);
 - ``select``: the checkpoint search on the validation episodes (many evaluations, each recorded);
 - ``test``: the selected checkpoints on the test episodes, one stage per task.
@@ -56,6 +61,17 @@ class DemoStage:
     spec: dict                # DemoSpec kwargs, as the record gives them
     filename: str             # DemoSpec(**spec).filename()
     dir: str                  # the run-folder-relative folder the file is recorded in
+
+
+@dataclass(frozen=True)
+class DetectorStage:
+    """A detector stage: the learned detector of one task, trained on the training split's renders."""
+    id: str
+    task: str
+    spec: dict                # methods.perception.learned.TrainSpec, as a dict
+    dir: str                  # the run-folder-relative folder of detector.pt
+    slots: tuple[str, ...]    # the config's detector fields it serves (test_detector, ...)
+    training: bool = False    # a slot the training reads (not an evaluation-only field)
 
 
 @dataclass(frozen=True)
@@ -113,6 +129,7 @@ class Cell:
     reason: str = ""
     n_seeds_asked: int = 1
     demo_stages: tuple[DemoStage, ...] = ()
+    detector_stages: tuple[DetectorStage, ...] = ()
     train_stages: tuple[TrainStage, ...] = ()
     select_stage: SelectStage | None = None
     test_stages: tuple[TestStage, ...] = ()
@@ -139,6 +156,8 @@ class Cell:
         """The code versions stage ``kind`` of this cell depends on (``task``: a demos stage's)."""
         if kind == "demos":
             return self.versions["demos"][task]
+        if kind == "detector":
+            return self.versions["detector"][task]
         return self.versions["train"] if kind == "train" else self.versions["run"]
 
     @property
@@ -146,10 +165,15 @@ class Cell:
         return digest({"method": self.method, "config": self.config_identity, "variation": self.variation}, 16)
 
     def stage_ids(self) -> list[str]:
-        ids = [s.id for s in self.demo_stages] + [s.id for s in self.train_stages]
+        ids = ([s.id for s in self.demo_stages] + [s.id for s in self.detector_stages]
+               + [s.id for s in self.train_stages])
         if self.select_stage:
             ids.append(self.select_stage.id)
         return ids + [i for s in self.test_stages for i in [sh.id for sh in s.shards] + [s.id]]
+
+
+#: the planned stage kinds, in the order a cell runs them
+STAGE_KINDS = ("demos", "detector", "train", "select", "shard", "test")
 
 
 @dataclass
@@ -168,9 +192,9 @@ class Plan:
     def stages(self) -> dict[str, dict]:
         """Unique stages of the runnable cells: id -> {"kind", "cells": [cell ids]}."""
         out: dict[str, dict] = {}
-        for kind in ("demos", "train", "select", "shard", "test"):     # kinds in this order
+        for kind in STAGE_KINDS:     # kinds in this order
             for c in self.runnable:
-                lst = {"demos": c.demo_stages, "train": c.train_stages,
+                lst = {"demos": c.demo_stages, "detector": c.detector_stages, "train": c.train_stages,
                        "select": [c.select_stage] if c.select_stage else [],
                        "shard": [sh for t in c.test_stages for sh in t.shards], "test": c.test_stages}[kind]
                 for s in lst:
@@ -236,7 +260,8 @@ def build_plan(spec: Spec) -> Plan:
                                 n_seeds_asked=asked, image_size=image_size, tags=tags,
                                 identity=cls.config_cls.identity(config) if cls is not None else None,
                                 training_identity=cls.config_cls.training_identity(config) if cls is not None else None,
-                                versions=_versions(m.name if cls is not None else None, tasks, bool(policies)))
+                                versions=_versions(m.name if cls is not None else None, tasks, bool(policies),
+                                                   cls is not None and _trains_detectors(config)))
                             cell = _with_stages(cell, ev)
                             if cell.id in seen:
                                 continue
@@ -245,12 +270,45 @@ def build_plan(spec: Spec) -> Plan:
     return Plan(spec=spec, cells=cells)
 
 
-def _versions(method: str | None, tasks: tuple[str, ...], trains: bool) -> dict:
+def _versions(method: str | None, tasks: tuple[str, ...], trains: bool, detectors: bool = False) -> dict:
     # a training depends on its demos' tasks and the runner; what evaluates ("run": selection,
-    # tests) also on the tasks' evaluation versions
-    return {"demos": {t: stage_versions("demos", (t,)) for t in tasks} if trains else {},
-            "train": stage_versions("train", tasks, method, trains=trains),
-            "run": stage_versions("test", tasks, method, trains=trains)}
+    # tests) also on the tasks' evaluation versions; a learned detector on its task and its code
+    out = {"demos": {t: stage_versions("demos", (t,)) for t in tasks} if trains else {},
+           "train": stage_versions("train", tasks, method, trains=trains),
+           "run": stage_versions("test", tasks, method, trains=trains)}
+    if detectors:
+        out["detector"] = {t: stage_versions("detector", (t,)) for t in tasks}
+    return out
+
+
+def _trains_detectors(config: dict) -> bool:
+    from methods.perception.learned import trained_slots
+    return bool(trained_slots(config))
+
+
+def detector_stages(c: Cell) -> tuple[DetectorStage, ...]:
+    """The learned detectors cell ``c`` needs trained: one stage per task and training spec (the
+    slots that ask for the same spec share it). A training that reads a learned detector itself
+    (its ``detector``, not the evaluation-only ``test_detector``) needs one task's."""
+    from methods.perception.learned import slot_train_spec, trained_slots
+    slots = trained_slots(c.config)
+    if not slots:
+        return ()
+    in_training = {s for s in slots if c.policies and (c.training_identity is None or s in c.training_identity)}
+    if in_training and len(c.tasks) > 1:
+        from harness.cli.errors import InputError
+        raise InputError(f"{c.method}: {sorted(in_training)[0]} learned: a training on several tasks cannot read "
+                         "one learned detector; name it as the test-time detector (test_detector) or train per task")
+    out: dict[str, DetectorStage] = {}
+    for t in c.tasks:
+        for slot in slots:
+            spec = slot_train_spec(c.config, slot, t, c.variation["sim"], c.image_size)
+            sid = "detector-" + digest({"spec": spec, "versions": c.versions["detector"][t]})
+            got = out.get(sid)
+            out[sid] = DetectorStage(id=sid, task=t, spec=spec, dir=f"detectors/{sid}",
+                                     slots=(got.slots if got else ()) + (slot,),
+                                     training=(got.training if got else False) or slot in in_training)
+    return tuple(out.values())
 
 
 def _with_stages(c: Cell, ev) -> Cell:
@@ -259,9 +317,12 @@ def _with_stages(c: Cell, ev) -> Cell:
     # gives new stage ids, so a sweep redoes what it affects instead of reusing old records
     # the test simulator keys the test stages only: a cross-simulator cell shares its training and
     # validation (checkpoint selection) with the cell that tests where it trains
+    dets = detector_stages(c) if c.available else ()
     eval_context = {"method": c.method, "config": c.config_identity,
                     "variation": {k: v for k, v in c.variation.items() if k != "test_sim"},
                     "image_size": c.image_size, "versions": c.versions["run"]}
+    if dets:                    # the learned detectors the evaluations read (none: the ids as before)
+        eval_context["detectors"] = sorted(d.id for d in dets)
     trains = bool(c.policies)
     key = digest({"ctx": eval_context, "tasks": c.tasks, "demos": c.demos if trains else None,
                   "strategy": c.strategy if trains else None,
@@ -283,10 +344,12 @@ def _with_stages(c: Cell, ev) -> Cell:
             sid = f"demos-{fname[:-3]}-t{dv['tasks'][t]}s{dv['demo_schema']}"
             demo_stages.append(DemoStage(id=sid, spec=spec, filename=fname, dir=f"datasets/{t}-v{dv['tasks'][t]}"))
             ds_ids.append(sid)
+        own = sorted(d.id for d in dets if d.training)   # a detector the training itself reads
         for p in c.policies:
             train_stages.append(TrainStage(id="train-" + digest({"method": c.method, "config": c.config_training_identity,
                                                                 "datasets": ds_ids, "policy": p,
-                                                                "versions": c.versions["train"]}),
+                                                                "versions": c.versions["train"],
+                                                                **({"detectors": own} if own else {})}),
                                            policy=p))
         select_stage = SelectStage(id="select-" + digest({"ctx": eval_context, "train": [s.id for s in train_stages],
                                                           "tasks": c.tasks, "strategy": c.strategy,
@@ -299,7 +362,7 @@ def _with_stages(c: Cell, ev) -> Cell:
         sid = "test-" + digest({"base": base, "task": t, "test": [ev.test_episodes, ev.test_seed],
                                 "sim": c.variation["test_sim"]})
         test_stages.append(TestStage(id=sid, task=t, shards=shards(sid, ev.test_episodes, ev.shard_episodes)))
-    return replace(c, key=key, eval_context=eval_context, demo_stages=tuple(demo_stages),
+    return replace(c, key=key, eval_context=eval_context, demo_stages=tuple(demo_stages), detector_stages=dets,
                    train_stages=tuple(train_stages), select_stage=select_stage, test_stages=tuple(test_stages))
 
 

@@ -36,7 +36,7 @@ from harness.cli.text import fmt_duration
 from tasks.atomic import atomic_write
 
 # the resources (spec.resources.<kind>) each planned stage kind holds; a selection's are its evaluations'
-RESOURCE_OF = {"demos": "demos", "train": "train", "select": "select", "shard": "test", "test": "test"}
+RESOURCE_OF = {"demos": "demos", "detector": "train", "train": "train", "select": "select", "shard": "test", "test": "test"}
 
 
 @dataclass

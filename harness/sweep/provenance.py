@@ -74,6 +74,10 @@ def stage_versions(kind: str, tasks: Sequence[str], method: str | None = None,
     the evaluating stages (every kind but ``demos`` and ``train``) also the tasks' evaluation
     versions (``task_eval``), left out while all of them are 0 so that ids made before it stay."""
     out: dict = {"tasks": {t: task_version(t) for t in tasks}}
+    if kind == "detector":                 # a learned detector: its task's scenes and its own code
+        from methods.perception.learned import VERSION
+        out["detector"] = int(VERSION)
+        return out
     if kind == "demos":
         out["demo_schema"] = demo_schema()
         return out
@@ -100,7 +104,11 @@ def stale_reason(versions: dict | None, kind: str | None = None) -> str | None:
             continue
         if now != v:
             diffs.append(f"task {t} v{v} -> v{now}")
-    if kind not in ("demos", "train"):     # the stages that evaluate also keep the evaluation version
+    if "detector" in versions:
+        from methods.perception.learned import VERSION
+        if versions["detector"] != VERSION:
+            diffs.append(f"learned detector v{versions['detector']} -> v{VERSION}")
+    if kind not in ("demos", "train", "detector"):     # the stages that evaluate also keep the evaluation version
         for t in versions.get("tasks") or {}:
             try:
                 now = task_eval_version(t)

@@ -331,14 +331,15 @@ class Spec(Strict):
                 for v in g.variations:
                     var = variation_dict(v, v.sim or sim_axis(self)[0])
                     try:
-                        _, policies, _, _ = resolve_config(cls, self.profile, {**m.options, **combo}, g.seeds[0], var,
-                                                           self.evaluation.image_size)
+                        config, policies, _, size = resolve_config(cls, self.profile, {**m.options, **combo}, g.seeds[0],
+                                                                   var, self.evaluation.image_size)
                     except ConfigError as e:
                         field, _, msg = str(e).partition(":")
                         sect = "sweep" if field in combo or (field == "auto_alpha" and "alpha" in combo) else "options"
                         raise meaning(msg.lstrip(), f"{where}.{sect}.{field}") from None
                     except (TypeError, ValueError) as e:
                         raise meaning(str(e), f"{where}.options") from None
+                    _learned_detectors_train(m, g, config, var, size, where)
             strategy = m.selection or self.selection.strategy
             if strategy == "best" and len(policies) > 1:
                 raise meaning(f"'best' is for single-policy methods; {m.name} trains {', '.join(policies)}: use "
@@ -396,6 +397,21 @@ def method_status(name: str) -> tuple[str, type | None, str]:
         return "available", get_runner(name), ""
     except KeyError as e:
         return "unknown", None, e.args[0]
+
+
+def _learned_detectors_train(m: "MethodEntry", g, config: dict, var: dict, size: int, where: str) -> None:
+    """A learned detector the sweep trains (no ``learned_path``: a detector stage) has a valid
+    ``train`` entry for every task it is asked on."""
+    from methods.perception.detection import DetectorConfigError
+    from methods.perception.learned import slot_train_spec, trained_slots
+    for slot in trained_slots(config):
+        for entry in (m.tasks or g.tasks):
+            for t in ((entry,) if isinstance(entry, str) else tuple(entry)):
+                try:
+                    slot_train_spec(config, slot, t, var["sim"], size)
+                except DetectorConfigError as e:
+                    field, _, msg = str(e).partition(": ")
+                    raise meaning(msg, f"{where}.options.{field}") from None
 
 
 def option_combos(m: MethodEntry) -> list[dict]:

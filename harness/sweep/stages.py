@@ -159,4 +159,17 @@ def run_eval(method: str, profile: str, config: dict, checkpoints: dict[str, str
     return out
 
 
-FUNCTIONS = {"demos": run_demos, "train": run_train, "eval": run_eval}
+def run_detector(spec: dict, out_dir: str, cpus: float = 1) -> dict:
+    """The learned detector of ``spec`` (a TrainSpec dict) trained in ``out_dir``; a stopped one
+    of the same spec goes on from its resume file. Trains on one thread whatever ``cpus`` says (the
+    same weights on every machine of a kind: methods/perception/learned.py)."""
+    from harness.heartbeat import tick
+    from methods.perception.learned import TrainSpec, train_detector
+    t0 = time.perf_counter()
+    # each rendered episode and every 100 steps: a sign of life for the sweep's stall check
+    rec = train_detector(TrainSpec(**spec), out_dir, progress=lambda _msg: tick(), resume=True)
+    path = os.path.join(out_dir, "detector.pt")
+    return {"path": os.path.abspath(path), "sha256": file_sha256(path), "training": rec, "wall_s": time.perf_counter() - t0}
+
+
+FUNCTIONS = {"demos": run_demos, "detector": run_detector, "train": run_train, "eval": run_eval}

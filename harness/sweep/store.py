@@ -264,20 +264,22 @@ def stages_to_redo(cell, store: Store, exists=None) -> set[str]:
     where a stage still to run needs those files: a folder seeded with records only (a clone's
     ``results/<sweep>/records``) has neither demos nor checkpoints. Demos and training are
     seeded, so they run again to the same records. A finished cell (selection and tests
-    recorded) needs neither; a training still to run needs its demos."""
-    if not cell.policies:
-        return set()
-
+    recorded) needs neither; a training still to run needs its demos. A learned detector's file
+    (a detector stage) is needed while an evaluation of the cell is still to run."""
     def files_missing(sid: str) -> bool:
         rec = store.get(sid)
         if rec is None:
             return False                          # not recorded: it runs anyway
-        paths = [rec["dataset"]] if "dataset" in rec else [c["path"] for c in rec.get("checkpoints", [])]
+        paths = ([rec["dataset"]] if "dataset" in rec else [rec["path"]] if rec.get("stage") == "detector"
+                 else [c["path"] for c in rec.get("checkpoints", [])])
         return not all((exists or (lambda rel: os.path.exists(store.path(rel))))(p) for p in paths)
 
-    if store.has(cell.select_stage.id) and all(store.has(t.id) for t in cell.test_stages):
+    if all(store.has(t.id) for t in cell.test_stages) and (cell.select_stage is None or store.has(cell.select_stage.id)):
         return set()
-    redo = {t.id for t in cell.train_stages if files_missing(t.id)}
+    detectors = {d.id for d in cell.detector_stages if files_missing(d.id)}
+    if not cell.policies:
+        return detectors
+    redo = detectors | {t.id for t in cell.train_stages if files_missing(t.id)}
     if redo or not all(store.has(t.id) for t in cell.train_stages):     # some training will run
         redo |= {d.id for d in cell.demo_stages if files_missing(d.id)}
     return redo

@@ -2,7 +2,7 @@
 
 ``sweep --dry-run --cluster NODESxCPUS[xGPUS]`` (e.g. ``8x16x1``: 8 nodes of 16 CPUs and one
 GPU each) replays the plan's stages not done on that cluster, as the sweep runs them: every cell
-at once, each cell's stages in order (its demos, then its trainings, then its selection's
+at once, each cell's stages in order (its demos and learned detectors, then its trainings, then its selection's
 validation evaluations, then its test), a stage started as soon as its inputs are done and some
 node has the CPUs and GPUs its kind asks (``resources``), first come first placed. A stage lasts
 the seconds harness/sweep/cost.py estimates from the records' measured rates; a selection's
@@ -56,24 +56,27 @@ def _units(plan, done: set[str], costs: dict[str, StageCost]) -> list[_Unit]:
         demos = tuple(d.id for d in c.demo_stages if d.id not in done)
         for d in demos:
             units.setdefault(d, _Unit(d, "demos", costs[d].seconds, ()))
+        dets = tuple(d.id for d in c.detector_stages if d.id not in done)
+        for d in dets:                         # a learned detector trains on the train resources
+            units.setdefault(d, _Unit(d, "train", costs[d].seconds, ()))
         trains = tuple(t.id for t in c.train_stages if t.id not in done)
         for t in trains:
-            units.setdefault(t, _Unit(t, "train", costs[t].seconds, demos))
-        before_test = trains
+            units.setdefault(t, _Unit(t, "train", costs[t].seconds, demos + dets))
+        before_test = trains + dets
         if c.select_stage and c.select_stage.id not in done:
             n = validation_evaluations(c.strategy, c.config, c.policies) or 0
             shards = n * len(c.tasks) * max(1, math.ceil(ev.val_episodes / ev.shard_episodes) if ev.shard_episodes else 1)
             total = costs[c.select_stage.id].seconds
             keys = tuple(f"{c.select_stage.id}#{i}" for i in range(shards))
             for k in keys:
-                units.setdefault(k, _Unit(k, "select", None if total is None else total / shards, trains))
+                units.setdefault(k, _Unit(k, "select", None if total is None else total / shards, trains + dets))
             before_test = keys or trains
         for t in c.test_stages:
             if t.id in done:
                 continue
             parts = [sh.id for sh in t.shards if sh.id not in done] if t.shards else [t.id]
             for p in parts:
-                units.setdefault(p, _Unit(p, "test", costs[p].seconds, before_test if c.policies else demos))
+                units.setdefault(p, _Unit(p, "test", costs[p].seconds, before_test if c.policies else demos + dets))
     return list(units.values())
 
 

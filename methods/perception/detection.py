@@ -11,7 +11,8 @@ decides which arm acts. Detectors here (``make_detector(name, **config)``):
 - ``sim_box``: the 2D bounding box of that mask, all points inside it (oracle box, no SAM).
 - ``ground_truth``: the true position (through the env's ``StandIn`` channel).
 - ``learned``: a segmentation network trained on renders of the training split's scenes, RGB-D
-  pixels only at test time (:mod:`methods.perception.learned`; ``learned_path``).
+  pixels only at test time (:mod:`methods.perception.learned`; ``learned_path``); ``learned_box``
+  the points inside its mask's bounding box (the w/o SAM ablation on it).
 
 Centroid estimators (config ``centroid``): ``"bbox"`` the centre of the points' 3D extent, taken
 in the frame of the estimated front-face yaw when there is one (axis-aligned otherwise), with
@@ -420,7 +421,14 @@ def _learned(**config: Any) -> Detector:
     return LearnedDetector(**config)
 
 
+def _learned_box(**config: Any) -> Detector:
+    """``learned_box``: the learned mask's bounding box, every point inside it (no SAM)."""
+    from .learned import LearnedBoxDetector
+    return LearnedBoxDetector(**config)
+
+
 _learned.stand_in_fields = ()      # pixels only: it reads no simulator ground truth
+_learned_box.stand_in_fields = ()
 
 DETECTORS: dict[str, Callable[..., Detector]] = {
     "owlvit_sam": OwlVitSamDetector,
@@ -429,6 +437,7 @@ DETECTORS: dict[str, Callable[..., Detector]] = {
     "sim_box": SimBoxDetector,
     "ground_truth": GroundTruthDetector,
     "learned": _learned,
+    "learned_box": _learned_box,
 }
 
 

@@ -30,15 +30,21 @@ from scipy import ndimage
 from torch import nn
 from torch.nn import functional as F
 
-from .detection import QUERY_TO_BODY, Detector, DetectorConfigError, mask_to_box
+from .detection import QUERY_TO_BODY, Detector, DetectorConfigError, box_to_mask, mask_to_box
 
-__all__ = ["SegNet", "TrainSpec", "LearnedDetector", "render_scenes", "train_detector", "save_detector", "load_detector_file",
+__all__ = ["SegNet", "TrainSpec", "LearnedDetector", "LearnedBoxDetector", "LEARNED_NAMES", "detector_slots",
+           "trained_slots", "slot_train_spec", "with_learned_path", "TRAIN_FIELDS", "render_scenes", "train_detector", "save_detector", "load_detector_file",
            "rgbd_input", "training_tags", "FORMAT"]
 
 FORMAT = "learned_detector/1"
+#: the code version of a trained detector (rendering, network, training): a sweep's detector stage
+#: id holds it, so a change that alters the weights trains them again
+VERSION = 1
 CAMERAS = ("front", "left_wrist", "right_wrist")
 #: depth (m) is scaled by this before it enters the network
 DEPTH_SCALE = 1.0 / 3.0
+#: the resume file's policy name (``detector_resume.pt``)
+RESUME_POLICY = "detector"
 
 
 def rgbd_input(cam) -> np.ndarray:
@@ -164,10 +170,20 @@ def render_scenes(spec: TrainSpec, progress=None) -> dict:
     return {"x": np.stack(xs), "y": np.stack(ys), "classes": classes, "frames": frames, "episodes": spec.episodes}
 
 
-def train_detector(spec: TrainSpec, out_dir: str | os.PathLike, progress=None) -> dict:
+def train_detector(spec: TrainSpec, out_dir: str | os.PathLike, progress=None, resume: bool = False,
+                   stop_after: int | None = None) -> dict | None:
     """Renders, trains and writes ``out_dir/detector.pt`` and ``out_dir/record.json`` (written to
-    a temporary name, then renamed). Returns the record."""
+    a temporary name, then renamed). Returns the record.
+
+    ``resume``: a training of this spec stopped in ``out_dir`` goes on from its resume file
+    (``detector_resume.pt``, :mod:`methods.resume`'s format: written every ``RESUME_EVERY_S`` and
+    when ``stop_after`` stops it); the scenes are rendered again (seeded: the same images), and the
+    steps after the resume point are those an uninterrupted training takes, so the weights are the
+    same bit for bit. ``stop_after`` N: stop after step N with a resume file written, returning
+    None (what a stopped sweep leaves behind)."""
+    from methods import resume as resuming
     out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     data = render_scenes(spec, progress)
     t_render = time.perf_counter() - t0
@@ -181,10 +197,18 @@ def train_detector(spec: TrainSpec, out_dir: str | os.PathLike, progress=None) -
     freq = torch.bincount(y.flatten(), minlength=len(classes) + 1).double()
     weight = (freq.sum() / freq.clamp(min=1)).sqrt()
     weight = (weight / weight[0]).float()             # background 1; rare classes up to sqrt(1/share)
-    losses = []
+    objects = {"net": net, "opt": opt, "sched": sched}
+    start, resumed_at, losses = 0, [], []
+    doc = resuming.load(str(out), RESUME_POLICY, asdict(spec)) if resume else None
+    if doc is not None:
+        start, _, resumed_at = resuming.restore(doc, objects, {"rng": rng})
+        losses = [float(v) for v in doc["states"]["losses"]]
+        if progress:
+            progress(f"resumed after step {start}/{spec.steps}")
+    schedule = resuming.Schedule(spec.steps)
     t1 = time.perf_counter()
     net.train()
-    for step in range(spec.steps):
+    for step in range(start, spec.steps):
         idx = torch.from_numpy(rng.integers(0, len(x), spec.batch_size))
         xb, yb = x[idx].clone(), y[idx]
         gain = torch.from_numpy(rng.uniform(0.75, 1.25, (spec.batch_size, 1, 1, 1)).astype(np.float32))
@@ -200,6 +224,14 @@ def train_detector(spec: TrainSpec, out_dir: str | os.PathLike, progress=None) -
         losses.append(float(loss.detach()))
         if progress and ((step + 1) % 100 == 0 or step + 1 == spec.steps):
             progress(f"step {step + 1}/{spec.steps}: loss {np.mean(losses[-100:]):.4f}")
+        stopping = stop_after is not None and step + 1 >= stop_after and step + 1 < spec.steps
+        if stopping or (resume and schedule.due(step + 1, False)):
+            states = {k: o.state_dict() for k, o in objects.items()}
+            states["losses"] = torch.tensor(losses, dtype=torch.float64)
+            resuming.save(str(out), RESUME_POLICY, step + 1, config=asdict(spec), states=states,
+                          generators={"rng": rng}, checkpoints=[], resumed_at=resumed_at)
+        if stopping:
+            return None
     t_train = time.perf_counter() - t1
     net.eval()
     with torch.no_grad():
@@ -213,10 +245,13 @@ def train_detector(spec: TrainSpec, out_dir: str | os.PathLike, progress=None) -
               "frames": int(data["frames"]), "episodes": int(data["episodes"]), "cameras": list(CAMERAS),
               "parameters": int(sum(p.numel() for p in net.parameters())),
               "final_loss": float(np.mean(losses[-100:])), "train_iou": iou,
-              "render_s": round(t_render, 1), "train_s": round(t_train, 1), "torch_threads": torch.get_num_threads(),
-              "torch": torch.__version__}
+              "render_s": round(t_render, 1), "train_s": round(t_train, 1), "trained_steps": spec.steps - start,
+              "resumed_at": resumed_at, "torch_threads": torch.get_num_threads(), "torch": torch.__version__}
     save_detector(out, net, spec, classes, {k: record[k] for k in ("images", "frames", "episodes", "final_loss")})
-    (out / "record.json").write_text(json.dumps(record, indent=1) + "\n")
+    tmp = out / f".record.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(record, indent=1) + "\n")
+    os.replace(tmp, out / "record.json")
+    resuming.finish(str(out), RESUME_POLICY)
     return record
 
 
@@ -225,8 +260,9 @@ def save_detector(out_dir, net: SegNet, spec: TrainSpec, classes: list[str], tra
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     tmp = out / f".detector.{os.getpid()}.tmp"
-    torch.save({"format": FORMAT, "spec": asdict(spec), "classes": list(classes), "width": spec.width,
-                "factor": spec.factor, "training": dict(training), "state_dict": net.state_dict()}, tmp)
+    with open(tmp, "wb") as f:      # a file object: the archive's inner name never holds the temporary name
+        torch.save({"format": FORMAT, "spec": asdict(spec), "classes": list(classes), "width": spec.width,
+                    "factor": spec.factor, "training": dict(training), "state_dict": net.state_dict()}, f)
     os.replace(tmp, out / "detector.pt")
     return out / "detector.pt"
 
@@ -254,11 +290,64 @@ def _read_detector_file(p: str, mtime_ns: int, size: int) -> dict:
 
 
 def training_tags(detector_config: dict) -> dict:
-    """What a record's tags say about a learned detector: its training data's size and spec."""
+    """What a record's tags say about a learned detector: its training data's size and spec (a
+    config that names its training by ``train`` and no file yet, as a sweep's plan does before its
+    detector stage has run: the spec it asks for)."""
+    if detector_config.get("learned_path") is None:
+        spec = {**asdict(TrainSpec(task="open_drawer")), **dict(detector_config.get("train") or {})}
+        return {"episodes": int(spec["episodes"]), "steps": int(spec["steps"]), "planned": True}
     ck = load_detector_file(detector_config.get("learned_path"))
     t, spec = ck["training"], ck["spec"]
     return {"task": spec["task"], "episodes": int(t["episodes"]), "frames": int(t["frames"]), "images": int(t["images"]),
             "steps": int(spec["steps"]), "image_size": int(spec["image_size"])}
+
+
+#: the fields of a ``train`` entry (a sweep's detector stage: the TrainSpec less the task and the
+#: simulator, which come from the cell)
+TRAIN_FIELDS = tuple(k for k in TrainSpec.__dataclass_fields__ if k not in ("task", "sim"))
+
+
+def detector_slots(config: dict) -> list[tuple[str, str]]:
+    """The (name field, config field) pairs of a method config that name a detector:
+    ``detector`` / ``detector_config``, ``test_detector`` / ``test_detector_config``, ..."""
+    return [(k, f"{k}_config") for k in sorted(config)
+            if k.endswith("detector") and isinstance(config.get(f"{k}_config"), dict)]
+
+
+def trained_slots(config: dict) -> list[str]:
+    """The name fields of ``config`` whose detector is a learned one to be trained by a sweep's
+    detector stage: ``learned`` or ``learned_box`` with no ``learned_path`` in its config."""
+    out = []
+    for name, conf in detector_slots(config):
+        if config.get(name) in LEARNED_NAMES and (config.get(conf) or {}).get("learned_path") is None:
+            out.append(name)
+    return out
+
+
+def slot_train_spec(config: dict, slot: str, task: str, sim: str, image_size: int) -> dict:
+    """The TrainSpec (as a dict) the detector of ``slot`` asks for on ``task``: its config's
+    ``train`` entry over the defaults, at the cell's simulator and image size unless it says."""
+    train = dict((config.get(f"{slot}_config") or {}).get("train") or {})
+    bad = sorted(set(train) - set(TRAIN_FIELDS))
+    if bad:
+        raise DetectorConfigError(f"{slot}_config.train.{bad[0]}: not a training field of the learned detector "
+                                  f"(known: {', '.join(TRAIN_FIELDS)})")
+    try:
+        spec = TrainSpec(**{"image_size": int(image_size), **train, "task": task, "sim": sim})
+    except DetectorConfigError as e:
+        field, _, msg = str(e).partition(": ")
+        raise DetectorConfigError(f"{slot}_config.train.{field}: {msg}") from None
+    except TypeError as e:
+        raise DetectorConfigError(f"{slot}_config.train: {e}") from None
+    return asdict(spec)
+
+
+def with_learned_path(config: dict, slots: list[str], path: str) -> dict:
+    """``config`` with ``learned_path`` set in the detector config of each slot."""
+    out = dict(config)
+    for slot in slots:
+        out[f"{slot}_config"] = {**(out.get(f"{slot}_config") or {}), "learned_path": str(path)}
+    return out
 
 
 # ------------------------------------------------------------------ the detector
@@ -266,10 +355,14 @@ class LearnedDetector(Detector):
     """The trained network's mask of the queried object on this camera's RGB-D image."""
     name = "learned"
 
-    def __init__(self, learned_path=None, device: str = "cpu", **kw):
+    box = False                 # learned_box: the points inside the mask's bounding box (no SAM)
+
+    def __init__(self, learned_path=None, device: str = "cpu", train=None, **kw):
         super().__init__(**kw)
         if learned_path is None:
-            raise DetectorConfigError("learned_path: the learned detector needs its trained file (learned_path)")
+            why = (" (its train entry is a sweep's detector stage: run it through harness sweep, or train one "
+                   "with python -m harness detector train and give its folder)" if train is not None else "")
+            raise DetectorConfigError(f"learned_path: the learned detector needs its trained file (learned_path){why}")
         ck = load_detector_file(learned_path)
         self.classes = list(ck["classes"])
         self.spec = dict(ck["spec"])
@@ -304,6 +397,20 @@ class LearnedDetector(Detector):
                 sizes = ndimage.sum(m, lab, range(1, n + 1))
                 m = lab == (1 + int(np.argmax(sizes)))
         score = float(prob[k][m].mean()) if m.any() else 0.0
-        return self._from_mask(obs, m, mask_to_box(m), score,
+        box = mask_to_box(m)
+        if self.box and m.any():
+            m = box_to_mask(box, m.shape)
+        return self._from_mask(obs, m, box, score,
                                extra={"training_images": self.training.get("images"),
                                       "training_episodes": self.training.get("episodes")})
+
+
+class LearnedBoxDetector(LearnedDetector):
+    """``learned_box``: the learned mask's bounding box, every point inside it (the w/o Segment
+    Anything ablation on the learned detector, as ``sim_box`` is on ``sim_mask``)."""
+    name = "learned_box"
+    box = True
+
+
+#: the detector names a sweep's detector stage trains
+LEARNED_NAMES = ("learned", "learned_box")

@@ -109,7 +109,7 @@ class VoxActBRunner(Runner):
                "stand_ins": stand_ins}
         if c.test_detector:
             out["training_detector"] = c.detector     # what training's auto-alpha read
-        if det == "learned":
+        if det in ("learned", "learned_box"):
             from methods.perception.learned import training_tags
             out["detector_training"] = training_tags(dconf)
         return out

@@ -77,7 +77,7 @@ class VoxPoserRunner(Runner):
             stand_ins["lmp"] = "scripted"
         out = {"detector": c.detector, "lmp": self.lmp.name, "lmp_source": self.lmp.source, "map_size": c.map_size,
                "stand_ins": stand_ins}
-        if c.detector == "learned":
+        if c.detector in ("learned", "learned_box"):
             from methods.perception.learned import training_tags
             out["detector_training"] = training_tags(c.detector_config)
         if self.lmp.name == "openai":
