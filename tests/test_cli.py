@@ -48,6 +48,8 @@ def test_help_lists_subcommands():
     (("bench", "detection", "--task", "open_drawer", "--detector", "yolo"), "--detector"),
     (("bench", "sim", "--task", "open_drawer"), "--task"),
     (("bench", "sim", "--split", "test"), "--split"),
+    (("bench", "detection", "--task", "open_drawer", "--appearance", "pink"), "--appearance: unknown appearance 'pink'"),
+    (("bench", "sim", "--appearance", "random"), "--appearance: only bench detection"),
     (("bench", "detection", "--task", "open_drawer", "--detector-path", "d"), "--detector-path"),
     (("bench", "detection", "--task", "open_drawer", "--detector", "learned"), "--detector: learned_path"),
     (("bench", "detection", "--task", "open_drawer", "--detector", "learned", "--detector-path", "/nonexistent"),
@@ -129,6 +131,10 @@ def test_bench_detection_json():
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["task"] == "open_drawer" and d["detector"] == "sim_box" and d["seeds"] == 2
+    assert d["appearance"] is None and d["appearances"] == {"oak": 2}      # the training scenes' cabinet
+    other = json.loads(harness("bench", "detection", "--task", "open_drawer", "--seeds", "2", "--appearance", "teal",
+                               "--json").stdout)
+    assert other["appearances"] == {"teal": 2} and other["command"].endswith("--appearance teal")
     assert 0 <= d["centroid_error_cm_mean"] <= d["centroid_error_cm_max"] and 0 <= d["roles_agree"] <= 2
     assert d["command"].startswith("python -m harness bench detection")
 

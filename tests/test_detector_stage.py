@@ -60,6 +60,15 @@ def test_one_detector_stage_per_task_and_spec_shared_by_the_cells_naming_it(tmp_
     assert stages[a.id] == {"kind": "detector", "cells": ["voxact_b_learned/open_jar/d2/s0", "voxposer/open_jar/d2/s0"]}
 
 
+def test_a_new_appearances_cell_trains_its_detector_on_every_appearance(tmp_path):
+    d = doc([{"name": "voxposer", "options": {"detector": "learned", "detector_config": {"train": TINY}}}],
+            tasks=("open_drawer",))
+    plain = plan_of(tmp_path, d).cells[0].detector_stages[0]
+    d["grid"]["variations"] = [{"name": "new_appearance", "appearance": "random"}]
+    (new,) = plan_of(tmp_path, d).cells[0].detector_stages
+    assert plain.spec["appearance"] is None and new.spec["appearance"] == "random" and new.id != plain.id
+
+
 def test_the_detector_code_version_is_part_of_its_id(tmp_path, monkeypatch):
     import methods.perception.learned as learned
     before = cells(plan_of(tmp_path, doc()))["voxposer"].detector_stages[0].id
@@ -131,7 +140,11 @@ def test_a_sweep_trains_it_once_and_its_evaluations_load_it(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     recs = {f[:-5]: json.load(open(out / "records" / f)) for f in os.listdir(out / "records")}
     (det,) = [v for k, v in recs.items() if k.startswith("detector-")]
-    assert det["stage"] == "detector" and det["training"]["images"] == 3 and det["training"]["trained_steps"] == 20
+    assert det["stage"] == "detector" and det["training"]["images"] == 3 and det["trained_steps"] == 20
+    assert det["render_s"] > 0 and det["train_s"] > 0
+    from harness.sweep import cost                       # the record prices the next dry run of its spec
+    rates = cost.measured_rates([str(out / "records")])
+    assert rates.per_unit(("detector_step", 96, 2, 8, 4)) > 0 and rates.per_unit(("detector_render", "pybullet", 96)) > 0
     assert det["sha256"] and (out / det["path"]).is_file() and det["code_versions"]["detector"] >= 1
     tests = [v for k, v in recs.items() if k.startswith("test-")]
     assert sorted(t["tags"]["detector"] for t in tests) == ["learned", "learned_box"]

@@ -84,7 +84,8 @@ def test_it_reads_pixels_only(trained):
 
 
 def test_the_cli_refuses_bad_input_with_one_line(tmp_path):
-    for args, why in ((["--task", "nope"], "--task: unknown task"), (["--task", "open_jar", "--steps", "0"], "--steps: must be positive")):
+    for args, why in ((["--task", "nope"], "--task: unknown task"), (["--task", "open_jar", "--steps", "0"], "--steps: must be positive"),
+                      (["--task", "open_drawer", "--appearance", "pink"], "--appearance: unknown appearance 'pink'")):
         r = subprocess.run([sys.executable, "-m", "harness", "detector", "train", *args, "--out", str(tmp_path / "d")],
                            capture_output=True, text=True)
         assert r.returncode == 2 and why in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -210,6 +210,8 @@ def _parser() -> Parser:
                    help="detection: the split whose episodes are measured (default train: seeds 0..N-1)")
     b.add_argument("--detector", default=None, help="detection: sim_mask (default), sim_box, learned, ...")
     b.add_argument("--detector-path", default=None, help="detection: the learned detector's trained folder or file")
+    b.add_argument("--appearance", default=None,
+                   help="detection: the scenes' appearance (a task's appearance name, or random: the new appearances)")
 
     dt = sub.add_parser("detector", help="train the learned detector on renders of the training split's scenes")
     dt.add_argument("action", choices=["train"])
@@ -222,6 +224,8 @@ def _parser() -> Parser:
     dt.add_argument("--seed", type=int, default=0)
     dt.add_argument("--factor", type=int, default=2,
                     help="the network sees the image average-pooled by this (default 2; 1: full resolution)")
+    dt.add_argument("--appearance", default=None,
+                    help="the scenes' appearance (default: the task's own; random: every appearance, drawn per episode)")
     dt.add_argument("--resume", action="store_true",
                     help="go on from a stopped training of the same spec in --out (its resume file is written "
                          "every 5 min)")

@@ -109,7 +109,8 @@ def cmd_bench(args) -> int:
     if args.what == "detection":
         return cmd_bench_detection(args)
     for flag, value in (("--task", args.task), ("--seeds", args.seeds), ("--detector", args.detector),
-                        ("--split", args.split), ("--detector-path", args.detector_path)):
+                        ("--split", args.split), ("--detector-path", args.detector_path),
+                        ("--appearance", args.appearance)):
         if value is not None:
             raise InputError(f"{flag}: only bench detection takes it")
     if args.sim != "pybullet" and args.what != "sim":
@@ -150,15 +151,25 @@ def cmd_bench_detection(args) -> int:
         if detector not in ("learned", "learned_box"):
             raise InputError("--detector-path: only --detector learned takes it")
         config["learned_path"] = args.detector_path
+    if args.appearance is not None:
+        from tasks.registry import get_task
+        known = get_task(args.task).appearances
+        if args.appearance not in (*known, "random"):
+            raise InputError(f"--appearance: unknown appearance {args.appearance!r} for {args.task}; known: "
+                             f"{', '.join(known)}, random")
     try:
-        m = measure(args.task, [episode_seed(split, i) for i in range(seeds)], detector=detector, **config)
+        m = measure(args.task, [episode_seed(split, i) for i in range(seeds)], detector=detector,
+                    appearance=args.appearance, **config)
     except DetectorConfigError as e:
         raise InputError(f"--detector: {e}") from None
+    except ValueError as e:
+        raise InputError(f"--appearance: {e}") from None
     import math
 
     import numpy as np
     yaw = [float(y) for y in m["yaw_errors"] if not math.isnan(float(y))]
-    res = {"task": args.task, "detector": detector, "seeds": seeds, "split": split,
+    res = {"task": args.task, "detector": detector, "seeds": seeds, "split": split, "appearance": args.appearance,
+           "appearances": m["appearances"],
            "centroid_error_cm_mean": m["mean_cm"], "centroid_error_cm_max": m["max_cm"], "undetected": m["undetected"],
            "roles_agree": int(m["agree"].sum()), "role_agreement": m["agreement"],
            "yaw_error_deg_mean": (sum(yaw) / len(yaw) * 180 / math.pi) if yaw else None,
@@ -167,11 +178,13 @@ def cmd_bench_detection(args) -> int:
            "mask_iou_mean": float(np.nanmean(m["ious"])), "mask_iou_min": float(np.nanmin(m["ious"])),
            "command": f"python -m harness bench detection --task {args.task} --seeds {seeds} --detector {detector}"
                       + (f" --split {split}" if args.split else "")
+                      + (f" --appearance {args.appearance}" if args.appearance else "")
                       + (f" --detector-path {args.detector_path}" if args.detector_path else "")}
     if args.json:
         print(json.dumps(res))
     else:
-        print(f"{detector} on {args.task}, first observation of {split} episodes 0..{seeds - 1}: centroid error "
+        print(f"{detector} on {args.task}, first observation of {split} episodes 0..{seeds - 1}"
+              + (f" ({args.appearance} appearance)" if args.appearance else "") + ": centroid error "
               f"{res['centroid_error_cm_mean']:.2f} cm mean / {res['centroid_error_cm_max']:.2f} cm max"
               + (f" ({res['undetected']} undetected)" if res["undetected"] else "") + "; "
               f"roles {res['roles_agree']}/{seeds}"
@@ -193,7 +206,7 @@ def cmd_detector(args) -> int:
             raise InputError(f"{flag}: must be positive, got {v}")
     try:
         spec = TrainSpec(task=args.task, episodes=args.episodes, every=args.every, steps=args.steps,
-                         image_size=args.image_size, seed=args.seed, factor=args.factor)
+                         image_size=args.image_size, seed=args.seed, factor=args.factor, appearance=args.appearance)
     except DetectorConfigError as e:
         raise InputError(f"--{str(e).split(':')[0].replace('_', '-')}: {str(e).split(': ', 1)[-1]}") from None
     writable_dir(args.out, "--out")

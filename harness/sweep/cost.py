@@ -116,7 +116,7 @@ def measured_rates(dirs: list[str]) -> Rates:
                 rates.add(("demos", int(spec.get("image_size", 128)), spec.get("sim", "pybullet")), wall,
                           r.get("demos_recorded", 0))
             elif stage == "detector":
-                _detector_rates(rates, r["spec"], r.get("training") or {})
+                _detector_rates(rates, r["spec"], r)
             elif stage == "train":     # a resumed training's wall_s covers the steps after its last resume
                 steps = (r.get("config") or {}).get("steps", 0)
                 resumed_at = (r.get("training") or {}).get("resumed_at") or [0]

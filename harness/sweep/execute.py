@@ -403,11 +403,12 @@ class Sweep:
         renders (its file is what the cell's evaluations, and a training reading it, load)."""
         def to_record(out: dict) -> dict:
             t = out["training"]
+            # what the training produced (the same on a rerun), then its timings and interruptions
             return {"task": d.task, "spec": d.spec, "path": self.store.rel(out["path"]), "sha256": out["sha256"],
                     "slots": list(d.slots), "seeds": {"detector_seed": d.spec["seed"]},
                     "training": {k: t[k] for k in ("classes", "images", "frames", "episodes", "parameters", "final_loss",
-                                                   "train_iou", "render_s", "train_s", "trained_steps", "resumed_at",
-                                                   "torch_threads", "torch") if k in t}}
+                                                   "train_iou", "torch_threads") if k in t},
+                    **{k: t[k] for k in ("render_s", "train_s", "trained_steps", "resumed_at") if k in t}}
         return self.submit(Stage(d.id, "detector", cell, "train", to_record, task="detector",
                                  kwargs={"spec": d.spec, "out_dir": self.store.path(d.dir)},
                                  files=StageFiles(put=(d.dir,), resume=True, sync_s=self.storage_sync_s)))

@@ -302,7 +302,7 @@ def detector_stages(c: Cell) -> tuple[DetectorStage, ...]:
     out: dict[str, DetectorStage] = {}
     for t in c.tasks:
         for slot in slots:
-            spec = slot_train_spec(c.config, slot, t, c.variation["sim"], c.image_size)
+            spec = slot_train_spec(c.config, slot, t, c.variation["sim"], c.image_size, c.variation["appearance"])
             sid = "detector-" + digest({"spec": spec, "versions": c.versions["detector"][t]})
             got = out.get(sid)
             out[sid] = DetectorStage(id=sid, task=t, spec=spec, dir=f"detectors/{sid}",

@@ -408,7 +408,7 @@ def _learned_detectors_train(m: "MethodEntry", g, config: dict, var: dict, size:
         for entry in (m.tasks or g.tasks):
             for t in ((entry,) if isinstance(entry, str) else tuple(entry)):
                 try:
-                    slot_train_spec(config, slot, t, var["sim"], size)
+                    slot_train_spec(config, slot, t, var["sim"], size, var["appearance"])
                 except DetectorConfigError as e:
                     field, _, msg = str(e).partition(": ")
                     raise meaning(msg, f"{where}.options.{field}") from None

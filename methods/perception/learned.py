@@ -110,6 +110,9 @@ class TrainSpec:
     width: int = 16
     seed: int = 0
     sim: str = "pybullet"
+    # the scenes' appearance: None the task's default (the training split's scenes), "random" each
+    # episode's own draw over the task's appearances (the new-appearances variation), or one name
+    appearance: str | None = None
 
     def __post_init__(self):
         from tasks.registry import TASK_NAMES
@@ -122,6 +125,12 @@ class TrainSpec:
             raise DetectorConfigError(f"image_size: a multiple of 8 x factor ({8 * self.factor}), got {self.image_size}")
         if self.width % 4:
             raise DetectorConfigError(f"width: a multiple of 4, got {self.width}")
+        if self.appearance is not None:
+            from tasks.registry import get_task
+            known = get_task(self.task).appearances
+            if self.appearance not in (*known, "random"):
+                raise DetectorConfigError(f"appearance: unknown appearance {self.appearance!r} for {self.task}; known: "
+                                          f"{', '.join(known)}, random")
 
 
 def render_scenes(spec: TrainSpec, progress=None) -> dict:
@@ -132,7 +141,8 @@ def render_scenes(spec: TrainSpec, progress=None) -> dict:
     from tasks.env import BimanualEnv, run_expert
     xs, ys, classes, frames = [], [], None, 0
     for i in range(spec.episodes):
-        env = BimanualEnv(spec.task, image_size=spec.image_size, sim=spec.sim)
+        env = BimanualEnv(spec.task, image_size=spec.image_size, sim=spec.sim,
+                          **({"appearance": spec.appearance} if spec.appearance else {}))
         try:
             obs, _ = env.reset(seed=episode_seed("train", i))
             ids = dict(env.stand_in.object_ids)        # labels: the training data's ground truth
@@ -324,16 +334,18 @@ def trained_slots(config: dict) -> list[str]:
     return out
 
 
-def slot_train_spec(config: dict, slot: str, task: str, sim: str, image_size: int) -> dict:
+def slot_train_spec(config: dict, slot: str, task: str, sim: str, image_size: int,
+                    appearance: str | None = None) -> dict:
     """The TrainSpec (as a dict) the detector of ``slot`` asks for on ``task``: its config's
-    ``train`` entry over the defaults, at the cell's simulator and image size unless it says."""
+    ``train`` entry over the defaults, at the cell's simulator, image size and appearance (the
+    training demos': a new-appearances cell's detector sees every appearance) unless it says."""
     train = dict((config.get(f"{slot}_config") or {}).get("train") or {})
     bad = sorted(set(train) - set(TRAIN_FIELDS))
     if bad:
         raise DetectorConfigError(f"{slot}_config.train.{bad[0]}: not a training field of the learned detector "
                                   f"(known: {', '.join(TRAIN_FIELDS)})")
     try:
-        spec = TrainSpec(**{"image_size": int(image_size), **train, "task": task, "sim": sim})
+        spec = TrainSpec(**{"image_size": int(image_size), "appearance": appearance, **train, "task": task, "sim": sim})
     except DetectorConfigError as e:
         field, _, msg = str(e).partition(": ")
         raise DetectorConfigError(f"{slot}_config.train.{field}: {msg}") from None

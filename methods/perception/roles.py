@@ -64,25 +64,29 @@ def goal_for(task_cls, arm: str) -> str:
 
 
 def measure(task: str, seeds, detector: str = "sim_mask", image_size: int = 128, query: str | None = None,
-            **config) -> dict:
+            appearance: str | None = None, **config) -> dict:
     """Detect the task's object on each seed's first observation.
 
     Returns ``{"errors": (n,) centroid errors in metres, "agree": (n,) bool role agreement with
     env.task.acting_arm, "yaw_errors": (n,) rad (drawer tasks, nan otherwise), "alphas": (n,) the
     auto-alpha of the detected object's points (nan where nothing was detected), "ious": (n,) the
     front camera's mask IoU against the renderer's instance mask of the object, "mean_cm", "max_cm"
-    (over the episodes where something was detected), "undetected", "agreement"}``.
+    (over the episodes where something was detected), "undetected", "agreement", "appearances": the
+    scenes' appearances, by count}``. ``appearance``: the scenes' (a task's appearance name, or
+    ``random``: each episode's own; None: the training scenes' default).
     """
     import tasks as _tasks
 
     from .detection import front_points, target_body_ids
     from .voxel import auto_alpha
     q = query or TASK_QUERY[task]
-    errs, agree, yaw_err, alphas, ious = [], [], [], [], []
+    errs, agree, yaw_err, alphas, ious, apps = [], [], [], [], [], {}
     for s in seeds:
-        env = _tasks.make(task, seed=int(s), image_size=image_size)
+        env = _tasks.make(task, seed=int(s), image_size=image_size, **({"appearance": appearance} if appearance else {}))
         try:
             obs, _ = env.reset()
+            app = env.task.v.appearance
+            apps[app] = apps.get(app, 0) + 1
             d = make_detector(detector, stand_in=env.stand_in, **config).detect(obs, q)
             errs.append(float(np.linalg.norm(d.centroid - env.privileged().object_position)))
             pts, valid = front_points(obs.cameras["front"])
@@ -105,4 +109,5 @@ def measure(task: str, seeds, detector: str = "sim_mask", image_size: int = 128,
             "mean_cm": float(np.nanmean(e) * 100) if np.isfinite(e).any() else float("nan"),
             "max_cm": float(np.nanmax(e) * 100) if np.isfinite(e).any() else float("nan"),
             "undetected": int((~np.isfinite(e)).sum()),
-            "agreement": float(np.mean(agree)), "alphas": np.asarray(alphas), "ious": np.asarray(ious)}
+            "agreement": float(np.mean(agree)), "alphas": np.asarray(alphas), "ious": np.asarray(ious),
+            "appearances": dict(sorted(apps.items()))}
