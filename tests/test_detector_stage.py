@@ -142,6 +142,9 @@ def test_a_sweep_trains_it_once_and_its_evaluations_load_it(tmp_path):
     (det,) = [v for k, v in recs.items() if k.startswith("detector-")]
     assert det["stage"] == "detector" and det["training"]["images"] == 3 and det["trained_steps"] == 20
     assert det["render_s"] > 0 and det["train_s"] > 0
+    from harness.kernels import PINS, _has_avx2
+    if _has_avx2() and not any(k in os.environ for k in PINS):   # the worker ran at the CLI's kernel level
+        assert det["machine"]["kernel_pins"] == PINS and det["machine"]["torch_cpu_capability"] == "AVX2"
     from harness.sweep import cost                       # the record prices the next dry run of its spec
     rates = cost.measured_rates([str(out / "records")])
     assert rates.per_unit(("detector_step", 96, 2, 8, 4)) > 0 and rates.per_unit(("detector_render", "pybullet", 96)) > 0

@@ -146,8 +146,10 @@ def start_ray(store: Store, address: str | None = None, num_cpus: int | None = N
     if address:
         # the cluster's workers import this project from the same path (one machine, or a shared
         # filesystem, which the run folder needs anyway): PYTHONPATH travels in the runtime env
+        from harness.kernels import pins_in_effect
+        pins = {k: v for k, v in pins_in_effect().items() if v is not None}   # the driver's kernel level
         ray.init(address=address, log_to_driver=False, logging_level="ERROR",
-                 runtime_env={"env_vars": {"PYTHONPATH": os.environ["PYTHONPATH"]}})
+                 runtime_env={"env_vars": {"PYTHONPATH": os.environ["PYTHONPATH"], **pins}})
         return False
     os.environ.setdefault("RAY_AUTH_MODE", "disabled")
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")

@@ -43,6 +43,8 @@ def machine() -> dict:
         out["deterministic_algorithms"] = torch.are_deterministic_algorithms_enabled()
     except Exception:   # noqa: BLE001 - torch absent: the stage used none
         pass
+    from harness.kernels import pins_in_effect
+    out["kernel_pins"] = pins_in_effect()      # the kernel level it was held to (harness/kernels.py)
     return out
 
 
