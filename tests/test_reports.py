@@ -1424,4 +1424,7 @@ def test_the_detection_page_is_generated_from_its_json_files(tmp_path) -> None:
         "stale: python -m reports.detection results/detection-cpu"
     page = (dst / "README.md").read_text()
     for task in ("open_drawer", "put_item_in_drawer", "open_jar", "hand_over_item"):
-        assert page.count(f"| {task} | `sim_mask`") == 1 and f"| {task} | `learned`" in page
+        # one sim_mask row per set of test scenes (the training scenes' appearance; new ones on two tasks)
+        assert page.count(f"| {task} | `sim_mask` | - (the renderer's instance mask) | the training scenes' appearance") == 1
+        assert f"| {task} | `learned`" in page
+    assert page.count("| `sim_mask` | - (the renderer's instance mask) | random: ") == 2
