@@ -9,8 +9,13 @@ one thread) gives other checkpoint bytes with ``ATEN_CPU_CAPABILITY=default``, w
 ``ONEDNN_MAX_CPU_ISA=SSE41`` and with ``MKL_CBWR=COMPATIBLE``, and the same bytes twice with none
 set or with all three at AVX2 (issue 49: an AVX-512 machine trained other weights from the same
 seeds). So the harness pins all three at AVX2 before torch loads (``pin``: the CLI's entry point;
-a sweep's local Ray workers inherit the environment, a cluster's get it in the runtime env), and
-every record's ``machine`` names the pins it ran under. A variable already set is left as set, and
+a sweep's local Ray workers inherit the environment, a cluster's get it in the runtime env; the
+test suite's conftest; a script that trains through ``methods`` directly calls it first), and
+every record's ``machine`` names the pins it ran under. On the AVX2 machine above, ATen and oneDNN
+pinned at AVX2 change nothing, MKL's AVX2 path does: a 20-step ACT smoke training gives other
+bytes with ``MKL_CBWR=AVX2`` than without (Diffusion Policy's the same), so ACT trainings recorded
+before the pins (at 7206df8) are not bit-reproduced by the pinned harness even on that machine;
+their records' ``machine`` has no ``kernel_pins``. A variable already set is left as set, and
 ``VOXACTB_NATIVE_KERNELS=1`` pins nothing (the CPU's own best kernels: faster on AVX-512 machines,
 other floats). A CPU without AVX2 gets no pins (its kernels are below the pinned level anyway).
 """
