@@ -2,6 +2,7 @@
 with the renderer's masks as labels, it sees RGB-D pixels only at test time."""
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import subprocess
@@ -64,21 +65,28 @@ def test_training_writes_the_file_and_its_record(trained):
 
 @pytest.mark.integration
 @pytest.mark.slow
-def test_it_reads_pixels_only(trained):
-    """The same detection with the instance-mask image scrambled and the stand-in channel absent."""
+@contextlib.contextmanager
+def first_test_observation(i: int):
+    """The first observation of Open Jar's test episode ``i`` (64 px), while its env is open (its
+    cameras render when read)."""
     from tasks.base import episode_seed
     from tasks.env import BimanualEnv
-    out, _ = trained
     env = BimanualEnv("open_jar", image_size=64)
     try:
-        obs, _ = env.reset(seed=episode_seed("test", 0))
+        yield env.reset(seed=episode_seed("test", i))[0]
+    finally:
+        env.close()
+
+
+def test_it_reads_pixels_only(trained):
+    """The same detection with the instance-mask image scrambled and the stand-in channel absent."""
+    out, _ = trained
+    with first_test_observation(0) as obs:
         det = make_detector("learned", learned_path=str(out))           # no stand_in given
         a = det.detect(obs, "jar")
         cams = {c: dataclasses.replace(cam, seg=np.random.default_rng(0).integers(-1, 9, np.shape(cam.seg)).astype(np.int32))
                 for c, cam in obs.cameras.items()}
         b = det.detect(dataclasses.replace(obs, cameras=cams), "jar")
-    finally:
-        env.close()
     assert np.array_equal(a.mask, b.mask) and a.score == b.score and a.detector == "learned"
     assert a.extra["training_images"] > 0
 
@@ -116,16 +124,10 @@ def test_a_stopped_training_resumes_to_the_same_weights(trained, tmp_path):
 def test_the_box_variant_takes_every_point_in_the_masks_box(trained):
     """``learned_box`` (w/o SAM on the learned detector): the same box as ``learned``, its mask that box filled."""
     from methods.perception.detection import box_to_mask
-    from tasks.base import episode_seed
-    from tasks.env import BimanualEnv
     out, _ = trained
-    env = BimanualEnv("open_jar", image_size=64)
-    try:
-        obs, _ = env.reset(seed=episode_seed("test", 1))
+    with first_test_observation(1) as obs:
         a = make_detector("learned", learned_path=str(out)).detect(obs, "jar")
         b = make_detector("learned_box", learned_path=str(out)).detect(obs, "jar")
-    finally:
-        env.close()
     assert "learned_box" in DETECTORS and not is_simulator_stand_in("learned_box") and b.detector == "learned_box"
     assert a.box == b.box and a.score == b.score
     if a.mask.any():
