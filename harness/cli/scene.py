@@ -148,7 +148,8 @@ def cmd_bench_detection(args) -> int:
     split = args.split or "train"
     config = {}
     if args.detector_path is not None:
-        if detector not in ("learned", "learned_box"):
+        from methods.perception.detection import LEARNED_NAMES
+        if detector not in LEARNED_NAMES:
             raise InputError("--detector-path: only --detector learned takes it")
         config["learned_path"] = args.detector_path
     if args.appearance is not None:

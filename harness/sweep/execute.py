@@ -158,6 +158,7 @@ class Sweep:
         self.done: set[str] = store.done_ids() - self.redo
         self.failed: dict[str, str] = {}
         self.ran: dict[str, float] = {}        # sid -> seconds, stages executed this session
+        self.detector_files: dict[str, str] = {}   # detector stage id -> its file, run-folder-relative
         self.cell_state: dict[str, str] = {}
         self.cell_errors: dict[str, str] = {}
         self.stop = threading.Event()
@@ -369,7 +370,8 @@ class Sweep:
         self.cell_state[cell.id] = "running"
         try:
             chosen = None                              # a method that trains nothing tests as it is
-            self.wait([self.detector(cell, d) for d in cell.detector_stages])
+            for d, rec in zip(cell.detector_stages, self.wait([self.detector(cell, d) for d in cell.detector_stages])):
+                self.detector_files[d.id] = rec["path"]     # what its trainings and evaluations load
             if cell.policies:
                 datasets = self.wait([self.demos(cell, d) for d in cell.demo_stages])
                 paths = [self.store.path(r["dataset"]) for r in datasets]
@@ -415,14 +417,13 @@ class Sweep:
 
     def runtime_config(self, cell: Cell, task: str | None, training: bool = False) -> dict:
         """The config a worker builds the cell's runner with: ``cell.config`` with the file of each
-        learned detector its detector stages trained (``learned_path``; recorded, so this reads the
-        records) for ``task`` (a training: the one task whose detector it reads)."""
+        learned detector its detector stages trained (``learned_path``: the files ``run_cell`` took from
+        their records, once a cell) for ``task`` (a training: the one task whose detector it reads)."""
         config = cell.config
         for d in cell.detector_stages:
             if (task is None or d.task == task) and (d.training or not training):
                 from methods.perception.learned import with_learned_path
-                rec = self.store.get(d.id)
-                config = with_learned_path(config, list(d.slots), self.store.path(rec["path"]))
+                config = with_learned_path(config, list(d.slots), self.store.path(self.detector_files[d.id]))
         return config
 
     def train(self, cell: Cell, t: TrainStage, paths: list[str]) -> Future:
@@ -442,7 +443,7 @@ class Sweep:
                       policy=t.policy, out_dir=self.store.path("checkpoints", t.id))
         # through a storage, the training's folder goes back while it runs: a training killed on
         # one node resumes on another from its last resume file
-        own = tuple(self.store.get(d.id)["path"] for d in cell.detector_stages if d.training)
+        own = tuple(self.detector_files[d.id] for d in cell.detector_stages if d.training)
         files = StageFiles(get=tuple(self.store.rel(p) for p in paths) + own, put=(self.store.rel(kwargs["out_dir"]),),
                            resume=True, sync_s=self.storage_sync_s)
         return self.submit(Stage(t.id, "train", cell, "train", to_record, task="train", kwargs=kwargs, files=files))
@@ -528,7 +529,7 @@ class Sweep:
     def _eval_files(self, cell: Cell, task: str, split: str, candidate: dict | None) -> StageFiles:
         """An evaluation reads its checkpoints and writes a test's videos."""
         videos = (self.store.rel(self._video_dir(cell, task)),) if split == "test" and self.spec.evaluation.videos else ()
-        dets = tuple(self.store.get(d.id)["path"] for d in cell.detector_stages if d.task == task)
+        dets = tuple(self.detector_files[d.id] for d in cell.detector_stages if d.task == task)
         return StageFiles(get=tuple(c["path"] for c in (candidate or {}).values()) + dets, put=videos)
 
     def _kw_eval(self, cell: Cell, task: str, split: str, candidate: dict | None,

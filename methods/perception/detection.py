@@ -439,6 +439,8 @@ DETECTORS: dict[str, Callable[..., Detector]] = {
     "learned": _learned,
     "learned_box": _learned_box,
 }
+#: the detectors that read a trained network's file (``learned_path``; a sweep's detector stage trains it)
+LEARNED_NAMES = ("learned", "learned_box")
 
 
 def is_simulator_stand_in(name: str) -> bool:

@@ -21,7 +21,7 @@ import functools
 import json
 import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -30,11 +30,11 @@ from scipy import ndimage
 from torch import nn
 from torch.nn import functional as F
 
-from .detection import QUERY_TO_BODY, Detector, DetectorConfigError, box_to_mask, mask_to_box
+from .detection import LEARNED_NAMES, QUERY_TO_BODY, Detector, DetectorConfigError, box_to_mask, mask_to_box
 
 __all__ = ["SegNet", "TrainSpec", "LearnedDetector", "LearnedBoxDetector", "LEARNED_NAMES", "detector_slots",
-           "trained_slots", "slot_train_spec", "with_learned_path", "TRAIN_FIELDS", "render_scenes", "train_detector", "save_detector", "load_detector_file",
-           "rgbd_input", "training_tags", "FORMAT"]
+           "trained_slots", "slot_train_spec", "with_learned_path", "TRAIN_FIELDS", "render_scenes", "train_detector",
+           "save_detector", "load_detector_file", "rgbd_input", "training_tags", "FORMAT"]
 
 FORMAT = "learned_detector/1"
 #: the code version of a trained detector (rendering, network, training): a sweep's detector stage
@@ -304,7 +304,7 @@ def training_tags(detector_config: dict) -> dict:
     config that names its training by ``train`` and no file yet, as a sweep's plan does before its
     detector stage has run: the spec it asks for)."""
     if detector_config.get("learned_path") is None:
-        spec = {**asdict(TrainSpec(task="open_drawer")), **dict(detector_config.get("train") or {})}
+        spec = {**{f.name: f.default for f in fields(TrainSpec)}, **dict(detector_config.get("train") or {})}
         return {"episodes": int(spec["episodes"]), "steps": int(spec["steps"]), "planned": True}
     ck = load_detector_file(detector_config.get("learned_path"))
     t, spec = ck["training"], ck["spec"]
@@ -423,6 +423,3 @@ class LearnedBoxDetector(LearnedDetector):
     name = "learned_box"
     box = True
 
-
-#: the detector names a sweep's detector stage trains
-LEARNED_NAMES = ("learned", "learned_box")

@@ -13,7 +13,7 @@ import torch
 import torch.nn as nn
 
 from methods.checkpoint import Checkpoint, load_checkpoint, save_checkpoint, trainable_parameters
-from methods.perception.detection import is_simulator_stand_in
+from methods.perception.detection import LEARNED_NAMES, is_simulator_stand_in
 from methods.runner import BenchRow, Runner, register
 from methods.voxact_b.config import VoxActBConfig
 from methods.voxact_b.data import (ARM_INDEX, KeyframeDataset, crop_bounds, proprio_size, proprio_vector,
@@ -109,7 +109,7 @@ class VoxActBRunner(Runner):
                "stand_ins": stand_ins}
         if c.test_detector:
             out["training_detector"] = c.detector     # what training's auto-alpha read
-        if det in ("learned", "learned_box"):
+        if det in LEARNED_NAMES:
             from methods.perception.learned import training_tags
             out["detector_training"] = training_tags(dconf)
         return out

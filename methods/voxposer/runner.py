@@ -68,7 +68,7 @@ class VoxPoserRunner(Runner):
     def tags(self) -> dict:
         """The detector and the programs' source, and the stand-ins among them (a simulator
         detector; the scripted programs in place of GPT-4)."""
-        from methods.perception.detection import is_simulator_stand_in
+        from methods.perception.detection import LEARNED_NAMES, is_simulator_stand_in
         c = self.config
         stand_ins = {}
         if is_simulator_stand_in(c.detector):
@@ -77,7 +77,7 @@ class VoxPoserRunner(Runner):
             stand_ins["lmp"] = "scripted"
         out = {"detector": c.detector, "lmp": self.lmp.name, "lmp_source": self.lmp.source, "map_size": c.map_size,
                "stand_ins": stand_ins}
-        if c.detector in ("learned", "learned_box"):
+        if c.detector in LEARNED_NAMES:
             from methods.perception.learned import training_tags
             out["detector_training"] = training_tags(c.detector_config)
         if self.lmp.name == "openai":
