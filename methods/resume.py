@@ -9,6 +9,11 @@ draws from, and the checkpoints saved so far. Called again on the same folder wi
 ones an uninterrupted training would have taken, so the final weights are the same bit for bit
 (``tests/test_resume.py`` kills a training and compares). A finished training deletes the file.
 
+The file also keeps ``elapsed_s``: the seconds the training has run over all its segments, each
+counted from its ``load`` to its last ``save`` (what a killed segment trained after its last save
+is trained again, and counted, by the next one). ``elapsed`` reads it, so the harness's training
+record can say what a resumed training cost in all (``resumed_wall_s``), not only its last segment.
+
 The file is read with ``torch.load(weights_only=True)``: tensors, numbers, strings and containers
 only, so loading it runs no pickled code. A file written for another configuration is refused.
 """
@@ -30,6 +35,10 @@ FORMAT = "voxactb-bench-resume/1"
 # stop loses at most ~5 min of training, not a checkpoint interval (VoxAct-B's cpu profile: 2,000
 # steps, ~10 min). The environment's VOXACTB_RESUME_EVERY_S overrides it (0: after every step).
 RESUME_EVERY_S = 300.0
+
+# resume path -> (when this process's segment of that training began, the seconds of the earlier
+# segments): set by ``load``, read by ``save``
+_SEGMENTS: dict[str, tuple[float, float]] = {}
 
 
 class Schedule:
@@ -121,6 +130,9 @@ def save(out_dir: str, policy: str, step: int, *, config: dict, states: dict[str
                            for c in checkpoints],
            "resumed_at": [int(s) for s in resumed_at]}
     path = resume_path(out_dir, policy)
+    began, before = _SEGMENTS.get(path, (None, 0.0))
+    if began is not None:
+        doc["elapsed_s"] = before + time.monotonic() - began
     with atomic_path(path, suffix=".pt") as tmp, open(tmp, "wb") as f:
         torch.save(doc, f)
 
@@ -132,6 +144,7 @@ def load(out_dir: str, policy: str, config: dict, added: dict | None = None) -> 
     holds at that earlier value, is the same configuration (a field added to the code since)."""
     path = resume_path(out_dir, policy)
     if not os.path.isfile(path):
+        _SEGMENTS[path] = (time.monotonic(), 0.0)       # a training from its first step
         return None
     try:
         doc = torch.load(path, weights_only=True)
@@ -146,6 +159,7 @@ def load(out_dir: str, policy: str, config: dict, added: dict | None = None) -> 
     gone = [c.path for c in doc["checkpoints"] if not os.path.isfile(c.path)]
     if gone:
         raise CheckpointError(f"resume file {path!r} names checkpoint {gone[0]!r}, which is gone; delete it to retrain")
+    _SEGMENTS[path] = (time.monotonic(), float(doc.get("elapsed_s") or 0.0))
     return doc
 
 
@@ -171,6 +185,16 @@ def stopped_step(out_dir: str, policy: str) -> int | None:
         return int(torch.load(resume_path(out_dir, policy), weights_only=True)["step"])
     except Exception:  # noqa: BLE001 - absent or unreadable: nothing to resume
         return None
+
+
+def elapsed(out_dir: str, policy: str) -> float:
+    """The seconds the stopped training of ``policy`` in ``out_dir`` ran before it stopped, as its
+    resume file counted them (0.0: no file, one that cannot be read, or one written before the
+    files kept the count)."""
+    try:
+        return float(torch.load(resume_path(out_dir, policy), weights_only=True).get("elapsed_s") or 0.0)
+    except Exception:  # noqa: BLE001 - absent or unreadable: nothing ran before
+        return 0.0
 
 
 def finish(out_dir: str, policy: str) -> None:

@@ -30,6 +30,7 @@ from typing import Any
 import pandas as pd
 
 from .captions import caption_facts
+from .compute import compute
 from .data import ReportInputError, aggregate
 from .published import load_paper
 from .results import load_results
@@ -137,6 +138,9 @@ def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = Non
     lines.append((f"Profile {', '.join(profiles) or '-'}; r" if not facts.profiles else "R")
                  + f"ecords of commit{'s' if len(commits) != 1 else ''} "
                  f"{', '.join(commits) or '-'}; tasks {', '.join(sorted(tasks_v)) or 'unrecorded'}.")
+    spent = compute(run_dir).sentence()
+    if spent:
+        lines += ["", spent]
     lines += _ordering(run_dir, df, paper, labels)
     return "\n".join(lines)
 

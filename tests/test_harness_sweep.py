@@ -541,3 +541,41 @@ def test_a_resource_no_node_has_is_refused_before_anything_runs(tmp_path):
     p.write_text(yaml.safe_dump(doc))
     r = run(str(p))
     assert r.returncode == 0, r.stderr[-3000:]
+
+
+def test_a_stage_records_the_cost_it_was_estimated_at_and_the_report_sums_both(reference, tmp_path):
+    """A stage run in a folder whose earlier records measured its rate keeps the sweep's estimate
+    of it (``estimate_s``, worker-seconds) and its kind's CPUs beside its ``wall_s``; neither is
+    part of what a rerun compares; reports/compute.py sums what the planned stages spent and the
+    estimates they kept."""
+    import shutil
+
+    from reports.compute import compute
+    out = tmp_path / "run"
+    shutil.copytree(reference["dir"], out)
+    doc = spec(str(out))
+    doc["grid"]["seeds"] = [0, 1, 2]                   # seed 2's stages: new, at the rates seeds 0-1 measured
+    p = tmp_path / "s.yaml"
+    p.write_text(yaml.safe_dump(doc))
+    r = run(str(p), "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    old, new = records(reference["dir"]), records(str(out))
+    ran = {sid: rec for sid, rec in new.items() if sid not in old}
+    assert ran and all(rec["cpus"] == 1.0 for rec in ran.values())
+    tests = [rec for sid, rec in ran.items() if sid.startswith(("test-", "shard-test-"))]
+    assert tests and all(rec["estimate_s"] > 0 for rec in tests)
+    # the reference ran in an empty folder: no earlier record had measured a smoke-profile rate
+    assert not any("estimate_s" in rec for rec in old.values())
+    for sid, rec in ran.items():
+        assert record_equal_view(rec) == record_equal_view({k: v for k, v in rec.items() if k not in ("estimate_s", "cpus")})
+
+    got = compute(out)
+    planned = {s["id"]: s["kind"] for c in json.load(open(out / "plan.json"))["cells"] for s in c["stages"]
+               if s["kind"] in ("demos", "train", "select", "test") and s["id"] in new}
+    assert got.stages == len(planned)
+    assert got.stages - got.without_estimate == sum("estimate_s" in new[sid] for sid in planned)
+    test_h = sum(new[sid]["wall_s"] for sid, kind in planned.items() if kind == "test") / 3600
+    assert abs(got.spent_h["test"] - test_h) < 1e-9
+    assert got.cells_measured == got.cells_planned == len(json.load(open(out / "plan.json"))["cells"])
+    assert sorted(got.seeds.values()) == [1, 1, 3, 3]    # expert and noop train nothing: one cell each
+    assert "that recorded an estimate before they ran" in got.sentence()

@@ -151,3 +151,20 @@ def test_a_field_added_since_the_file_was_written_is_the_same_configuration():
     assert not same_config(before, {**before, "new_field": 1}, added)           # not an added field
     assert not same_config({**before, "gone": 1}, before, added)                 # a field the code lost
     assert not same_config(None, before, added)
+
+
+def test_a_resume_file_counts_the_seconds_of_every_segment(tmp_path):
+    """``elapsed_s``: each segment from its ``load`` to its last ``save``, summed over the segments,
+    so a resumed training's record can say what all of it cost (``resumed_wall_s``)."""
+    out, kw = str(tmp_path), dict(config={}, states={}, generators={}, checkpoints=[])
+    assert resuming.elapsed(out, "acting") == 0.0                 # no file: nothing ran before
+    assert resuming.load(out, "acting", {}) is None               # a training from its first step
+    time.sleep(0.2)
+    resuming.save(out, "acting", 5, resumed_at=[], **kw)
+    first = resuming.elapsed(out, "acting")
+    assert 0.2 <= first < 5.0
+    assert resuming.load(out, "acting", {}) is not None           # the next segment, after a stop
+    time.sleep(0.2)
+    resuming.save(out, "acting", 9, resumed_at=[5], **kw)
+    assert resuming.elapsed(out, "acting") >= first + 0.2
+    assert resuming.elapsed(out, "stabilizing") == 0.0            # another policy's file: none

@@ -267,6 +267,21 @@ def stage_seconds(plan, done: set[str], rates: Rates, resumed: dict[str, int] | 
     return out
 
 
+def stage_estimates(plan, done: set[str], rates: Rates) -> dict[str, float | None]:
+    """Each stage not in ``done``: the worker-seconds the whole stage is expected to take (a
+    stopped training's too: its record's time covers all its segments), None where a rate is
+    unmeasured. A sharded test's is the sum of its shards' (its record's wall_s is theirs), a
+    selection's that of its validation evaluations."""
+    stages = stage_seconds(plan, done, rates)
+    out = {sid: st.seconds for sid, st in stages.items()}
+    for c in plan.runnable:
+        for t in c.test_stages:
+            if t.id in out and t.shards:
+                parts = [stages[sh.id].seconds if sh.id in stages else None for sh in t.shards]
+                out[t.id] = None if any(p is None for p in parts) else sum(parts)
+    return out
+
+
 def estimate(plan, done: set[str], rates: Rates, resumed: dict[str, int] | None = None) -> Estimate:
     spec = plan.spec
     res = {"demos": spec.resources.demos, "detector": spec.resources.train, "train": spec.resources.train,

@@ -165,7 +165,13 @@ class Sweep:
         self.t0 = time.time()
         self._stage_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="stage")
         self._merge_pool = ThreadPoolExecutor(max_workers=512, thread_name_prefix="merge")
-        self.progress = Progress(plan, store, session=self.session, t0=self.t0, show=progress, done=self.done)
+        # what each stage still to run is expected to cost, from the rates measured before it ran
+        # (harness/sweep/cost.py): its record keeps it beside what it did cost (estimate_s)
+        from harness.sweep.cost import measured_rates, record_dirs, stage_estimates
+        rates = measured_rates(record_dirs(store.root))
+        self.estimate_s = stage_estimates(plan, self.done, rates)
+        self.progress = Progress(plan, store, session=self.session, t0=self.t0, show=progress, done=self.done,
+                                 rates=rates)
         self.stop_after = stop_after   # tests: stop after this many stages executed
         self.time_limit_s = time_limit_s
         self.time_limit_reached = False
@@ -437,7 +443,9 @@ class Sweep:
                     # digests and the same last logged losses (the runner's CSV log, every column)
                     "train_log": self.store.rel(out["train_log"]) if out.get("train_log") else None,
                     "last_losses": out.get("last_losses"),
-                    "pid": out.get("pid"), "host": out.get("host")}
+                    "pid": out.get("pid"), "host": out.get("host"),
+                    # a resumed training's earlier segments (its wall_s is the last one's)
+                    **({"resumed_wall_s": out["resumed_wall_s"]} if out.get("resumed_wall_s") else {})}
         kwargs = dict(method=cell.method, profile=cell.profile, config=self.runtime_config(cell, None, training=True),
                       datasets=paths,
                       policy=t.policy, out_dir=self.store.path("checkpoints", t.id))
@@ -637,8 +645,10 @@ class Sweep:
         body = stage.to_record(out)
         body.update(stage=stage.kind, cell=cell.id, cell_key=cell.key, session=self.session, attempts=attempts,
                     stage_s=time.time() - t, wall_s=out.get("wall_s", time.time() - t), config_hash=cell.config_hash,
-                    started_at=t, profile=cell.profile, method=cell.method,
+                    started_at=t, profile=cell.profile, method=cell.method, cpus=self._res(stage.resource).cpus,
                     code_versions=cell.stage_versions(stage.kind, body.get("spec", {}).get("task")))
+        if self.estimate_s.get(stage.sid) is not None:
+            body["estimate_s"] = self.estimate_s[stage.sid]
         if isinstance(out, dict):          # where a worker stage ran, and what it moved through the storage
             body.update({k: out[k] for k in ("node", "gpus", "ran", "storage", "machine") if k in out})
         if stage.kind not in ("demos", "detector"):

@@ -51,7 +51,7 @@ class Snapshot:
 
 class Progress:
     def __init__(self, plan: Plan, store: Store, *, session: str, t0: float, show: bool = True,
-                 done: set[str] | None = None):
+                 done: set[str] | None = None, rates=None):
         self.plan, self.store, self.spec = plan, store, plan.spec
         self.session, self.t0, self.show = session, t0, show
         self.cpus = 1.0                                   # the cluster's CPUs (the sweep asks Ray)
@@ -68,9 +68,9 @@ class Progress:
         # each stage's prior: the work earlier runs' records predict for it (harness/sweep/cost.py)
         from harness.sweep.cost import measured_rates, record_dirs, resumed_steps, stage_seconds
         done = store.done_ids() if done is None else done   # the Sweep passes the set it has listed
+        rates = measured_rates(record_dirs(store.root)) if rates is None else rates
         self.prior_s = {sid: st.seconds for sid, st in
-                        stage_seconds(plan, done, measured_rates(record_dirs(store.root)),
-                                      resumed_steps(plan, done, store.root)).items()}
+                        stage_seconds(plan, done, rates, resumed_steps(plan, done, store.root)).items()}
         # the ETA's data: the work of the stages finished this session, what the running selections'
         # evaluations have done, when each running stage was first seen on a worker
         self.measured: list[Measured] = []

@@ -108,6 +108,8 @@ def run_train(method: str, profile: str, config: dict, datasets: list[str], out_
     os.makedirs(out_dir, exist_ok=True)
     # a stopped training of this stage (the same folder: the same stage id) goes on where it stopped
     extra = {"resume": True} if type(runner).resumable_training else {}
+    from methods.resume import elapsed
+    before = elapsed(out_dir, policy) if extra else 0.0     # the earlier segments of a stopped training
     got = runner.train(list(datasets), out_dir, policy=policy, progress=False, **extra)
     ckpts = [c for c in got.get(policy, [])]
     if not ckpts:
@@ -117,7 +119,7 @@ def run_train(method: str, profile: str, config: dict, datasets: list[str], out_
     return {"checkpoints": [{"policy": c.policy, "step": int(c.step), "path": os.path.abspath(c.path),
                              "sha256": file_sha256(c.path)} for c in ckpts],
             "training": read_header(ckpts[-1].path)["training"], "train_log": log, "last_losses": last,
-            "wall_s": time.perf_counter() - t0}
+            "wall_s": time.perf_counter() - t0, **({"resumed_wall_s": before} if before else {})}
 
 
 def run_eval(method: str, profile: str, config: dict, checkpoints: dict[str, str] | None, task: str,

@@ -249,7 +249,8 @@ class Store(RunRecords):
 def record_equal_view(rec: dict) -> dict:
     """The parts of a record that must not depend on timing or on interruptions."""
     drop = {"wall_s", "stage_s", "written_at", "session", "started_at", "attempts", "pid", "host", "node", "gpus", "ran", "storage", "machine",
-            "per_episode_wall", "render_s", "train_s", "trained_steps", "resumed_at"}   # a detector's timings, resumes
+            "per_episode_wall", "render_s", "train_s", "trained_steps", "resumed_at",   # a detector's timings, resumes
+            "resumed_wall_s", "estimate_s", "cpus"}   # what a stage cost and was expected to
     out = {k: v for k, v in rec.items() if k not in drop}
     if isinstance(out.get("last_losses"), dict):         # a training log's own timing column
         out["last_losses"] = {k: v for k, v in out["last_losses"].items() if k not in drop}
