@@ -9,7 +9,7 @@ seconds times the CPUs its kind had (the record's ``cpus``; for records from bef
 the folder's ``spec.yaml`` resources). A training's worker-seconds are its ``wall_s`` plus, for a
 resumed one, the earlier segments' ``resumed_wall_s`` (a training resumed before the resume files
 kept that time counts its last segment only, and is counted as such); a selection's are its
-validation evaluations' (the records its ``evaluations`` name); a sharded test's ``wall_s`` is
+validation evaluations' (the records its ``evaluations`` name, each counted once in the folder); a sharded test's ``wall_s`` is
 already the sum of its shards'. Stages whose records hold no estimate (recorded before estimates
 were kept, or whose rate no earlier record measured) are spent but not estimated, and said so.
 """
@@ -82,13 +82,16 @@ def _spec_cpus(run_dir: Path) -> dict[str, float]:
     return {k: float((res.get(k) or {}).get("cpus", 1.0)) for k in ("demos", "train", "select", "test")}
 
 
-def _worker_s(kind: str, rec: dict, records: Path) -> tuple[float, bool]:
-    """(worker-seconds, whether earlier segments of a resumed training are missing)."""
+def _worker_s(kind: str, rec: dict, records: Path, counted: set[str]) -> tuple[float, bool]:
+    """(worker-seconds, whether earlier segments of a resumed training are missing); a validation
+    evaluation that several selections share (strategies over the same trainings) counts once."""
     if kind == "select":
         total = 0.0
         for e in rec.get("evaluations") or []:
             for eid in e.get("records") or []:
-                total += float((_read(records / f"{eid}.json") or {}).get("wall_s") or 0.0)
+                if eid not in counted:
+                    counted.add(eid)
+                    total += float((_read(records / f"{eid}.json") or {}).get("wall_s") or 0.0)
         return total, False
     wall = float(rec.get("wall_s") or 0.0)
     if kind == "train":
@@ -106,6 +109,7 @@ def compute(run_dir: Path | str) -> Compute:
     records = run_dir / "records"
     cpus_of = _spec_cpus(run_dir)
     seen: set[str] = set()
+    evaluations: set[str] = set()
     for cell in plan.get("cells") or []:
         if not cell.get("available", True):
             continue
@@ -125,7 +129,7 @@ def compute(run_dir: Path | str) -> Compute:
             if rec is None:
                 continue
             seen.add(sid)
-            worker_s, partial = _worker_s(kind, rec, records)
+            worker_s, partial = _worker_s(kind, rec, records, evaluations)
             cpus = float(rec.get("cpus", cpus_of[RESOURCE_OF[kind]]))
             hours = worker_s * cpus / 3600.0
             out.stages += 1

@@ -1428,3 +1428,47 @@ def test_the_detection_page_is_generated_from_its_json_files(tmp_path) -> None:
         assert page.count(f"| {task} | `sim_mask` | - (the renderer's instance mask) | the training scenes' appearance") == 1
         assert f"| {task} | `learned`" in page
     assert page.count("| `sim_mask` | - (the renderer's instance mask) | random: ") == 2
+
+
+def test_compute_counts_each_planned_stage_once_with_its_cpus_and_segments(tmp_path: Path) -> None:
+    """reports/compute.py over a hand-written folder: a demos stage two cells share counts once, a
+    resumed training adds its earlier segments (or says it cannot), two selections that share a
+    validation evaluation count it once, a sharded test is its record (its shards are not counted
+    again), CPUs come from the record or else spec.yaml, and only estimated stages enter the
+    estimate's comparison."""
+    import yaml
+
+    from reports.compute import compute
+    rec = tmp_path / "records"
+    rec.mkdir()
+    docs = {
+        "demos-a": {"stage": "demos", "wall_s": 360.0, "estimate_s": 300.0, "cpus": 1.0},
+        "train-1": {"stage": "train", "wall_s": 3600.0, "resumed_wall_s": 3600.0, "cpus": 2.0, "estimate_s": 7200.0,
+                    "training": {"resumed_at": [500]}},
+        "train-2": {"stage": "train", "wall_s": 1800.0, "training": {"resumed_at": [100]}},   # before elapsed was kept
+        "select-1": {"stage": "select", "wall_s": 99.0, "evaluations": [{"records": ["eval-x"]}, {"records": ["eval-y"]}]},
+        "select-2": {"stage": "select", "wall_s": 99.0, "evaluations": [{"records": ["eval-x"]}]},
+        "eval-x": {"stage": "eval", "wall_s": 720.0}, "eval-y": {"stage": "eval", "wall_s": 360.0},
+        "test-1": {"stage": "test", "wall_s": 720.0, "shards": ["shard-test-1-0-5"], "estimate_s": 360.0},
+        "shard-test-1-0-5": {"stage": "shard", "wall_s": 720.0},
+    }
+    for sid, d in docs.items():
+        (rec / f"{sid}.json").write_text(json.dumps(d))
+    (tmp_path / "spec.yaml").write_text(yaml.safe_dump({"resources": {"train": {"cpus": 4}, "select": {"cpus": 1}}}))
+    stage = lambda sid, kind: {"id": sid, "kind": kind}        # noqa: E731
+    plan = {"cells": [
+        {"id": "m/t/d10/s0", "stages": [stage("demos-a", "demos"), stage("train-1", "train"), stage("select-1", "select"),
+                                        stage("test-1", "test"), stage("shard-test-1-0-5", "shard")]},
+        {"id": "m/t/d10/s1", "stages": [stage("demos-a", "demos"), stage("train-2", "train"), stage("select-2", "select"),
+                                        stage("test-2", "test")]},                  # not tested yet
+        {"id": "x/t/d10/s0", "available": False, "stages": []}]}
+    (tmp_path / "plan.json").write_text(json.dumps(plan))
+    got = compute(tmp_path)
+    assert (got.cells_planned, got.cells_measured, got.seeds) == (2, 1, {"m/t/d10": 1})
+    assert got.stages == 6 and got.without_estimate == 3 and got.last_segment_only == 1
+    assert got.spent_h == pytest.approx({"demos": 0.1, "train": 4.0 + 2.0, "select": 0.3, "test": 0.2})
+    assert got.estimated_h == pytest.approx(300 / 3600 + 4.0 + 0.1)
+    assert got.estimated_spent_h == pytest.approx(0.1 + 4.0 + 0.2)
+    text = got.sentence()
+    assert text.startswith("Compute: 1 of 2 planned cells measured (1 seed each); their 6 stages spent 6.60 CPU-hours")
+    assert "3 recorded no estimate" in text and "1 resumed training counts only the last segment" in text
