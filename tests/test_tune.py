@@ -470,3 +470,27 @@ def test_a_trial_stage_no_node_can_run_is_refused_before_the_study_is_touched(tm
                            "has that (1 node: 2 CPUs, 0 GPUs"), last
     left = set(os.listdir(tmp_path / "run")) if os.path.isdir(tmp_path / "run") else set()
     assert not left & {"tune.yaml", "optuna_journal.log", "records", "trials.parquet"}, left
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_a_study_whose_options_name_a_learned_detector_trains_it_once_and_evaluates_with_it(tmp_path):
+    """A trial's options that name ``test_detector: learned`` without a file get the sweep's
+    detector stage (trained once, shared by the trials), and every validation evaluation loads
+    its file: the evaluation records' tags say so."""
+    p = tmp_path / "t.yaml"
+    train = {"episodes": 1, "every": 1000, "steps": 20, "width": 8, "batch_size": 4}
+    p.write_text(yaml.safe_dump({
+        "name": "det", "method": "voxact_b", "tasks": ["open_drawer"], "demos": 1, "trials": 2, "parallel": 2,
+        "sampler": {"name": "random", "seed": 0}, "pruner": {"name": "none"},
+        "budget": {"options": {"test_detector": "learned", "test_detector_config": {"train": train}}},
+        "evaluation": {"val_episodes": 1, "image_size": 96, "max_steps": 40}}))
+    out = str(tmp_path / "run")
+    r = run(str(p), "--out", out, "--json")
+    assert r.returncode == 0, r.stderr[-3000:]
+    recs = [json.load(open(os.path.join(out, "records", f))) for f in sorted(os.listdir(os.path.join(out, "records")))]
+    detectors = [x for x in recs if x["stage"] == "detector"]
+    assert len(detectors) == 1 and os.path.isfile(os.path.join(out, detectors[0]["path"]))
+    evals = [x for x in recs if x["stage"] in ("eval", "shard")]
+    assert evals and all(x["tags"]["detector"] == "learned" for x in evals)
+    assert len(trials(out)) == 2 and (trials(out)["state"] == "complete").all()

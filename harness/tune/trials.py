@@ -1,7 +1,8 @@
 """The trials, run on the sweep's stages (harness/sweep/execute.py's ``Sweep`` and its public API).
 
 A trial is the cells of a one-method sweep (``trial_spec``, harness/tune/spec.py) run through the
-same stages a sweep runs: the demos (one dataset shared by every trial), one train stage per
+same stages a sweep runs: a learned detector's stage where the options name one without a file,
+the demos (one dataset shared by every trial), one train stage per
 policy and seed, and a validation evaluation of each checkpoint as soon as training saves it (the
 ids a sweep's checkpoint selection uses; evaluations shard as a sweep's do). The mean validation
 success over the cells' validation episodes at each checkpoint is the trial's intermediate value
@@ -37,11 +38,16 @@ class Trials:
 
     # -------------------------------------------- demos and training
     def start_training(self, cells, slot: int) -> dict:
-        """(cell id, policy) -> (train stage id, future); the demos first (shared by all trials)."""
+        """(cell id, policy) -> (train stage id, future); first the learned detectors the trials'
+        options name without a file (a sweep's detector stages: one per task and spec, shared by
+        every trial) and the demos (shared by all trials)."""
         from harness.sweep.execute import Stopped
         sweep, store = self.sweep, self.store
         trains = {}
         for cell in cells:
+            for d, rec in zip(cell.detector_stages, sweep.wait([sweep.detector(cell, d) for d in cell.detector_stages])):
+                with self.lock:
+                    sweep.detector_files[d.id] = rec["path"]     # what the trial's evaluations load
             ds = sweep.wait([sweep.demos(cell, d) for d in cell.demo_stages])
             paths = [store.path(r["dataset"]) for r in ds]
             for t in cell.train_stages:
