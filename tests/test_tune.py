@@ -437,7 +437,33 @@ def test_dry_run_prints_the_study_without_writing(tmp_path, capsys):
     assert c["unmeasured"] == [] and c["per_trial_cpu_hours"] > 0
     assert c["study_cpu_hours_at_most"] == pytest.approx(16 * c["per_trial_cpu_hours"])
     assert c["study_wall_hours_at_most"] == pytest.approx(8 * c["per_trial_cpu_hours"])
+    assert c["shared_stages"] == 0 and c["shared_cpu_hours"] == 0
     assert not os.path.exists(tmp_path / "run")
+
+
+def test_dry_run_prices_a_learned_detector_once_for_the_study(tmp_path, capsys):
+    """A study whose options name a learned detector: its stage costs once, beside the trials, at
+    the rates of the detector trainings committed under results/ (results/detection-cpu)."""
+    from harness.cli import main
+    from harness.sweep import cost
+    from harness.sweep.load import load_spec
+    from harness.sweep.plan import build_plan
+    p = tmp_path / "t.yaml"
+    p.write_text(yaml.safe_dump({"name": "det", "method": "voxact_b", "tasks": ["open_drawer"], "demos": 10,
+                                 "profile": "cpu", "trials": 4, "parallel": 2,
+                                 "budget": {"options": {"test_detector": "learned"}}}))
+    assert main(["tune", str(p), "--dry-run", "--json", "--out", str(tmp_path / "run")]) == 0
+    c = json.loads(capsys.readouterr().out)["cost"]
+    assert c["unmeasured"] == [] and c["shared_stages"] == 1
+    # the same stage's price in a sweep that names the same detector
+    s = tmp_path / "s.yaml"
+    s.write_text(yaml.safe_dump({"name": "s", "profile": "cpu", "grid": {
+        "tasks": ["open_drawer"], "demos": [10], "methods": [{"name": "voxact_b", "options": {"test_detector": "learned"}}]}}))
+    plan = build_plan(load_spec(str(s)))
+    (det,) = [st for st in cost.stage_seconds(plan, set(), cost.measured_rates(cost.record_dirs(None))).values()
+              if st.kind == "detector"]
+    assert c["shared_cpu_hours"] == pytest.approx(det.seconds / 3600) and c["shared_cpu_hours"] > 0
+    assert c["study_cpu_hours_at_most"] == pytest.approx(4 * c["per_trial_cpu_hours"] + c["shared_cpu_hours"])
 
 
 def test_a_tune_file_s_variation_picks_the_simulator_of_every_trial():

@@ -18,19 +18,27 @@ def dry_run(tune: TuneSpec, run_dir: str, storage: str | None) -> dict:
     space = space_of(tune)
     base = checked_trial_spec(tune, {k: first_value(d) for k, d in space.items()}, "search_space")
     from harness.sweep.plan import build_plan
-    cells = build_plan(base).runnable
+    plan = build_plan(base)
+    cells = plan.runnable
     c0 = cells[0]
     ck = c0.config.get("checkpoint_every")
     steps = c0.config.get("steps")
     n_ck = (steps // ck + (steps % ck != 0)) if isinstance(steps, int) and isinstance(ck, int) and ck > 0 else None
-    from harness.sweep.cost import measured_rates, record_dirs, trial_seconds
-    per_trial_s, unmeasured = trial_seconds(cells, tune.evaluation.val_episodes, measured_rates(record_dirs(run_dir)))
+    from harness.sweep.cost import measured_rates, record_dirs, stage_seconds, trial_seconds
+    rates = measured_rates(record_dirs(run_dir))
+    per_trial_s, unmeasured = trial_seconds(cells, tune.evaluation.val_episodes, rates)
+    # the learned detectors the trials' options name: one stage each, shared by every trial
+    detectors = [st for st in stage_seconds(plan, set(), rates).values() if st.kind == "detector"]
+    unmeasured = sorted(set(unmeasured) | {st.what for st in detectors if st.seconds is None})
+    shared_s = None if any(st.seconds is None for st in detectors) else sum(st.seconds for st in detectors)
     left = max(tune.trials - finished, 0)
-    cost = {"per_trial_cpu_hours": None if per_trial_s is None else per_trial_s * tune.resources.train.cpus / 3600.0,
+    cpus = tune.resources.train.cpus
+    cost = {"per_trial_cpu_hours": None if per_trial_s is None else per_trial_s * cpus / 3600.0,
+            "shared_stages": len(detectors), "shared_cpu_hours": None if shared_s is None else shared_s * cpus / 3600.0,
             "unmeasured": unmeasured}
-    cost["study_cpu_hours_at_most"] = None if per_trial_s is None else cost["per_trial_cpu_hours"] * left
-    cost["study_wall_hours_at_most"] = None if per_trial_s is None else \
-        per_trial_s * -(-left // tune.parallel) / 3600.0
+    known = per_trial_s is not None and shared_s is not None
+    cost["study_cpu_hours_at_most"] = (cost["per_trial_cpu_hours"] * left + cost["shared_cpu_hours"]) if known else None
+    cost["study_wall_hours_at_most"] = ((per_trial_s * -(-left // tune.parallel) + shared_s) / 3600.0) if known else None
     return {"study": tune.study_name, "storage": f"{kind}:{where}", "run_dir": run_dir, "method": tune.method,
             "profile": tune.profile, "tasks": tune.tasks, "demos": tune.demos, "seeds": tune.seeds,
             "trials": tune.trials, "finished": finished, "parallel": tune.parallel,
@@ -64,11 +72,13 @@ def dry_run_text(d: dict) -> str:
                  f"at most {p['validation_evaluations_at_most'] or '?'} validation evaluations (fewer when pruned); "
                  f"demos shared: {', '.join(p['demo_stages_shared'])}")
     c = d["cost"]
-    if c["per_trial_cpu_hours"] is None:
+    if c["study_cpu_hours_at_most"] is None:
         lines.append(f"cost: not estimated, no measured rate: {', '.join(c['unmeasured'])}")
     else:
+        shared = (f" and {c['shared_stages']} learned detector stage{'s' if c['shared_stages'] != 1 else ''} "
+                  f"shared by the trials ({c['shared_cpu_hours']:.2f} CPU-hours)" if c["shared_stages"] else "")
         lines.append(f"cost estimate from measured stage timings, without pruning: {c['per_trial_cpu_hours']:.2f} "
-                     f"CPU-hours a trial; the {d['trials'] - d['finished']} trials left at most "
+                     f"CPU-hours a trial; the {d['trials'] - d['finished']} trials left{shared} at most "
                      f"{c['study_cpu_hours_at_most']:.2f} CPU-hours, {c['study_wall_hours_at_most']:.2f} h wall "
                      f"at {d['parallel']} at once")
     return "\n".join(lines)
