@@ -28,12 +28,16 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from harness.sweep.eta import Estimate, Measured, Unfinished, estimate, running_on_workers, steps_left_s
 from harness.sweep.plan import Plan, cell_status
 from harness.sweep.store import Store
 from harness.cli.text import fmt_duration
 from tasks.atomic import atomic_write
+
+if TYPE_CHECKING:
+    from harness.sweep.cost import Rates
 
 # the resources (spec.resources.<kind>) each planned stage kind holds; a selection's are its evaluations'
 RESOURCE_OF = {"demos": "demos", "detector": "train", "train": "train", "select": "select", "shard": "test", "test": "test"}
@@ -51,7 +55,7 @@ class Snapshot:
 
 class Progress:
     def __init__(self, plan: Plan, store: Store, *, session: str, t0: float, show: bool = True,
-                 done: set[str] | None = None, rates=None):
+                 done: set[str] | None = None, rates: Rates | None = None):
         self.plan, self.store, self.spec = plan, store, plan.spec
         self.session, self.t0, self.show = session, t0, show
         self.cpus = 1.0                                   # the cluster's CPUs (the sweep asks Ray)
