@@ -15,13 +15,15 @@ were kept, or whose rate no earlier record measured) are spent but not estimated
 """
 from __future__ import annotations
 
-import json
 import re
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
+
+from .records import RunRecords
+from .runfolder import _plan_cells
 
 KINDS = ("demos", "detector", "train", "select", "test")
 RESOURCE_OF = {"demos": "demos", "detector": "train", "train": "train", "select": "select", "test": "test"}
@@ -67,13 +69,6 @@ class Compute:
         return text + " (`reports/compute.py`)."
 
 
-def _read(path: Path) -> dict | None:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-
-
 def _spec_cpus(run_dir: Path) -> dict[str, float]:
     try:
         res = (yaml.safe_load((run_dir / "spec.yaml").read_text()) or {}).get("resources") or {}
@@ -82,7 +77,7 @@ def _spec_cpus(run_dir: Path) -> dict[str, float]:
     return {k: float((res.get(k) or {}).get("cpus", 1.0)) for k in ("demos", "train", "select", "test")}
 
 
-def _worker_s(kind: str, rec: dict, records: Path, counted: set[str]) -> tuple[float, bool]:
+def _worker_s(kind: str, rec: dict, records: RunRecords, counted: set[str]) -> tuple[float, bool]:
     """(worker-seconds, whether earlier segments of a resumed training are missing); a validation
     evaluation that several selections share (strategies over the same trainings) counts once."""
     if kind == "select":
@@ -91,7 +86,7 @@ def _worker_s(kind: str, rec: dict, records: Path, counted: set[str]) -> tuple[f
             for eid in e.get("records") or []:
                 if eid not in counted:
                     counted.add(eid)
-                    total += float((_read(records / f"{eid}.json") or {}).get("wall_s") or 0.0)
+                    total += float((records.get(eid) or {}).get("wall_s") or 0.0)
         return total, False
     wall = float(rec.get("wall_s") or 0.0)
     if kind == "train":
@@ -105,19 +100,18 @@ def _worker_s(kind: str, rec: dict, records: Path, counted: set[str]) -> tuple[f
 def compute(run_dir: Path | str) -> Compute:
     run_dir = Path(run_dir)
     out = Compute()
-    plan = _read(run_dir / "plan.json") or {}
-    records = run_dir / "records"
+    records = RunRecords(run_dir)
     cpus_of = _spec_cpus(run_dir)
     seen: set[str] = set()
     evaluations: set[str] = set()
-    for cell in plan.get("cells") or []:
+    for cell in _plan_cells(run_dir).values():
         if not cell.get("available", True):
             continue
         out.cells_planned += 1
         stages = cell.get("stages") or []
         # a stage is done when its record is here (plan.json's flags are as of the sweep's start)
         tests = [s for s in stages if s.get("kind") == "test"]
-        if tests and all((records / f"{s.get('id')}.json").is_file() for s in tests):
+        if tests and all(records.has(s["id"]) for s in tests):
             out.cells_measured += 1
             base = re.sub(r"/s\d+(?=/|$)", "", cell["id"])       # the cell less its seed
             out.seeds[base] = out.seeds.get(base, 0) + 1
@@ -125,7 +119,7 @@ def compute(run_dir: Path | str) -> Compute:
             kind, sid = s.get("kind"), s.get("id")
             if kind not in KINDS or sid in seen:
                 continue
-            rec = _read(records / f"{sid}.json")
+            rec = records.get(sid)
             if rec is None:
                 continue
             seen.add(sid)

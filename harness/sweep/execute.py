@@ -376,8 +376,7 @@ class Sweep:
         self.cell_state[cell.id] = "running"
         try:
             chosen = None                              # a method that trains nothing tests as it is
-            for d, rec in zip(cell.detector_stages, self.wait([self.detector(cell, d) for d in cell.detector_stages])):
-                self.detector_files[d.id] = rec["path"]     # what its trainings and evaluations load
+            self.detectors(cell)
             if cell.policies:
                 datasets = self.wait([self.demos(cell, d) for d in cell.demo_stages])
                 paths = [self.store.path(r["dataset"]) for r in datasets]
@@ -405,6 +404,13 @@ class Sweep:
         return self.submit(Stage(d.id, "demos", cell, "demos", to_record, task="demos",
                                  kwargs={"spec": d.spec, "out_dir": self.store.path(d.dir)},
                                  files=StageFiles(put=(d.dir,))))
+
+    def detectors(self, cell: Cell) -> None:
+        """The cell's detector stages, run (or read from their records), each file kept in
+        ``detector_files`` for the trainings and evaluations that load it."""
+        recs = self.wait([self.detector(cell, d) for d in cell.detector_stages])
+        with self._lock:
+            self.detector_files.update({d.id: rec["path"] for d, rec in zip(cell.detector_stages, recs)})
 
     def detector(self, cell: Cell, d: DetectorStage) -> Future:
         """Detector stage ``d``: the learned detector of one task, trained on the training split's

@@ -45,9 +45,7 @@ class Trials:
         sweep, store = self.sweep, self.store
         trains = {}
         for cell in cells:
-            for d, rec in zip(cell.detector_stages, sweep.wait([sweep.detector(cell, d) for d in cell.detector_stages])):
-                with self.lock:
-                    sweep.detector_files[d.id] = rec["path"]     # what the trial's evaluations load
+            sweep.detectors(cell)                      # what the trial's evaluations load
             ds = sweep.wait([sweep.demos(cell, d) for d in cell.demo_stages])
             paths = [store.path(r["dataset"]) for r in ds]
             for t in cell.train_stages:
