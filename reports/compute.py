@@ -23,7 +23,7 @@ from pathlib import Path
 import yaml
 
 from .records import RunRecords
-from .runfolder import _plan_cells
+from .runfolder import plan_cells
 
 KINDS = ("demos", "detector", "train", "select", "test")
 RESOURCE_OF = {"demos": "demos", "detector": "train", "train": "train", "select": "select", "test": "test"}
@@ -104,7 +104,7 @@ def compute(run_dir: Path | str) -> Compute:
     cpus_of = _spec_cpus(run_dir)
     seen: set[str] = set()
     evaluations: set[str] = set()
-    for cell in _plan_cells(run_dir).values():
+    for cell in plan_cells(run_dir).values():
         if not cell.get("available", True):
             continue
         out.cells_planned += 1

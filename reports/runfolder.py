@@ -22,7 +22,8 @@ TRAINING_COLUMNS = ("cell", "method", "task", "policy", "train", "step", "loss",
 FAILURE_COLUMNS = ("cell", "method", "task", "cause", "episodes")
 
 
-def _plan_cells(run: Path) -> dict[str, dict]:
+def plan_cells(run: Path) -> dict[str, dict]:
+    """The run's planned cells by id (plan.json), none where it has no plan."""
     try:
         plan = json.loads((run / "plan.json").read_text())
     except (OSError, ValueError):
@@ -34,7 +35,7 @@ def load_training_logs(run_dir: Path | str) -> pd.DataFrame:
     """Every train stage's CSV log (columns :data:`TRAINING_COLUMNS`; ``trans_err_voxels`` is NaN
     for methods that do not log it); empty when the run trained nothing."""
     run = Path(run_dir)
-    cells = _plan_cells(run)
+    cells = plan_cells(run)
     rows = []
     for rec_path in sorted((run / "records").glob("train-*.json")):
         try:
