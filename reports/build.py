@@ -34,6 +34,7 @@ from .figures import (plot_checkpoint_curves, plot_failure_breakdown, plot_succe
                       plot_training_curves)
 from .hparam_table import HPARAM_TABLE_ID, render_hparams, run_hyperparameters
 from .latex import RenderedTable
+from .options import choose_options
 from .layouts import TABLE_SPECS, unplaced_cells, with_other_methods
 from .published import load_paper
 from .results import run_folders
@@ -180,7 +181,7 @@ def build_report(
     if std and ci:
         raise ValueError("std and ci are exclusive")
     options = RenderOptions(spread="std" if std else "ci" if ci else "none", compare_paper=compare_paper)
-    agg = aggregate(df)
+    agg = choose_options(aggregate(df), TABLE_SPECS, labels)   # tuned entries fill their method's row where better on validation
     published = bool(len(df)) and bool(df["seed"].isna().all())
     paper_agg = None
     if compare_paper:

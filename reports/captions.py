@@ -56,6 +56,7 @@ class CaptionFacts:
     stand_ins: tuple[StandInNote, ...]
     upper_bounds: tuple[tuple[str, str], ...]   # (method label, why it is one)
     untrained: tuple[str, ...]             # labels of the methods that train nothing
+    choices: tuple[str, ...] = ()          # rows whose options were chosen on validation (reports/options.py)
 
     # ------------------------------------------------------------------ per cell
     def cell_note(self, rec: pd.Series) -> str:
@@ -122,10 +123,15 @@ class CaptionFacts:
         return ("Upper bound" + ("s" if len(self.upper_bounds) > 1 else "") + " (never bold, never a baseline): "
                 + "; ".join(f"{label}: {why}" for label, why in self.upper_bounds) + ".")
 
+    def choice_sentence(self) -> str:
+        if not self.choices:
+            return ""
+        return "Options chosen on validation, never on test: " + "; ".join(self.choices) + "."
+
     def sentences(self) -> list[str]:
         """Every fact as a plain-text sentence (an HTML page escapes and shows them)."""
         return [s for s in (self.seeds_sentence(), self.profile_sentence(), self.stand_in_sentence(),
-                            self.upper_bound_sentence()) if s]
+                            self.upper_bound_sentence(), self.choice_sentence()) if s]
 
 
 def caption_facts(agg: pd.DataFrame, table_id: str | None = None, *, labels: Mapping[str, str] | None = None,
@@ -175,7 +181,9 @@ def caption_facts(agg: pd.DataFrame, table_id: str | None = None, *, labels: Map
         published=published, seeds=seeds, seed_counts=seed_counts, seeds_asked=asked,
         episodes=episodes, episode_counts=tuple(sorted(set(per_cell_episodes))),
         profiles=tuple(ProfileNote(tuple(ms), text) for text, ms in profiles.items()),
-        stand_ins=notes, upper_bounds=tuple(bounds), untrained=tuple(untrained))
+        stand_ins=notes, upper_bounds=tuple(bounds), untrained=tuple(untrained),
+        choices=tuple(dict.fromkeys(str(v) for v in cells.get("options_choice", pd.Series(dtype=object)).dropna()
+                                    if str(v))))
 
 
 def profile_text(cells: pd.DataFrame, paper_configs: Mapping[str, Mapping[str, Any]] | None = None) -> str:

@@ -37,6 +37,9 @@ Every table generator reads one long-form pandas DataFrame, one row per
     policies the test used (comma-separated, from ``checkpoints``) and, for a sweep entry whose
     options came from a tuning study (``options_from``, resolved into the spec's ``tuned``), that
     study (JSON: study, value, trials, file).
+``val_score``
+    The validation success (%) its checkpoint selection gave the checkpoints the test used (the
+    select record's ``best_score``); NaN for a method that selects nothing.
 
 The frame's two sources: the paper's numbers (:func:`reports.published.load_paper`) and a run's
 results (:func:`reports.results.load_results`, whose docstring specifies results.parquet's
@@ -57,7 +60,7 @@ KEY_COLUMNS: tuple[str, ...] = ("table", "method", "task", "demos", "variant")
 LONG_COLUMNS: tuple[str, ...] = (*KEY_COLUMNS, "seed", "success", "n_seeds", "detector", "n_seeds_asked",
                                  "git_commits", "git_dirty", "sim", "selection_evaluations", "episodes", "trains",
                                  "git_dirty_stages", "code_versions", "tags", "runner", "profile", "config",
-                                 "policies", "tuned", "parameters")
+                                 "policies", "tuned", "parameters", "val_score")
 AGG_COLUMNS: tuple[str, ...] = (
     *KEY_COLUMNS, "mean", "std", "ci_lo", "ci_hi", "n_seeds", "n_seeds_asked", "detector", "stand_in",
     "git_commits", "git_dirty",
@@ -65,6 +68,10 @@ AGG_COLUMNS: tuple[str, ...] = (
     "provenance_note",         # what is not one clean commit's code ("" where nothing is)
     "sim",
     "selection_evaluations",   # mean over seeds of the validation evaluations the checkpoint selection cost
+    "val_score",               # mean over seeds of the selection's validation success of the chosen
+                               # checkpoints (%; NaN where no seed's selection says)
+    "options_choice",          # where a row's options were chosen on validation (reports/options.py): what
+                               # was chosen, on which scores; "" elsewhere
     "n_episodes",              # test episodes summed over the seeds (NaN where a row does not say)
     "trains",                  # False for a method that trains nothing (one evaluation, no seeds); else True
     # what a cell stands on (the same names and forms as the captions' facts of reports/captions.py):
@@ -250,6 +257,10 @@ def aggregate(df: pd.DataFrame, *, n_boot: int = 2000, seed: int = 0) -> pd.Data
         rec["sim"] = sims[0] if sims else ""
         cost = pd.to_numeric(group.get("selection_evaluations", pd.Series(dtype=float)), errors="coerce").dropna()
         rec["selection_evaluations"] = float(cost.mean()) if len(cost) else math.nan
+        scores = (pd.to_numeric(seeded.groupby("seed")["val_score"].mean(), errors="coerce")
+                  if len(seeded) and "val_score" in seeded else pd.Series(dtype=float))
+        rec["val_score"] = float(scores.mean()) if len(scores) and scores.notna().all() else math.nan
+        rec["options_choice"] = ""
         # training-free only where every row says so (the paper's rows do not: NaN)
         trains = group.get("trains", pd.Series(dtype=object)).dropna()
         rec["trains"] = bool(trains.empty or trains.astype(bool).any())

@@ -162,7 +162,8 @@ def table_facts(agg: pd.DataFrame, table_id: str, labels: Mapping[str, str] | No
         return ""
     facts = caption_facts(t, labels=labels, paper_configs=paper_configs)
     parts = [html.escape(facts.seeds_sentence(" as n=")).replace(", mean over", ", mean &plusmn; standard deviation over", 1)]
-    parts += [html.escape(s) for s in (facts.profile_sentence(), facts.upper_bound_sentence()) if s]
+    parts += [html.escape(s) for s in (facts.profile_sentence(), facts.upper_bound_sentence(),
+                                       facts.choice_sentence()) if s]
     if facts.untrained:
         parts.append("A method that trains nothing has one evaluation (&ldquo;1 eval.&rdquo;), no training seeds.")
     if facts.stand_ins:          # the rows name them by their short names, not the PDF's letters

@@ -32,6 +32,7 @@ import pandas as pd
 from .captions import caption_facts
 from .compute import compute
 from .data import ReportInputError, aggregate
+from .options import choose_options
 from .published import load_paper
 from .results import load_results
 from .standins import describe, stand_ins, upper_bound
@@ -130,9 +131,11 @@ def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = Non
             continue
         tasks_v.update(f"{t} v{v}" for t, v in (versions.get("tasks") or {}).items())
     lines.append("")
-    facts = caption_facts(aggregate(load_results(run_dir)), labels=labels, paper_configs=paper_configs,
+    cells = aggregate(load_results(run_dir))
+    facts = caption_facts(cells, labels=labels, paper_configs=paper_configs,
                           methods=list(dict.fromkeys(df.sort_values(keys)["method"].astype(str))))
-    for t in (facts.profile_sentence(), _legend(facts), facts.upper_bound_sentence()):
+    chosen = caption_facts(choose_options(cells, labels=labels), labels=labels)   # the rows the tables show
+    for t in (facts.profile_sentence(), _legend(facts), facts.upper_bound_sentence(), chosen.choice_sentence()):
         if t:
             lines += [t, ""]
     lines.append((f"Profile {', '.join(profiles) or '-'}; r" if not facts.profiles else "R")
@@ -141,7 +144,7 @@ def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = Non
     spent = compute(run_dir).sentence()
     if spent:
         lines += ["", spent]
-    lines += _ordering(run_dir, df, paper, labels)
+    lines += _ordering(run_dir, choose_options(cells, labels=labels), paper, labels)
     return "\n".join(lines)
 
 
@@ -161,11 +164,12 @@ def _legend(facts) -> str:
     return "Stand-ins: " + "; ".join(f"{n.short}: {n.long}" for n in facts.stand_ins) + "."
 
 
-def _ordering(run_dir: Path | str, df: pd.DataFrame, paper: pd.DataFrame, labels: Mapping[str, str]) -> list[str]:
-    """The paper's orderings that the run measures (reports/claims.py; the ordering page of
-    ``report --compare-paper`` also lists those it does not), as a Markdown table; none: nothing."""
+def _ordering(run_dir: Path | str, cells: pd.DataFrame, paper: pd.DataFrame, labels: Mapping[str, str]) -> list[str]:
+    """The paper's orderings that the run's ``cells`` (aggregated, the tables' rows) measure
+    (reports/claims.py; the ordering page of ``report --compare-paper`` also lists those it does
+    not), as a Markdown table; none: nothing."""
     from .claims import claims, cell_evidence, render_claims_markdown
-    measured = [c for c in claims(aggregate(df), paper, cell_evidence(run_dir), labels) if c.verdict != "not measured"]
+    measured = [c for c in claims(cells, paper, cell_evidence(run_dir), labels) if c.verdict != "not measured"]
     if not measured:
         return []
     return ["", "The paper's orderings that this run measures (`reports/claims.py`):", "",

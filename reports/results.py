@@ -129,6 +129,10 @@ def load_results(run_dir: Path | str) -> pd.DataFrame:
     # the validation evaluations of the cell's checkpoint selection (none for results without it)
     out["selection_evaluations"] = (pd.to_numeric(df["selection_evaluations"], errors="coerce")
                                     if "selection_evaluations" in df.columns else np.nan)
+    # the selection's validation success of the checkpoints the test used (results written before
+    # the column: from the run folder's select records)
+    out["val_score"] = (pd.to_numeric(df["val_score"], errors="coerce") if "val_score" in df.columns
+                        else _selection_scores(run, df))
     # the test episodes behind a seed's success rate (NaN for results without the column)
     out["episodes"] = pd.to_numeric(df["episodes"], errors="coerce") if "episodes" in df.columns else np.nan
     out["n_seeds"] = np.nan
@@ -185,6 +189,27 @@ def _records_provenance(run: Path, df: pd.DataFrame) -> pd.DataFrame | None:
             per_cell[cell_id] = {**got, "code_versions": _versions_of(got["code_versions"])}
         rows.append(per_cell[cell_id])
     return pd.DataFrame(rows, index=df.index)
+
+
+def _selection_scores(run: Path, df: pd.DataFrame) -> list[float]:
+    """Per row of ``df`` (results.parquet, with its ``cell`` column), the validation success (%)
+    its cell's select record gives the chosen checkpoints (``best_score``), read through the run
+    folder's plan.json; NaN where the cell has no selection or the folder no such record."""
+    nan = float("nan")
+    if "cell" not in df.columns:
+        return [nan] * len(df)
+    try:
+        cells = {c["id"]: c for c in json.loads((run / "plan.json").read_text()).get("cells", [])}
+    except (OSError, ValueError, AttributeError):
+        return [nan] * len(df)
+    store = RunRecords(run)
+    out = []
+    for cell_id in df["cell"].astype(str):
+        stages = (cells.get(cell_id) or {}).get("stages", [])
+        select = next((s["id"] for s in stages if s.get("kind") == "select"), None)
+        score = (store.get(select) or {}).get("best_score") if select else None
+        out.append(100.0 * float(score) if isinstance(score, (int, float)) else nan)
+    return out
 
 
 def _test_record_facts(run: Path, df: pd.DataFrame) -> tuple[list[str], list[str]]:

@@ -48,6 +48,7 @@ PROVENANCE_COLUMNS: tuple[str, ...] = (
     "trains",        # whether the runner trains (``Runner.trains()``): else its result holds for any demo count
     "sim",           # the simulator the test episodes ran on
     "train_sim",     # the simulator of the training demos and the validation episodes
+    "val_score",     # the selection's validation success of the checkpoints the test used (%; NaN: no selection)
 )
 CHECKPOINT_COLUMNS: tuple[str, ...] = ("cell", "policy", "checkpoint_step", "success")
 EVALUATION_COLUMNS: tuple[str, ...] = ("cell", "candidate", "success")

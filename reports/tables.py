@@ -263,6 +263,8 @@ def caption_latex(facts: CaptionFacts) -> list[str]:
                    + ".")
     if facts.upper_bounds:
         out.append(escape_latex(facts.upper_bound_sentence().replace(" (never bold", " (in italics, never bold")))
+    if facts.choices:
+        out.append(escape_latex(facts.choice_sentence()))
     return out
 
 

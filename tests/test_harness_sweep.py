@@ -105,6 +105,9 @@ def test_expected_success_rates_and_the_coordinate_search(reference):
     for s in sels:
         assert {p: c["step"] for p, c in s["chosen"].items()} == {"acting": 2, "stabilizing": 2}
         assert s["evaluations_requested"] == 5 and s["best_score"] == pytest.approx(0.9)
+    # each toy2 row carries its selection's validation score (%), a method that selects nothing none
+    scores = df.set_index(["method", "seed"])["val_score"]
+    assert scores.loc["toy2"].tolist() == pytest.approx([90.0, 90.0]) and scores.drop("toy2").isna().all()
     assert sum(r["stage"] == "eval" and r["split"] == "val" for r in recs.values()) == 10
     # every evaluation ran as shards (5 per validation evaluation, 2 per test), merged in episode order
     shards = [r for r in recs.values() if r["stage"] == "shard"]

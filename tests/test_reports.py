@@ -1472,3 +1472,63 @@ def test_compute_counts_each_planned_stage_once_with_its_cpus_and_segments(tmp_p
     text = got.sentence()
     assert text.startswith("Compute: 1 of 2 planned cells measured (1 seed each); their 6 stages spent 6.60 CPU-hours")
     assert "3 recorded no estimate" in text and "1 resumed training counts only the last segment" in text
+
+
+def _tuned_run(run_dir: Path, df: pd.DataFrame) -> Path:
+    """A run folder as the sweep leaves it: results.parquet and spec.yaml, whose ``act_tuned``
+    entry took a study's options (``tuned``, as the spec loader resolves ``options_from``)."""
+    _write_run(run_dir, df)
+    (run_dir / "spec.yaml").write_text(json.dumps({"grid": {"methods": [
+        {"name": "act"},
+        {"name": "act", "label": "act_tuned", "options_from": "results/tune_act-cpu/best.yaml",
+         "tuned": {"study": "tune_act", "value": 0.32, "profile": "cpu", "trials": {"finished": 12},
+                   "options": {"chunk_size": 50}}}]}}))
+    return run_dir
+
+
+def _tuned_rows(own_val: float | None, tuned_val: float | None) -> pd.DataFrame:
+    """Table 1's ACT cell on Open Drawer at 10 demos from two sweep entries: the profile options
+    (test 24%) and a study's (``act_tuned``, test 36%), each with its selection's validation score."""
+    nan = float("nan")
+    rows = [dict(schema_version=REPORT_SCHEMA_VERSION, table="sim-results", method=m, task="open_drawer",
+                 demos=10, variant="", seed=0, success=s, detector="", n_seeds_asked=1, split="test",
+                 sim="pybullet", runner="act", val_score=nan if v is None else v)
+            for m, s, v in (("act", 24.0, own_val), ("act_tuned", 36.0, tuned_val))]
+    return pd.DataFrame(rows)
+
+
+@pytest.mark.parametrize("own_val, tuned_val, shown, why", [
+    (20.0, 32.0, 36.0, "the options of Optuna study tune_act (sweep entry act_tuned), validation 32% against "
+                       "the profile options' 20%"),
+    (32.0, 20.0, 24.0, "the profile options, validation 32% against 20% with study tune_act's"),
+    (28.0, 28.0, 24.0, "the profile options, validation 28% against 28% with study tune_act's"),
+    (None, 32.0, 24.0, "can not be compared"),
+])
+def test_a_row_takes_a_study_s_options_only_where_they_beat_the_defaults_on_validation(
+        own_val: float | None, tuned_val: float | None, shown: float, why: str, tmp_path: Path) -> None:
+    """Table 1's ACT row shows the entry with the higher validation score (a tie or a missing score
+    keeps the profile's options), never looks at test, drops the other entry, and its caption says
+    which options were chosen on which scores."""
+    from reports.options import choose_options
+    run = _tuned_run(tmp_path / "run", _tuned_rows(own_val, tuned_val))
+    cells = choose_options(aggregate(load_results(run)), labels=LABELS)
+    act = cells[(cells["table"] == "sim-results") & (cells["task"] == "open_drawer")]
+    assert list(act["method"]) == ["act"]                      # one row: the tuned entry is not placed twice
+    assert float(act["mean"].iloc[0]) == shown
+    assert why in act["options_choice"].iloc[0]
+    result = build_report(load_results(run), tmp_path / "out", compile_latex=own_val == 20.0, labels=LABELS)
+    assert not result["unplaced"]
+    tex = _unwrap((tmp_path / "out" / "sim-results.tex").read_text()).replace("\\%", "%").replace("\\_", "_")
+    assert f"Options chosen on validation, never on test: {LABELS['act']}, Open Drawer, 10 demos: " in tex
+    assert why in tex
+    if own_val == 20.0:                                        # one real LaTeX build of the sentence
+        assert (tmp_path / "out" / "tables.pdf").stat().st_size > 0
+
+
+def test_a_study_s_entry_without_the_method_s_own_cell_stays_unplaced(tmp_path: Path) -> None:
+    """Nothing to beat: a tuned entry never fills a row whose own options were not measured."""
+    from reports.options import choose_options
+    df = _tuned_rows(20.0, 32.0)
+    run = _tuned_run(tmp_path / "run", df[df["method"] == "act_tuned"])
+    cells = choose_options(aggregate(load_results(run)), labels=LABELS)
+    assert list(cells["method"]) == ["act_tuned"] and set(cells["options_choice"]) == {""}

@@ -203,6 +203,8 @@ class Store(RunRecords):
                     "strategy": c.strategy if c.policies else "", "record": t.id,
                     "checkpoints": json.dumps(r.get("checkpoints") or {}, sort_keys=True),
                     "selection_evaluations": int(sel["evaluations_requested"]) if sel else 0,
+                    "val_score": 100.0 * float(sel["best_score"]) if sel and sel.get("best_score") is not None
+                    else float("nan"),
                     "git_commit": str(r.get("git_commit", "") or ""), **prov,
                     "tags": json.dumps(tags, sort_keys=True, default=str),
                     "failures": failures_json(per), "waypoint_miss": waypoint_miss_json(per),
