@@ -9,10 +9,20 @@ where a stage ran) is left out, as ``record_equal_view`` leaves it out for a res
 commit and package versions are shown beside a difference, not counted as one. The first
 difference of each record is printed; the exit code is 0 when every record is the same, 1 when
 one differs or is missing.
+
+Where a cell cannot be bit-identical (another CPU's kernels: harness/kernels.py pins what torch
+lets it pin), ``--judge statistics`` judges it by its test outcomes instead and says so: the
+rerun and the record ran the same test episodes (the same seeds), so each test stage is a paired
+comparison, and McNemar's exact test on the episodes one won and the other lost gives the chance
+of a split at least as uneven from two equally good policies. The cell is consistent when every
+test stage's p is at least ``alpha`` (5%); the machines of both sides (``machine`` of the
+records: CPU model, kernel flags and pins, threads) are printed beside the verdict, and the exit
+code is 0 when consistent, 1 otherwise. A missing test record is a difference either way.
 """
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 
@@ -49,6 +59,57 @@ def _short(v) -> str:
     return s if len(s) <= 120 else s[:117] + "..."
 
 
+def mcnemar_exact(lost: int, won: int) -> float:
+    """Two-sided exact McNemar p for a paired comparison with ``lost`` and ``won`` discordant pairs:
+    the chance that a fair coin splits ``lost + won`` flips at least as unevenly."""
+    n, k = lost + won, min(lost, won)
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n
+    return min(1.0, 2 * tail)
+
+
+def paired_outcomes(record: dict, rerun: dict) -> dict:
+    """The two test records' episodes paired by episode seed: how many each won, and how many
+    the rerun lost (won in the record) and won (lost in the record); unpaired seeds are counted."""
+    old = {e["seed"]: bool(e.get("success")) for e in record.get("episodes", [])}
+    new = {e["seed"]: bool(e.get("success")) for e in rerun.get("episodes", [])}
+    both = sorted(set(old) & set(new))
+    return {"paired": len(both), "unpaired": len(set(old) ^ set(new)),
+            "record_won": sum(old[s] for s in both), "rerun_won": sum(new[s] for s in both),
+            "lost": sum(old[s] and not new[s] for s in both), "won": sum(new[s] and not old[s] for s in both)}
+
+
+def describe_machine(m: dict | None) -> str:
+    if not m:
+        return "not recorded"
+    pins = m.get("kernel_pins") or {}
+    return (f"{m.get('cpu') or '?'} ({','.join(m.get('cpu_flags') or []) or 'no AVX flags'}; "
+            f"kernels {m.get('torch_cpu_capability') or '?'}, pins {'/'.join(sorted(set(pins.values()))) or 'none'}; "
+            f"{m.get('torch_threads', '?')} torch threads)")
+
+
+def statistical_verdict(test_pairs: list[tuple[str, dict | None, dict | None]], alpha: float = 0.05
+                        ) -> tuple[bool, list[str]]:
+    """Each test stage's paired comparison (:func:`paired_outcomes`, :func:`mcnemar_exact`): whether
+    every one is consistent at ``alpha``, and one line per stage saying why."""
+    ok, lines = True, []
+    for rid, old, new in test_pairs:
+        if old is None or new is None:
+            ok = False
+            lines.append(f"  {rid}: {'not made by the rerun' if new is None else 'only in the rerun'}: nothing to compare")
+            continue
+        o = paired_outcomes(old, new)
+        p = mcnemar_exact(o["lost"], o["won"])
+        good = p >= alpha and o["unpaired"] == 0
+        ok = ok and good
+        lines.append(f"  {rid}: {o['rerun_won']}/{o['paired']} in the rerun, {o['record_won']}/{o['paired']} in the "
+                     f"record; {o['lost'] + o['won']} episodes differ ({o['lost']} lost, {o['won']} won), "
+                     f"McNemar exact p = {p:.3f}: " + ("consistent" if good else "not consistent")
+                     + f" at {alpha:.0%}" + (f"; {o['unpaired']} episode seeds unpaired" if o["unpaired"] else ""))
+    return ok, lines
+
+
 def cell_record_ids(plan, cell, records) -> list[str]:
     """The ids of every record ``cell`` made in ``records`` (a RunRecords): its planned stages and
     the validation evaluations (and their shards) its selection ran."""
@@ -63,7 +124,7 @@ def cell_record_ids(plan, cell, records) -> list[str]:
 
 
 def reproduce(run_dir: str, cell_id: str, out: str, *, num_cpus: int | None = None, address: str | None = None,
-              progress: bool = True) -> int:
+              progress: bool = True, judge: str = "records", alpha: float = 0.05) -> int:
     import yaml
 
     from harness.sweep.execute import run_sweep
@@ -116,4 +177,16 @@ def reproduce(run_dir: str, cell_id: str, out: str, *, num_cpus: int | None = No
             if old.get(k) != new.get(k):
                 print(f"    {k}: {_short(new.get(k))} in the rerun, {_short(old.get(k))} in the record")
     print(f"reproduce: {same} of {same + differ} records the same" + (f", {differ} differ or are missing" if differ else ""))
-    return 0 if not differ else 1
+    if judge != "statistics" or not differ:
+        return 0 if not differ else 1
+    tests = [t.id for t in cell.test_stages]
+    ok, lines = statistical_verdict([(t, committed.get(t), rerun.get(t)) for t in tests], alpha)
+    machines = {side: sorted({describe_machine(r.get("machine")) for r in
+                              (store.get(i) for i in ids) if r and r.get("stage") in ("train", "shard", "test")})
+                for side, store in (("record", committed), ("rerun", rerun))}
+    print(f"judged by statistics, not record for record ({differ} records differ): the test outcomes are "
+          + ("consistent" if ok else "not consistent"))
+    print("\n".join(lines))
+    for side, ms in machines.items():
+        print(f"  machines of the {side}: {'; '.join(ms) or 'not recorded'}")
+    return 0 if ok else 1

@@ -130,6 +130,11 @@ def _parser() -> Parser:
     rp.add_argument("--out", default=None, help="the scratch folder (default: a new one under runs/reproduce/)")
     rp.add_argument("--address", default=None, help="join this Ray cluster instead of starting a local one")
     rp.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray (default: all)")
+    rp.add_argument("--judge", choices=("records", "statistics"), default="records",
+                    help="records: every record the same (the default); statistics: where records differ, "
+                         "the test outcomes paired by episode and compared with McNemar's exact test")
+    rp.add_argument("--alpha", type=float, default=0.05,
+                    help="with --judge statistics: the p-value below which a test stage is not consistent")
     rp.add_argument("--no-progress", action="store_true")
 
     st = sub.add_parser("status", help="progress of a sweep or a tune study that is running or stopped")

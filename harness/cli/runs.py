@@ -216,6 +216,8 @@ def cmd_reproduce(args) -> int:
     import tempfile
 
     from harness.reproduce import reproduce
+    if not 0.0 < args.alpha < 1.0:
+        raise InputError(f"--alpha: {args.alpha} is not between 0 and 1")
     out = args.out
     if out is None:
         base = os.path.join("runs", "reproduce")
@@ -224,7 +226,7 @@ def cmd_reproduce(args) -> int:
     writable_dir(out, "out")
     sys.stdout.flush()
     return reproduce(args.run_dir, args.cell, out, num_cpus=args.num_cpus, address=args.address,
-                     progress=not args.no_progress)
+                     progress=not args.no_progress, judge=args.judge, alpha=args.alpha)
 
 
 def cmd_status(args) -> int:
