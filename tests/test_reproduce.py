@@ -26,6 +26,23 @@ def reproduce(*args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=SWEEP_TIMEOUT_S)
 
 
+def _expert_run(tmp_path, *, test_episodes: int) -> tuple[str, str]:
+    """A fresh run folder of the scripted expert on Open Drawer (no training, no validation): the
+    folder and its test record's path."""
+    run_dir = str(tmp_path / "run")
+    doc = {"name": "repro", "output": run_dir,
+           "grid": {"tasks": ["open_drawer"], "demos": [1], "seeds": [0], "variations": [{"cameras": ["front"]}],
+                    "methods": [{"name": "expert"}]},
+           "evaluation": {"val_episodes": 0, "test_episodes": test_episodes, "image_size": 16, "shard_episodes": 0}}
+    (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
+    r = subprocess.run([sys.executable, "-m", "harness", "sweep", str(tmp_path / "s.yaml"), "--num-cpus", "2",
+                        "--no-progress"], cwd=ROOT, env=dict(os.environ, PYTHONPATH=ROOT, RAY_AUTH_MODE="disabled"),
+                       capture_output=True, text=True, timeout=SWEEP_TIMEOUT_S)
+    assert r.returncode == 0, r.stderr[-3000:]
+    (name,) = [f for f in os.listdir(os.path.join(run_dir, "records")) if f.startswith("test-")]
+    return run_dir, os.path.join(run_dir, "records", name)
+
+
 def test_a_committed_cell_reproduces_record_for_record(tmp_path):
     r = reproduce(COMMITTED, "--cell", CELL, "--out", str(tmp_path / "scratch"))
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
@@ -34,18 +51,8 @@ def test_a_committed_cell_reproduces_record_for_record(tmp_path):
 
 
 def test_a_changed_record_is_named_with_its_first_difference(tmp_path):
-    run_dir = str(tmp_path / "run")
-    doc = {"name": "repro", "output": run_dir,
-           "grid": {"tasks": ["open_drawer"], "demos": [1], "seeds": [0], "variations": [{"cameras": ["front"]}],
-                    "methods": [{"name": "expert"}]},
-           "evaluation": {"val_episodes": 0, "test_episodes": 2, "image_size": 16, "shard_episodes": 0}}
-    (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
-    r = subprocess.run([sys.executable, "-m", "harness", "sweep", str(tmp_path / "s.yaml"), "--num-cpus", "2",
-                        "--no-progress"], cwd=ROOT, env=dict(os.environ, PYTHONPATH=ROOT, RAY_AUTH_MODE="disabled"),
-                       capture_output=True, text=True, timeout=SWEEP_TIMEOUT_S)
-    assert r.returncode == 0, r.stderr[-3000:]
-    (name,) = [f for f in os.listdir(os.path.join(run_dir, "records")) if f.startswith("test-")]
-    path = os.path.join(run_dir, "records", name)
+    run_dir, path = _expert_run(tmp_path, test_episodes=2)
+    name = os.path.basename(path)
     rec = json.load(open(path))
     rec["episodes"][1]["steps"] += 1                     # a record that no rerun gives
     json.dump(rec, open(path, "w"))
@@ -73,18 +80,8 @@ def test_judged_by_statistics_a_cell_whose_records_differ_is_consistent_or_not_b
     """Another machine's kernels give other floats, so a trained cell may not come back record for
     record; ``--judge statistics`` pairs the test episodes by seed and says whether the rerun's
     outcomes are consistent with the record's (McNemar's exact test), naming both sides' machines."""
-    run_dir = str(tmp_path / "run")
-    doc = {"name": "repro", "output": run_dir,
-           "grid": {"tasks": ["open_drawer"], "demos": [1], "seeds": [0], "variations": [{"cameras": ["front"]}],
-                    "methods": [{"name": "expert"}]},
-           "evaluation": {"val_episodes": 0, "test_episodes": 6, "image_size": 16, "shard_episodes": 0}}
-    (tmp_path / "s.yaml").write_text(yaml.safe_dump(doc))
-    r = subprocess.run([sys.executable, "-m", "harness", "sweep", str(tmp_path / "s.yaml"), "--num-cpus", "2",
-                        "--no-progress"], cwd=ROOT, env=dict(os.environ, PYTHONPATH=ROOT, RAY_AUTH_MODE="disabled"),
-                       capture_output=True, text=True, timeout=SWEEP_TIMEOUT_S)
-    assert r.returncode == 0, r.stderr[-3000:]
-    (name,) = [f for f in os.listdir(os.path.join(run_dir, "records")) if f.startswith("test-")]
-    path = os.path.join(run_dir, "records", name)
+    run_dir, path = _expert_run(tmp_path, test_episodes=6)
+    name = os.path.basename(path)
     rec = json.load(open(path))
     assert [e["success"] for e in rec["episodes"]] == [True] * 6       # the expert wins every layout
     cell = "expert/open_drawer/d1/s0"
