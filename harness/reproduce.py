@@ -85,7 +85,7 @@ def describe_machine(m: dict | None) -> str:
         return "not recorded"
     pins = m.get("kernel_pins") or {}
     return (f"{m.get('cpu') or '?'} ({','.join(m.get('cpu_flags') or []) or 'no AVX flags'}; "
-            f"kernels {m.get('torch_cpu_capability') or '?'}, pins {'/'.join(sorted(set(pins.values()))) or 'none'}; "
+            f"kernels {m.get('torch_cpu_capability') or '?'}, pins {'/'.join(sorted({str(v).upper() for v in pins.values() if v})) or 'none'}; "
             f"{m.get('torch_threads', '?')} torch threads)")
 
 

@@ -106,3 +106,12 @@ def test_judged_by_statistics_a_cell_whose_records_differ_is_consistent_or_not_b
     bad = reproduce(run_dir, "--cell", cell, "--out", str(tmp_path / "bad"), "--alpha", "1.5")
     assert bad.returncode == 2 and bad.stderr.strip().splitlines()[-1] == "error: --alpha: 1.5 is not between 0 and 1"
     assert not (tmp_path / "bad").exists()
+
+
+def test_a_machine_is_described_by_what_moves_its_floats():
+    from harness.reproduce import describe_machine
+    m = {"cpu": "AMD EPYC", "cpu_flags": ["avx2", "fma"], "torch_cpu_capability": "AVX2", "torch_threads": 1,
+         "kernel_pins": {"ATEN_CPU_CAPABILITY": "avx2", "MKL_CBWR": "AVX2", "ONEDNN_MAX_CPU_ISA": "AVX2"}}
+    assert describe_machine(m) == "AMD EPYC (avx2,fma; kernels AVX2, pins AVX2; 1 torch threads)"
+    assert describe_machine({**m, "kernel_pins": dict.fromkeys(m["kernel_pins"])}).endswith("pins none; 1 torch threads)")
+    assert describe_machine(None) == "not recorded"
