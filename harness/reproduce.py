@@ -81,12 +81,12 @@ def paired_outcomes(record: dict, rerun: dict) -> dict:
 
 
 def describe_machine(m: dict | None) -> str:
+    """A record's ``machine`` (harness/sweep/provenance.py) in one line: what can move its floats."""
     if not m:
         return "not recorded"
-    pins = m.get("kernel_pins") or {}
+    pins = "/".join(sorted({str(v).upper() for v in (m.get("kernel_pins") or {}).values() if v})) or "none"
     return (f"{m.get('cpu') or '?'} ({','.join(m.get('cpu_flags') or []) or 'no AVX flags'}; "
-            f"kernels {m.get('torch_cpu_capability') or '?'}, pins {'/'.join(sorted({str(v).upper() for v in pins.values() if v})) or 'none'}; "
-            f"{m.get('torch_threads', '?')} torch threads)")
+            f"kernels {m.get('torch_cpu_capability') or '?'}, pins {pins}; {m.get('torch_threads', '?')} torch threads)")
 
 
 def statistical_verdict(test_pairs: list[tuple[str, dict | None, dict | None]], alpha: float = 0.05
