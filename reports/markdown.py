@@ -134,7 +134,8 @@ def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = Non
     cells = aggregate(load_results(run_dir))
     facts = caption_facts(cells, labels=labels, paper_configs=paper_configs,
                           methods=list(dict.fromkeys(df.sort_values(keys)["method"].astype(str))))
-    chosen = caption_facts(choose_options(cells, labels=labels), labels=labels)   # the rows the tables show
+    shown = choose_options(cells, labels=labels)          # the rows the tables show
+    chosen = caption_facts(shown, labels=labels)
     for t in (facts.profile_sentence(), _legend(facts), facts.upper_bound_sentence(), chosen.choice_sentence()):
         if t:
             lines += [t, ""]
@@ -144,7 +145,7 @@ def results_markdown(run_dir: Path | str, labels: Mapping[str, str] | None = Non
     spent = compute(run_dir).sentence()
     if spent:
         lines += ["", spent]
-    lines += _ordering(run_dir, choose_options(cells, labels=labels), paper, labels)
+    lines += _ordering(run_dir, shown, paper, labels)
     return "\n".join(lines)
 
 

@@ -51,6 +51,7 @@ import yaml
 
 from .data import KEY_COLUMNS, LONG_COLUMNS, ReportInputError, fill_training_free
 from .records import RunRecords
+from .runfolder import plan_cells
 from .schema import CHECKPOINT_COLUMNS, RESULTS_COLUMNS  # the results schema, which the harness's store writes
 from .schema import SCHEMA_VERSION as REPORT_SCHEMA_VERSION
 
@@ -198,10 +199,7 @@ def _selection_scores(run: Path, df: pd.DataFrame) -> list[float]:
     nan = float("nan")
     if "cell" not in df.columns:
         return [nan] * len(df)
-    try:
-        cells = {c["id"]: c for c in json.loads((run / "plan.json").read_text()).get("cells", [])}
-    except (OSError, ValueError, AttributeError):
-        return [nan] * len(df)
+    cells = plan_cells(run)
     store = RunRecords(run)
     out = []
     for cell_id in df["cell"].astype(str):
