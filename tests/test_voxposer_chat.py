@@ -68,8 +68,10 @@ def _run(code: str, time_s: float = 1.0):
 
 @pytest.mark.parametrize("code,why", REFUSED, ids=[f"refused{i:02d}" for i in range(len(REFUSED))])
 def test_the_sandbox_refuses(code, why, tmp_path):
+    # a program refused for its memory gets time to reach the limit on a loaded machine (filling
+    # 256 MB took longer than 1 s beside another test run); the time limit is tested by its own cases
     with pytest.raises(SandboxError, match=re.escape(why)):
-        _run(code)
+        _run(code, time_s=1.0 if why == "timed out" else 10.0)
     assert not os.path.exists("/tmp/pwned")
 
 
